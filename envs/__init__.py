@@ -1,0 +1,1 @@
+"""Urban Gymnasium environments on highway-env (registered by ``import annieway_gym``)."""

@@ -1,0 +1,1 @@
+"""The composition root: the ``annieway`` command line, evaluation loops, reports."""

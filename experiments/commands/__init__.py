@@ -1,0 +1,1 @@
+"""Subcommands of the ``annieway`` command line, one module each."""

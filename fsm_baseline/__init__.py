@@ -1,0 +1,1 @@
+"""The AnnieWAY behaviour planner: HSM engine, behaviour states, managers and free-space planners."""
