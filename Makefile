@@ -38,7 +38,11 @@ lint: $(STAMP) contracts
 contracts: $(STAMP)
 	$(BIN)/lint-imports
 
-bench: $(STAMP)
+$(VENV)/.installed-bench: $(STAMP)
+	$(BIN)/pip install -q -c constraints.txt -e ".[dev,bench]"
+	touch $@
+
+bench: $(VENV)/.installed-bench
 	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 clean:

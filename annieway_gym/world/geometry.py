@@ -29,6 +29,13 @@ class LocalFrame:
                                        0.0, self.lat0_deg, self.lon0_deg, 0.0)
         return np.asarray(e, dtype=float), np.asarray(n, dtype=float)
 
+    @classmethod
+    def centred_on(cls, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike) -> LocalFrame:
+        """The frame whose origin is the centre of the bounding box of the given points."""
+        lat = np.asarray(lat_deg, dtype=float)
+        lon = np.asarray(lon_deg, dtype=float)
+        return cls(float((lat.min() + lat.max()) / 2.0), float((lon.min() + lon.max()) / 2.0))
+
     def to_latlon(self, x_m: npt.ArrayLike, y_m: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
         lat, lon, _ = pymap3d.enu2geodetic(np.asarray(x_m, dtype=float), np.asarray(y_m, dtype=float), 0.0,
                                            self.lat0_deg, self.lon0_deg, 0.0)

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from annieway_gym.world._lines import FormatError, Line, LineCursor, read_text, tokenise
+from annieway_gym.world.geometry import LocalFrame
 
 WaypointId = tuple[int, int, int]
 LaneId = tuple[int, int]
@@ -133,6 +134,11 @@ class Rndf:
 
     def lane(self, lane_id: LaneId) -> Lane:
         return self.segments[lane_id[0]].lanes[lane_id[1]]
+
+    def local_frame(self) -> LocalFrame:
+        """The map's local metric frame: centred on the bounding box of all its points."""
+        pts = list(self.waypoints.values())
+        return LocalFrame.centred_on([p.lat_deg for p in pts], [p.lon_deg for p in pts])
 
     def stops(self) -> set[WaypointId]:
         return {w for s in self.segments.values() for ln in s.lanes.values() for w in ln.stops}
