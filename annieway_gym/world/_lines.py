@@ -2,7 +2,10 @@
 
 Real files use tabs or spaces, CRLF, trailing tabs and ``/* ... */`` comments anywhere (even
 across lines), so a line is whatever remains after comments are blanked, split on any whitespace.
-Comments are blanked character by character so every token keeps its line number.
+Comments are blanked keeping their line breaks so every token keeps its line number. Only
+``\n`` (or ``\r\n``, or a lone ``\r`` in a file with no ``\n`` at all) ends a line; other
+characters that Python counts as line breaks (form feed, NEL, ...) are plain whitespace, so
+line numbers are the ones an editor shows.
 """
 
 from __future__ import annotations
@@ -13,9 +16,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-_COMMENT = re.compile(r"/\*.*?\*/", re.DOTALL)
-_UNCLOSED = re.compile(r"/\*.*\Z", re.DOTALL)
 _MAX_STRING = 128
+_ID_PART = re.compile(r"[0-9]{1,9}")  # ASCII digits only: str.isdigit() also accepts '²'
+_INTEGER = re.compile(r"[+-]?[0-9]{1,18}")
+_DECIMAL = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]{1,6})?")
 
 
 @dataclass(frozen=True, slots=True)
@@ -30,20 +34,42 @@ class Line:
         return self.tokens[0]
 
 
-def _blank(match: re.Match[str]) -> str:
-    return "".join("\n" if c == "\n" else " " for c in match.group(0))
+def _normalise_breaks(text: str) -> str:
+    text = text.replace("\r\n", "\n")
+    return text if "\n" in text else text.replace("\r", "\n")
+
+
+def _strip_comments(text: str) -> str:
+    """Blank every ``/* ... */`` (an unclosed one runs to the end), keeping its line breaks.
+
+    A linear scan: comments do not nest and ``/*/`` does not close a comment, as in C.
+    """
+    out: list[str] = []
+    pos = 0
+    while (start := text.find("/*", pos)) >= 0:
+        end = text.find("*/", start + 2)
+        stop = len(text) if end < 0 else end + 2
+        out.append(text[pos:start])
+        out.append(" " + "\n " * text.count("\n", start, stop))
+        pos = stop
+    out.append(text[pos:])
+    return "".join(out)
 
 
 def tokenise(text: str) -> list[Line]:
     """Split a file's text into non-empty token lines, comments removed."""
-    text = _COMMENT.sub(_blank, text)
-    text = _UNCLOSED.sub(_blank, text)  # an unclosed comment runs to the end of the file
     lines = []
-    for number, raw in enumerate(text.splitlines(), start=1):
+    for number, raw in enumerate(_strip_comments(_normalise_breaks(text)).split("\n"), start=1):
         tokens = tuple(raw.split())
         if tokens:
             lines.append(Line(number, tokens))
     return lines
+
+
+def count_lines(text: str) -> int:
+    """The number of the file's last line as an editor shows it (1 for an empty file)."""
+    text = _normalise_breaks(text)
+    return max(1, text.count("\n") + (0 if text.endswith("\n") else 1))
 
 
 def read_text(path: Path, error: Callable[[str], Exception]) -> str:
@@ -53,7 +79,7 @@ def read_text(path: Path, error: Callable[[str], Exception]) -> str:
     except OSError as exc:
         raise error(f"cannot read file: {exc.strerror or exc}") from None
     try:
-        return data.decode("utf-8")
+        return data.decode("utf-8-sig")  # a byte order mark is no token
     except UnicodeDecodeError:
         return data.decode("latin-1")
 
@@ -66,8 +92,9 @@ class LineCursor:
     """
 
     def __init__(self, lines: list[Line], source: str, error_type: type[FormatError],
-                 warning_type: type[Warning], strict: bool) -> None:
+                 warning_type: type[Warning], strict: bool, end_line: int = 0) -> None:
         self._lines = lines
+        self._end_line = end_line
         self._index = 0
         self.source = source
         self.error_type = error_type
@@ -86,14 +113,14 @@ class LineCursor:
     def next(self, what: str) -> Line:
         line = self.peek()
         if line is None:
-            last = self._lines[-1].number if self._lines else 0
-            raise self.error_type(self.source, last, f"unexpected end of file, expected {what}")
+            raise self.error_type(self.source, self.last_line_number, f"unexpected end of file, expected {what}")
         self._index += 1
         return line
 
     @property
     def last_line_number(self) -> int:
-        return self._lines[-1].number if self._lines else 0
+        """The file's last line (``end_line``), at least the last line with a token."""
+        return max(self._end_line, self._lines[-1].number if self._lines else 0)
 
     # --- errors -----------------------------------------------------------------------------
     def fail(self, line: Line | int, message: str) -> FormatError:
@@ -121,30 +148,35 @@ class LineCursor:
             raise self.fail(line, f"'{line.keyword}' takes {nargs} value(s), found {len(line.tokens) - 1}")
 
     def integer(self, line: Line, token: str, what: str, minimum: int = 0) -> int:
-        try:
-            value = int(token)
-        except ValueError:
-            raise self.fail(line, f"{what} must be a whole number, found '{token}'") from None
+        if not _INTEGER.fullmatch(token):
+            raise self.fail(line, f"{what} must be a whole number, found '{token}'")
+        value = int(token)
         if value < minimum:
             raise self.fail(line, f"{what} must be >= {minimum}, found {value}")
         return value
 
     def number(self, line: Line, token: str, what: str, low: float, high: float) -> float:
-        try:
-            value = float(token)
-        except ValueError:
-            raise self.fail(line, f"{what} must be a number, found '{token}'") from None
-        if not low <= value <= high:  # also rejects NaN
+        if not _DECIMAL.fullmatch(token):  # float() would also take 'nan', 'inf', '1_0', '١'
+            raise self.fail(line, f"{what} must be a number, found '{token}'")
+        value = float(token)
+        if not low <= value <= high:
             raise self.fail(line, f"{what} must be within [{low}, {high}], found '{token}'")
         return value
 
-    def ident(self, line: Line, token: str, parts: int, what: str) -> tuple[int, ...]:
-        """Parse an id of the form M, M.N or M.N.P with ``parts`` positive integers."""
+    def ident(self, line: Line, token: str, parts: int, what: str,
+              zero_ok: tuple[int, ...] = ()) -> tuple[int, ...]:
+        """Parse an id of the form M, M.N or M.N.P with ``parts`` positive whole numbers.
+
+        ``zero_ok`` lists the positions that may be 0 (the 0 of a perimeter ``x.0`` / ``x.0.p``).
+        """
         pieces = token.split(".")
-        if len(pieces) != parts or not all(p.isdigit() for p in pieces):
-            form = ".".join("MNP"[:parts])
+        form = ".".join("MNP"[:parts])
+        if len(pieces) != parts or not all(_ID_PART.fullmatch(p) for p in pieces):
             raise self.fail(line, f"{what} must have the form {form}, found '{token}'")
-        return tuple(int(p) for p in pieces)
+        values = tuple(int(p) for p in pieces)
+        if any(v == 0 and i not in zero_ok for i, v in enumerate(values)):
+            raise self.fail(line, f"{what} must have the form {form} of positive numbers, found '{token}'")
+        return values
 
     def header_text(self, line: Line) -> str:
         """The value of a free-text header field (name, date): the rest of the line, may be empty.

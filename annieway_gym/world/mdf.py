@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from annieway_gym.types import Mission, SpeedLimit
-from annieway_gym.world._lines import FormatError, LineCursor, read_text, tokenise
+from annieway_gym.world._lines import FormatError, LineCursor, count_lines, read_text, tokenise
 from annieway_gym.world.rndf import Rndf
 
 MPH_TO_MPS = 0.44704
@@ -66,7 +66,8 @@ def read_mdf(path: str | Path, rndf: Rndf | None = None, strict: bool = True) ->
 
 
 def parse_mdf(text: str, source: str = "<mdf>", rndf: Rndf | None = None, strict: bool = True) -> Mdf:
-    cur = LineCursor(tokenise(text), source, MdfError, MdfWarning, strict)
+    """Parse MDF text (see :func:`read_mdf`)."""
+    cur = LineCursor(tokenise(text), source, MdfError, MdfWarning, strict, end_line=count_lines(text))
     name_line = cur.next("'MDF_name'")
     if name_line.keyword != "MDF_name":
         raise cur.fail(name_line, f"expected 'MDF_name', found '{name_line.keyword}'")
@@ -87,11 +88,25 @@ def parse_mdf(text: str, source: str = "<mdf>", rndf: Rndf | None = None, strict
         if line.keyword == "end_checkpoints":
             cur.arity(line, 0)
             break
-        cur.arity(line, 0)
+        if len(line.tokens) != 1:
+            raise cur.fail(line, f"a checkpoint line holds one checkpoint id, found {len(line.tokens)} values")
         mdf.checkpoints.append(cur.integer(line, line.keyword, "checkpoint id", 1))
         mdf.checkpoint_lines.append(line.number)
     if len(mdf.checkpoints) != count:
         cur.problem(count_line, f"num_checkpoints says {count}, the file lists {len(mdf.checkpoints)}")
+    _speed_limits(cur, mdf)
+    end = cur.expect("end_file", 0)
+    trailing = cur.peek()
+    if trailing is not None:
+        raise cur.fail(trailing, f"unexpected '{trailing.keyword}' after 'end_file' (line {end.number})")
+    mdf.problems = cur.problems
+    if rndf is not None:
+        check_mission(mdf, rndf, strict=strict)
+    return mdf
+
+
+def _speed_limits(cur: LineCursor, mdf: Mdf) -> None:
+    """The ``speed_limits`` section: ``id min_mph max_mph`` lines (first of duplicates wins)."""
     cur.expect("speed_limits", 0)
     limits_line = cur.expect("num_speed_limits", 1)
     num_limits = cur.integer(limits_line, limits_line.tokens[1], "num_speed_limits")
@@ -115,20 +130,14 @@ def parse_mdf(text: str, source: str = "<mdf>", rndf: Rndf | None = None, strict
         mdf.speed_limits[area] = MdfSpeedLimit(area, lo, hi, line.number)
     if read_limits != num_limits:
         cur.problem(limits_line, f"num_speed_limits says {num_limits}, the file lists {read_limits}")
-    end = cur.expect("end_file", 0)
-    trailing = cur.peek()
-    if trailing is not None:
-        raise cur.fail(trailing, f"unexpected '{trailing.keyword}' after 'end_file' (line {end.number})")
-    mdf.problems = cur.problems
-    if rndf is not None:
-        check_mission(mdf, rndf, strict=strict)
-    return mdf
 
 
 def check_mission(mdf: Mdf, rndf: Rndf, strict: bool = True) -> None:
     """Check an MDF's ids against its RNDF (see the module docstring)."""
     cur = LineCursor([], mdf.source, MdfError, MdfWarning, strict)
-    for cid, line in zip(mdf.checkpoints, mdf.checkpoint_lines, strict=True):
+    # An Mdf built in code may carry no line numbers: those checkpoints are reported at line 0.
+    lines = mdf.checkpoint_lines + [0] * (len(mdf.checkpoints) - len(mdf.checkpoint_lines))
+    for cid, line in zip(mdf.checkpoints, lines, strict=False):
         if cid not in rndf.checkpoints:
             raise MdfError(mdf.source, line, f"checkpoint {cid} is not defined in RNDF {rndf.source}")
     known = set(rndf.segments) | set(rndf.zones)

@@ -16,13 +16,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from annieway_gym.world._lines import FormatError, Line, LineCursor, read_text, tokenise
+from annieway_gym.world._lines import FormatError, Line, LineCursor, count_lines, read_text, tokenise
 from annieway_gym.world.geometry import LocalFrame
 
 WaypointId = tuple[int, int, int]
 LaneId = tuple[int, int]
 
 BOUNDARY_TYPES = ("double_yellow", "solid_yellow", "solid_white", "broken_white")
+_LANE_FIELDS = ("lane_width", "left_boundary", "right_boundary", "checkpoint", "stop", "exit")
 FEET_TO_M = 0.3048
 
 
@@ -153,13 +154,18 @@ def read_rndf(path: str | Path, strict: bool = True) -> Rndf:
 
 def parse_rndf(text: str, source: str = "<rndf>", strict: bool = True) -> Rndf:
     """Parse RNDF text (see :func:`read_rndf`)."""
-    return _RndfParser(LineCursor(tokenise(text), source, RndfError, RndfWarning, strict)).parse()
+    cur = LineCursor(tokenise(text), source, RndfError, RndfWarning, strict, end_line=count_lines(text))
+    return _RndfParser(cur).parse()
+
+
+_LaneRef = tuple[Line, str, WaypointId, object]  # a checkpoint/stop/exit line, resolved at end_lane
 
 
 class _RndfParser:
     def __init__(self, cur: LineCursor) -> None:
         self.cur = cur
         self.waypoints: dict[WaypointId, tuple[Waypoint, int]] = {}
+        self.checkpoint_lines: dict[WaypointId, int] = {}  # line of each kept 'checkpoint'
 
     # --- file -------------------------------------------------------------------------------
     def parse(self) -> Rndf:
@@ -196,7 +202,7 @@ class _RndfParser:
             cur.problem(seg_line, f"num_segments says {num_segments}, the file defines {len(rndf.segments)}")
         if len(rndf.zones) != num_zones:
             cur.problem(zone_line, f"num_zones says {num_zones}, the file defines {len(rndf.zones)}")
-        rndf.waypoints = {wid: wp for wid, (wp, _) in self.waypoints.items()}
+        rndf.waypoints = _model_waypoints(rndf)
         self._check_references(rndf)
         rndf.problems = cur.problems
         return rndf
@@ -245,7 +251,7 @@ class _RndfParser:
         wp_line = cur.expect("num_waypoints", 1)
         count = cur.integer(wp_line, wp_line.tokens[1], "num_waypoints")
         lane = Lane(id=(lane_id[0], lane_id[1]), waypoints=[])
-        pending: list[tuple[Line, str, WaypointId, object]] = []
+        pending: list[_LaneRef] = []
         while True:
             line = cur.next("a lane field, a waypoint or 'end_lane'")
             key = line.keyword
@@ -270,14 +276,21 @@ class _RndfParser:
             elif key == "exit":
                 cur.arity(line, 2)
                 exit_id = self._wp_id(line, line.tokens[1], "exit waypoint")
-                entry = self._wp_id(line, line.tokens[2], "entry waypoint")
+                entry = self._wp_id(line, line.tokens[2], "entry waypoint", zero_ok=(1,))
                 pending.append((line, key, exit_id, entry))
             elif "." in key:
                 self._waypoint(line, lane.id, lane.waypoints, "waypoint")
             else:
-                raise cur.fail(line, f"unknown lane field '{key}' in lane {format_id(lane.id)}")
+                raise cur.fail(line, f"unknown lane field '{key}' in lane {format_id(lane.id)}, expected one of "
+                                     f"{', '.join(_LANE_FIELDS)}, a waypoint or 'end_lane'")
         if len(lane.waypoints) != count:
             cur.problem(wp_line, f"num_waypoints says {count}, lane {format_id(lane.id)} lists {len(lane.waypoints)}")
+        self._resolve_lane_refs(lane, pending)
+        return lane
+
+    def _resolve_lane_refs(self, lane: Lane, pending: list[_LaneRef]) -> None:
+        """Attach the lane's checkpoints, stops and exits once its waypoints are known."""
+        cur = self.cur
         own = {w.id for w in lane.waypoints}
         for line, key, wid, value in pending:
             if wid not in own:
@@ -285,22 +298,25 @@ class _RndfParser:
                 continue
             if key == "checkpoint":
                 assert isinstance(value, int)
+                if wid in lane.checkpoints:
+                    cur.problem(line, f"waypoint {format_id(wid)} already is checkpoint {lane.checkpoints[wid]}")
+                    continue
                 lane.checkpoints[wid] = value
+                self.checkpoint_lines[wid] = line.number
             elif key == "stop":
                 lane.stops.add(wid)
             else:
                 assert isinstance(value, tuple)
                 lane.exits.append(Exit(wid, value, line.number))
-        return lane
 
-    def _wp_id(self, line: Line, token: str, what: str) -> WaypointId:
-        ident = self.cur.ident(line, token, 3, what)
+    def _wp_id(self, line: Line, token: str, what: str, zero_ok: tuple[int, ...] = ()) -> WaypointId:
+        ident = self.cur.ident(line, token, 3, what, zero_ok)
         return (ident[0], ident[1], ident[2])
 
     def _waypoint(self, line: Line, parent: LaneId, into: list[Waypoint], what: str) -> None:
         cur = self.cur
         cur.arity(line, 2)
-        wid = self._wp_id(line, line.tokens[0], f"{what} id")
+        wid = self._wp_id(line, line.tokens[0], f"{what} id", zero_ok=(1,) if parent[1] == 0 else ())
         if (wid[0], wid[1]) != parent:
             raise cur.fail(line, f"{what} {format_id(wid)} does not belong to {format_id(parent)}")
         expected = len(into) + 1
@@ -348,7 +364,7 @@ class _RndfParser:
     def perimeter(self, zone_id: int) -> Perimeter:
         cur = self.cur
         head = cur.expect("perimeter", 1)
-        pid = cur.ident(head, head.tokens[1], 2, "perimeter id")
+        pid = cur.ident(head, head.tokens[1], 2, "perimeter id", zero_ok=(1,))
         if pid != (zone_id, 0):
             raise cur.fail(head, f"perimeter of zone {zone_id} must be {zone_id}.0, found '{head.tokens[1]}'")
         count_line = cur.expect("num_perimeterpoints", 1)
@@ -362,14 +378,16 @@ class _RndfParser:
                 break
             if line.keyword == "exit":
                 cur.arity(line, 2)
-                exit_id = self._wp_id(line, line.tokens[1], "exit perimeter point")
-                pending.append((line, exit_id, self._wp_id(line, line.tokens[2], "entry waypoint")))
+                exit_id = self._wp_id(line, line.tokens[1], "exit perimeter point", zero_ok=(1,))
+                pending.append((line, exit_id, self._wp_id(line, line.tokens[2], "entry waypoint", zero_ok=(1,))))
             elif "." in line.keyword:
                 self._waypoint(line, (zone_id, 0), perimeter.points, "perimeter point")
             else:
-                raise cur.fail(line, f"unknown perimeter field '{line.keyword}'")
+                raise cur.fail(line, f"unknown perimeter field '{line.keyword}', expected a perimeter point "
+                                     f"{zone_id}.0.P, 'exit' or 'end_perimeter'")
         if len(perimeter.points) != count:
-            cur.problem(count_line, f"num_perimeterpoints says {count}, perimeter {zone_id}.0 lists {len(perimeter.points)}")
+            cur.problem(count_line, f"num_perimeterpoints says {count}, perimeter {zone_id}.0 "
+                                    f"lists {len(perimeter.points)}")
         if len(perimeter.points) < 3:
             cur.problem(count_line, f"perimeter {zone_id}.0 needs at least 3 points, found {len(perimeter.points)}")
         own = {p.id for p in perimeter.points}
@@ -399,38 +417,46 @@ class _RndfParser:
             elif line.keyword == "checkpoint":
                 cur.arity(line, 2)
                 wid = self._wp_id(line, line.tokens[1], "checkpoint waypoint")
-                spot.checkpoint = (wid, cur.integer(line, line.tokens[2], "checkpoint id", 1))
+                cid = cur.integer(line, line.tokens[2], "checkpoint id", 1)
+                if spot.checkpoint is not None:
+                    cur.problem(line, f"spot {format_id(spot.id)} already has checkpoint {spot.checkpoint[1]}")
+                    continue
+                spot.checkpoint = (wid, cid)
                 checkpoint_line = line
             elif "." in line.keyword:
                 self._waypoint(line, spot.id, spot.waypoints, "spot waypoint")
             else:
-                raise cur.fail(line, f"unknown spot field '{line.keyword}'")
+                raise cur.fail(line, f"unknown spot field '{line.keyword}', expected 'spot_width', "
+                                     f"'checkpoint', a waypoint {format_id(spot.id)}.P or 'end_spot'")
         if len(spot.waypoints) != 2:
-            raise cur.fail(head, f"spot {format_id(spot.id)} must have exactly 2 waypoints, found {len(spot.waypoints)}")
+            raise cur.fail(head, f"spot {format_id(spot.id)} must have exactly 2 waypoints, "
+                                 f"found {len(spot.waypoints)}")
         if spot.checkpoint is not None and checkpoint_line is not None:
             if spot.checkpoint[0] not in {w.id for w in spot.waypoints}:
-                cur.problem(checkpoint_line, f"checkpoint {format_id(spot.checkpoint[0])} is not a waypoint of spot {format_id(spot.id)}")
+                cur.problem(checkpoint_line, f"checkpoint {format_id(spot.checkpoint[0])} is not a waypoint "
+                                             f"of spot {format_id(spot.id)}")
                 spot.checkpoint = None
+            else:
+                self.checkpoint_lines[spot.checkpoint[0]] = checkpoint_line.number
         return spot
 
     # --- cross references -------------------------------------------------------------------
     def _check_references(self, rndf: Rndf) -> None:
-        cur = self.cur
-        lines = {wid: n for wid, (_, n) in self.waypoints.items()}
+        # Entries resolve against the kept model only: waypoints of a dropped duplicate are gone.
         for seg in rndf.segments.values():
             for lane in seg.lanes.values():
-                lane.exits = [e for e in lane.exits if self._exit_ok(e)]
+                lane.exits = [e for e in lane.exits if self._exit_ok(e, rndf)]
                 for wid, cid in lane.checkpoints.items():
-                    self._add_checkpoint(rndf, cid, wid, lines[wid])
+                    self._add_checkpoint(rndf, cid, wid, self.checkpoint_lines[wid])
         for zone in rndf.zones.values():
-            zone.perimeter.exits = [e for e in zone.perimeter.exits if self._exit_ok(e)]
+            zone.perimeter.exits = [e for e in zone.perimeter.exits if self._exit_ok(e, rndf)]
             for spot in zone.spots.values():
                 if spot.checkpoint is not None:
                     wid, cid = spot.checkpoint
-                    self._add_checkpoint(rndf, cid, wid, lines.get(wid, cur.last_line_number))
+                    self._add_checkpoint(rndf, cid, wid, self.checkpoint_lines[wid])
 
-    def _exit_ok(self, exit_: Exit) -> bool:
-        if exit_.entry_id not in self.waypoints:
+    def _exit_ok(self, exit_: Exit, rndf: Rndf) -> bool:
+        if exit_.entry_id not in rndf.waypoints:
             self.cur.problem(exit_.line, f"dangling exit: entry {format_id(exit_.entry_id)} of exit "
                                          f"{format_id(exit_.exit_id)} is not defined")
             return False
@@ -441,3 +467,16 @@ class _RndfParser:
             self.cur.problem(line, f"duplicate checkpoint id {cid} (also at {format_id(rndf.checkpoints[cid])})")
             return
         rndf.checkpoints[cid] = wid
+
+
+def _model_waypoints(rndf: Rndf) -> dict[WaypointId, Waypoint]:
+    """Every waypoint of the kept segments, lanes, perimeters and spots, by id."""
+    out: dict[WaypointId, Waypoint] = {}
+    for seg in rndf.segments.values():
+        for lane in seg.lanes.values():
+            out.update((w.id, w) for w in lane.waypoints)
+    for zone in rndf.zones.values():
+        out.update((p.id, p) for p in zone.perimeter.points)
+        for spot in zone.spots.values():
+            out.update((w.id, w) for w in spot.waypoints)
+    return out
