@@ -1,0 +1,57 @@
+"""``annieway demo``: the main job that exists so far, end to end on the shipped NQE files.
+
+Plans the NQE area A mission over the NQE route network and plots the map with the route.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections import Counter
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from annieway_gym import DARPA_DIR
+from annieway_gym.routing import MissionPlanner
+from annieway_gym.world.mdf import read_mdf
+from annieway_gym.world.plot import save_map
+from annieway_gym.world.road_graph import RoadGraph
+
+NAME = "demo"
+HELP = "plan the NQE missions, plot the area A route, print a results table"
+
+NQE_RNDF = DARPA_DIR / "nqe_rndf_2007-10-15.txt"
+NQE_AREAS = ("a", "b1", "b2", "c")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="out/demo", help="folder for the plots (default: out/demo)")
+
+
+def run(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    table = Table(title="NQE missions routed by the A* mission planner")
+    for col in ("mission", "checkpoints", "edges", "expected time [min]", "turns L/R/straight", "zone/park",
+                "lane changes", "u-turns"):
+        table.add_column(col, justify="right" if col != "mission" else "left")
+    area_a_edges: list[int] = []
+    graph = RoadGraph.from_files(NQE_RNDF)
+    for area in NQE_AREAS:
+        mdf = read_mdf(DARPA_DIR / f"nqe_area_{area}_mdf.txt", graph.rndf)
+        mission = mdf.to_mission()
+        graph.apply_speed_limits(mission)
+        route = MissionPlanner(graph).plan(mission)
+        c = Counter(m.value for _, m in route.maneuvers)
+        table.add_row(f"NQE area {area.upper()}", str(len(route.checkpoints)), str(len(route.edges)),
+                      f"{route.expected_time_s / 60:.1f}",
+                      f"{c['turn_left']}/{c['turn_right']}/{c['straight']}",
+                      str(c["enter_zone"] + c["park"] + c["leave_spot"] + c["exit_zone"]),
+                      str(c["lane_change_left"] + c["lane_change_right"]), str(c["u_turn"]))
+        if area == "a":
+            area_a_edges = route.edges
+            map_path = save_map(graph, out / "nqe_area_a_route.png", area_a_edges, title="NQE area A mission")
+    console = Console()
+    console.print(table)
+    console.print(f"map with the area A route: {map_path}")
+    return 0
