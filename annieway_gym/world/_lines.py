@@ -58,6 +58,7 @@ def _strip_comments(text: str) -> str:
 
 def tokenise(text: str) -> list[Line]:
     """Split a file's text into non-empty token lines, comments removed."""
+    text = text.removeprefix("\ufeff")  # a byte order mark is no token
     lines = []
     for number, raw in enumerate(_strip_comments(_normalise_breaks(text)).split("\n"), start=1):
         tokens = tuple(raw.split())

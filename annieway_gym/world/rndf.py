@@ -352,11 +352,15 @@ class _RndfParser:
                 break
             if line.keyword != "spot":
                 raise cur.fail(line, f"expected 'spot' or 'end_zone', found '{line.keyword}'")
-            spot = self.spot(line, zone_id)
-            if spot.id[1] in zone.spots:
+            spot, checkpoint_line = self.spot(line, zone_id)
+            if spot.id[1] in zone.spots:  # dropped whole (its waypoints repeat the first one's ids)
                 cur.problem(line, f"duplicate spot id {format_id(spot.id)}")
-            else:
-                zone.spots[spot.id[1]] = spot
+                continue
+            if len(spot.waypoints) != 2:
+                raise cur.fail(line, f"spot {format_id(spot.id)} must have 2 distinct waypoints, "
+                                     f"found {len(spot.waypoints)}")
+            self._spot_checkpoint(spot, checkpoint_line)
+            zone.spots[spot.id[1]] = spot
         if len(zone.spots) != num_spots:
             cur.problem(spots_line, f"num_spots says {num_spots}, zone {zone_id} defines {len(zone.spots)}")
         return zone
@@ -398,7 +402,8 @@ class _RndfParser:
             perimeter.exits.append(Exit(exit_id, entry, line.number))
         return perimeter
 
-    def spot(self, head: Line, zone_id: int) -> Spot:
+    def spot(self, head: Line, zone_id: int) -> tuple[Spot, Line | None]:
+        """A spot and the line of its checkpoint (resolved by :meth:`_spot_checkpoint`)."""
         cur = self.cur
         cur.arity(head, 1)
         sid = cur.ident(head, head.tokens[1], 2, "spot id")
@@ -406,6 +411,7 @@ class _RndfParser:
             raise cur.fail(head, f"spot {head.tokens[1]} is not a spot of zone {zone_id}")
         spot = Spot(id=(sid[0], sid[1]), waypoints=[])
         checkpoint_line: Line | None = None
+        listed = 0
         while True:
             line = cur.next("a spot field, a waypoint or 'end_spot'")
             if line.keyword == "end_spot":
@@ -424,13 +430,17 @@ class _RndfParser:
                 spot.checkpoint = (wid, cid)
                 checkpoint_line = line
             elif "." in line.keyword:
+                listed += 1
                 self._waypoint(line, spot.id, spot.waypoints, "spot waypoint")
             else:
                 raise cur.fail(line, f"unknown spot field '{line.keyword}', expected 'spot_width', "
                                      f"'checkpoint', a waypoint {format_id(spot.id)}.P or 'end_spot'")
-        if len(spot.waypoints) != 2:
-            raise cur.fail(head, f"spot {format_id(spot.id)} must have exactly 2 waypoints, "
-                                 f"found {len(spot.waypoints)}")
+        if listed != 2:
+            raise cur.fail(head, f"spot {format_id(spot.id)} must have exactly 2 waypoints, found {listed}")
+        return spot, checkpoint_line
+
+    def _spot_checkpoint(self, spot: Spot, checkpoint_line: Line | None) -> None:
+        cur = self.cur
         if spot.checkpoint is not None and checkpoint_line is not None:
             if spot.checkpoint[0] not in {w.id for w in spot.waypoints}:
                 cur.problem(checkpoint_line, f"checkpoint {format_id(spot.checkpoint[0])} is not a waypoint "
@@ -438,7 +448,6 @@ class _RndfParser:
                 spot.checkpoint = None
             else:
                 self.checkpoint_lines[spot.checkpoint[0]] = checkpoint_line.number
-        return spot
 
     # --- cross references -------------------------------------------------------------------
     def _check_references(self, rndf: Rndf) -> None:
