@@ -1,0 +1,168 @@
+"""Vehicle footprint and the collision checker of the free-space planners.
+
+The footprint is the car's rectangle around the rear-axle reference pose. A batch of poses is
+checked in two stages, both vectorised:
+
+1. quick accept: a few circles that cover the (inflated) rectangle are looked up in the
+   distance field; a pose whose circles are all clear is free (most poses in open space);
+2. exact check: the grid cells under the inflated rectangle, precomputed per heading bin as
+   cell offsets, are gathered from the occupancy grid.
+
+The inflation accounts for every discretisation error so that a pose declared free really is
+free: the grid's half-cell (obstacle side and pose side), the heading bin, the distance the car
+moves between two checked samples (``sweep_margin_m``) and a safety margin. A property test
+checks returned paths against the exact polygons with shapely.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from shapely.geometry import Polygon
+
+from annieway_gym.types import FloatArray, Pose2D
+from fsm_baseline.planning.costmap import BoolArray, ObstacleGrid
+from fsm_baseline.planning.params import CollisionParams, VehicleParams
+
+
+def footprint_corners(x_m: float, y_m: float, yaw_rad: float, vehicle: VehicleParams,
+                      inflate_m: float = 0.0) -> FloatArray:
+    """The 4 corners (counter-clockwise) of the footprint of a rear-axle pose."""
+    rear = -vehicle.rear_overhang_m - inflate_m
+    front = vehicle.rear_axle_to_front_m + inflate_m
+    half = 0.5 * vehicle.width_m + inflate_m
+    local = np.array([[rear, -half], [front, -half], [front, half], [rear, half]])
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    rot = np.array([[c, -s], [s, c]])
+    return np.asarray(local @ rot.T + np.array([x_m, y_m]), dtype=np.float64)
+
+
+def footprint_polygon(pose: Pose2D | tuple[float, float, float], vehicle: VehicleParams,
+                      inflate_m: float = 0.0) -> Polygon:
+    """The footprint as a shapely polygon (for exact checks and plots)."""
+    if isinstance(pose, Pose2D):
+        x, y, yaw = pose.x_m, pose.y_m, pose.yaw_rad
+    else:
+        x, y, yaw = pose
+    return Polygon(footprint_corners(x, y, yaw, vehicle, inflate_m))
+
+
+@dataclass(frozen=True)
+class _Circles:
+    offsets_m: FloatArray  # positions along the car axis, from the rear axle
+    radius_m: float
+
+
+def _covering_circles(vehicle: VehicleParams, inflate_m: float, count: int = 4) -> _Circles:
+    length = vehicle.length_m + 2 * inflate_m
+    width = vehicle.width_m + 2 * inflate_m
+    step = length / count
+    start = -vehicle.rear_overhang_m - inflate_m
+    centres = start + step * (np.arange(count) + 0.5)
+    return _Circles(np.asarray(centres, dtype=np.float64), math.hypot(0.5 * step, 0.5 * width))
+
+
+class FootprintChecker:
+    """Collision checks of rear-axle poses against one :class:`ObstacleGrid`."""
+
+    def __init__(self, grid: ObstacleGrid, vehicle: VehicleParams, params: CollisionParams | None = None,
+                 sweep_margin_m: float = 0.0) -> None:
+        self.grid = grid
+        self.vehicle = vehicle
+        self.params = params or CollisionParams()
+        res = grid.resolution_m
+        bins = self.params.footprint_heading_bins
+        self._bin_width_rad = 2 * math.pi / bins
+        heading_margin = vehicle.corner_radius_m * 0.5 * self._bin_width_rad
+        self.pose_margin_m = sweep_margin_m + self.params.safety_margin_m
+        self.inflation_m = 2 * grid.cell_half_diagonal_m + heading_margin + self.pose_margin_m
+        self._circles = _covering_circles(vehicle, self.pose_margin_m)
+        self._offsets = _footprint_offsets(vehicle, self.inflation_m, res, bins)
+
+    def with_grid(self, grid: ObstacleGrid) -> FootprintChecker:
+        """The same checker on another grid of the same resolution (offsets are reused)."""
+        if abs(grid.resolution_m - self.grid.resolution_m) > 1e-12:
+            raise ValueError("with_grid needs a grid of the same resolution")
+        clone = object.__new__(FootprintChecker)
+        clone.__dict__.update(self.__dict__)
+        clone.grid = grid
+        return clone
+
+    def free(self, poses: FloatArray) -> BoolArray:
+        """Whether each pose ``(N, 3)`` (x, y, yaw of the rear axle) is collision-free."""
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        if poses.shape[0] == 0:
+            return np.ones(0, dtype=bool)
+        ok = np.all(np.isfinite(poses), axis=1)
+        result = np.zeros(poses.shape[0], dtype=bool)
+        quick = self._circles_clear(poses) & ok
+        result[quick] = True
+        rest = np.flatnonzero(~quick & ok)
+        if rest.size:
+            result[rest] = self._cells_clear(poses[rest])
+        return result
+
+    def all_free(self, poses: FloatArray) -> bool:
+        return bool(np.all(self.free(poses)))
+
+    def _circles_clear(self, poses: FloatArray) -> BoolArray:
+        c = np.cos(poses[:, 2])[:, None]
+        s = np.sin(poses[:, 2])[:, None]
+        off = self._circles.offsets_m[None, :]
+        cx = poses[:, 0:1] + c * off
+        cy = poses[:, 1:2] + s * off
+        d = self.grid.distance_at(cx, cy) - 2 * self.grid.cell_half_diagonal_m
+        return np.asarray(np.all(d > self._circles.radius_m, axis=1))
+
+    def _cells_clear(self, poses: FloatArray) -> BoolArray:
+        grid = self.grid
+        ix, iy = grid.cell_index(poses[:, 0], poses[:, 1])
+        bins = np.rint(poses[:, 2] / self._bin_width_rad).astype(np.intp) % self._offsets.shape[0]
+        off = self._offsets[bins]  # (N, K, 2)
+        gx = np.clip(ix[:, None] + off[:, :, 0], 0, grid.occupied.shape[0] - 1)
+        gy = np.clip(iy[:, None] + off[:, :, 1], 0, grid.occupied.shape[1] - 1)
+        return np.asarray(~np.any(grid.occupied[gx, gy], axis=1))
+
+    def clearance_m(self, poses: FloatArray) -> FloatArray:
+        """Approximate distance from the car's sides to the nearest obstacle (for the cost)."""
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        v = self.vehicle
+        along = np.array([-v.rear_overhang_m + 0.5 * v.width_m, v.rear_axle_to_centre_m,
+                          v.rear_axle_to_front_m - 0.5 * v.width_m])
+        cx = poses[:, 0:1] + np.cos(poses[:, 2])[:, None] * along[None, :]
+        cy = poses[:, 1:2] + np.sin(poses[:, 2])[:, None] * along[None, :]
+        return np.asarray(np.min(self.grid.distance_at(cx, cy), axis=1) - 0.5 * v.width_m)
+
+
+def _footprint_offsets(vehicle: VehicleParams, inflate_m: float, res: float, bins: int) -> npt.NDArray[np.intp]:
+    """Cell offsets (relative to the reference cell) covered by the inflated footprint, per heading bin.
+
+    Rows are padded with repeats of their first offset so that one array holds every bin.
+    """
+    reach = vehicle.corner_radius_m + inflate_m + res
+    n = math.ceil(reach / res)
+    mx, my = np.meshgrid(np.arange(-n, n + 1), np.arange(-n, n + 1), indexing="ij")
+    ox = mx.ravel()
+    oy = my.ravel()
+    px = ox * res
+    py = oy * res
+    rear = -vehicle.rear_overhang_m - inflate_m
+    front = vehicle.rear_axle_to_front_m + inflate_m
+    half = 0.5 * vehicle.width_m + inflate_m
+    per_bin: list[npt.NDArray[np.intp]] = []
+    for b in range(bins):
+        yaw = b * 2 * math.pi / bins
+        c, s = math.cos(yaw), math.sin(yaw)
+        lon = c * px + s * py
+        lat = -s * px + c * py
+        inside = (lon >= rear) & (lon <= front) & (np.abs(lat) <= half)
+        per_bin.append(np.column_stack([ox[inside], oy[inside]]).astype(np.intp))
+    k = max(len(a) for a in per_bin)
+    out = np.empty((bins, k, 2), dtype=np.intp)
+    for b, a in enumerate(per_bin):
+        out[b, : len(a)] = a
+        out[b, len(a):] = a[0]
+    return out

@@ -1,0 +1,339 @@
+"""The search of the zone planner: A* over (x, y, heading, driving direction) for a car.
+
+This is the configuration-space A* of the paper's ref. [8] (Ziegler, Werling, Schröder 2008)
+in the form now called hybrid A*: nodes keep their continuous pose, the closed set is a grid
+over (x, y, heading bin, direction), successors are arcs of the kinematic bicycle model at a
+few curvatures up to the turning limit, forwards and in reverse. The cost is metres driven,
+weighted for reversing, plus a penalty per direction change and an obstacle-sensitive term from
+the distance field. The heuristic is the maximum of the Reeds-Shepp distance (no obstacles) and
+the 2-D grid distance (with obstacles); the Reeds-Shepp part is computed lazily, only for nodes
+that reach the top of the queue. Every few expansions the search tries an analytic expansion: the
+Reeds-Shepp curve to the goal, taken when it is collision-free.
+
+Bad input never raises from inside the search; it comes back as ``found=False`` with a reason.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from shapely.geometry import Point
+
+from annieway_gym.types import FloatArray, Pose2D
+from fsm_baseline.planning.footprint import FootprintChecker
+from fsm_baseline.planning.heuristics import HolonomicHeuristic, NonholonomicHeuristic
+from fsm_baseline.planning.params import HeuristicMode, SearchParams, VehicleParams
+from fsm_baseline.planning.reeds_shepp import arc_poses, reeds_shepp_path, sample_path
+
+Clock = Callable[[], float]
+
+
+@dataclass(frozen=True, slots=True)
+class SearchGoal:
+    """A goal pose for the rear axle, optionally with the gear the car must arrive in.
+
+    ``final_direction=+1`` is the DARPA rule for parking (forward in); ``start_direction=-1``
+    makes the first motion a reverse one (leaving a parking spot).
+    """
+
+    pose: Pose2D
+    final_direction: int | None = None
+    start_direction: int | None = None
+    label: str = "pose"
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """The outcome of one search; ``poses`` (N, 3) and ``directions`` (N,) are empty when not found.
+
+    ``directions[i]`` is the gear (+1 forward, -1 reverse) used to arrive at pose i; the first
+    entry repeats the gear of the first motion.
+    """
+
+    found: bool
+    reason: str
+    poses: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+    directions: FloatArray = field(default_factory=lambda: np.zeros(0))
+    cost: float = math.inf
+    expansions: int = 0
+    planning_time_s: float = 0.0
+    analytic: bool = False
+
+    @property
+    def length_m(self) -> float:
+        if self.poses.shape[0] < 2:
+            return 0.0
+        return float(np.sum(np.hypot(np.diff(self.poses[:, 0]), np.diff(self.poses[:, 1]))))
+
+    @property
+    def direction_changes(self) -> int:
+        if self.directions.size < 2:
+            return 0
+        return int(np.count_nonzero(np.diff(self.directions) != 0))
+
+
+@dataclass(frozen=True)
+class _Primitives:
+    local: FloatArray  # (P, S, 3): poses along each primitive in the frame of its start
+    direction: FloatArray  # (P,) +1 / -1
+    curvature: FloatArray  # (P,)
+    base_cost: FloatArray  # (P,) length x gear factor + steering penalty
+
+
+def _build_primitives(vehicle: VehicleParams, params: SearchParams) -> _Primitives:
+    kmax = vehicle.max_curvature_1pm
+    curvatures = np.linspace(-kmax, kmax, max(3, params.steering_samples | 1))
+    n_samples = max(1, math.ceil(params.step_m / params.sample_spacing_m - 1e-9))
+    rows, dirs, kappas, costs = [], [], [], []
+    for direction in (1.0, -1.0):
+        s = np.linspace(0.0, direction * params.step_m, n_samples + 1)[1:]
+        for kappa in curvatures:
+            rows.append(arc_poses(0.0, 0.0, 0.0, float(kappa), s))
+            dirs.append(direction)
+            kappas.append(kappa)
+            gear = 1.0 if direction > 0 else params.reverse_cost_factor
+            steer = params.steering_cost_factor * abs(kappa) / kmax
+            costs.append(params.step_m * (gear + steer))
+    return _Primitives(np.asarray(rows), np.asarray(dirs), np.asarray(kappas), np.asarray(costs))
+
+
+class HybridAStar:
+    """The search on one obstacle grid; build once per problem map, call :meth:`search` per goal."""
+
+    def __init__(self, checker: FootprintChecker, vehicle: VehicleParams, params: SearchParams,
+                 clock: Clock = time.perf_counter) -> None:
+        self.checker = checker
+        self.vehicle = vehicle
+        self.params = params
+        self.clock = clock
+        self.primitives = _build_primitives(vehicle, params)
+
+    # ------------------------------------------------------------------------------------------
+    def search(self, start: Pose2D, goal: SearchGoal, start_direction: int | None = None,
+               timeout_s: float | None = None) -> SearchResult:
+        """Plan from ``start`` to ``goal``; never raises on a bad problem (see ``reason``)."""
+        t0 = self.clock()
+        budget = self.params.timeout_s if timeout_s is None else timeout_s
+        problem = self._check_problem(start, goal)
+        if problem is not None:
+            return SearchResult(False, problem, planning_time_s=self.clock() - t0)
+        try:
+            result = self._search(start, goal, start_direction, t0, budget)
+        except (ValueError, FloatingPointError, IndexError) as exc:  # defensive: report, never raise
+            result = SearchResult(False, f"search error: {exc}")
+        return SearchResult(result.found, result.reason, result.poses, result.directions, result.cost,
+                            result.expansions, self.clock() - t0, result.analytic)
+
+    def _check_problem(self, start: Pose2D, goal: SearchGoal) -> str | None:
+        if not start.is_finite():
+            return "start pose is not finite"
+        if not goal.pose.is_finite():
+            return "goal pose is not finite"
+        grid = self.checker.grid
+        if not grid.drivable.contains(_point(goal.pose)):
+            return "goal outside zone"
+        if not grid.drivable.contains(_point(start)):
+            return "start outside zone"
+        if not self.checker.all_free(_xyyaw(goal.pose)[None, :]):
+            return "goal in collision"
+        if not self.checker.all_free(_xyyaw(start)[None, :]):
+            return "start in collision"
+        return None
+
+    def _search(self, start: Pose2D, goal: SearchGoal, start_direction: int | None, t0: float,
+                budget: float) -> SearchResult:
+        p = self.params
+        gx, gy, gyaw = goal.pose.x_m, goal.pose.y_m, goal.pose.yaw_rad
+        rs_h = NonholonomicHeuristic((gx, gy, gyaw), self.vehicle.turning_radius_m)
+        hol: HolonomicHeuristic | None = None
+        if p.heuristic_mode is HeuristicMode.NONHOLONOMIC_AND_HOLONOMIC:
+            hol = HolonomicHeuristic(self.checker.grid, (gx, gy), p.holonomic_resolution_m,
+                                     reference_clearance_m=0.5 * self.vehicle.width_m)
+            if not math.isfinite(hol(start.x_m, start.y_m)):
+                return SearchResult(False, "no path (goal not reachable around the obstacles)")
+        first_dir = goal.start_direction if goal.start_direction is not None else None
+
+        store = _Store(start, float(start_direction or 0))
+        xs, ys, yaws, dirs, gs, evaluated = store.xs, store.ys, store.yaws, store.dirs, store.gs, store.evaluated
+        closed: set[tuple[int, int, int, int]] = set()
+        best_g: dict[tuple[int, int, int, int], float] = {}
+        h0 = hol(start.x_m, start.y_m) if hol is not None else 0.0
+        heap: list[tuple[float, int]] = [(h0, 0)]
+        expansions = 0
+        bin_width = 2 * math.pi / p.heading_bins
+        near_goal_m = 2.0 * p.analytic_expansion_max_length_m / 3.0
+
+        while heap:
+            if expansions >= p.max_expansions or self.clock() - t0 > budget:
+                return SearchResult(False, "no path (search budget exhausted)", expansions=expansions)
+            f, node = heapq.heappop(heap)
+            x, y, yaw, d = xs[node], ys[node], yaws[node], dirs[node]
+            key = self._key(x, y, yaw, d, bin_width)
+            if key in closed or gs[node] > best_g.get(key, math.inf) + 1e-9:
+                continue
+            if not evaluated[node]:
+                evaluated[node] = True
+                h_rs = rs_h(x, y, yaw)
+                h = max(h_rs, hol(x, y) if hol is not None else 0.0)
+                if gs[node] + h > f + 1e-9:
+                    heapq.heappush(heap, (gs[node] + h, node))
+                    continue
+            closed.add(key)
+            expansions += 1
+            if self._at_goal(x, y, yaw, d, goal):
+                return self._result(node, store, gs[node], expansions, None)
+            h_here = f - gs[node]
+            if expansions % p.analytic_expansion_interval == 0 or h_here < near_goal_m * 0.25:
+                if h_here <= p.analytic_expansion_max_length_m:
+                    tail = self._analytic(x, y, yaw, d, goal, node == 0 and first_dir is not None, first_dir)
+                    if tail is not None:
+                        return self._result(node, store, gs[node] + tail[2], expansions, tail)
+            self._expand(node, first_dir if node == 0 else None, hol, bin_width, closed, best_g, heap, store)
+        return SearchResult(False, "no path (search space exhausted)", expansions=expansions)
+
+    def _expand(self, node: int, first_dir: int | None, hol: HolonomicHeuristic | None, bin_width: float,
+                closed: set[tuple[int, int, int, int]], best_g: dict[tuple[int, int, int, int], float],
+                heap: list[tuple[float, int]], store: _Store) -> None:
+        """Push the collision-free successors of ``node`` (all primitives checked in one batch)."""
+        p = self.params
+        prims = self.primitives
+        n_prims, n_samp = prims.local.shape[0], prims.local.shape[1]
+        x, y, yaw, d = store.xs[node], store.ys[node], store.yaws[node], store.dirs[node]
+        c, s = math.cos(yaw), math.sin(yaw)
+        loc = prims.local
+        wx = x + c * loc[:, :, 0] - s * loc[:, :, 1]
+        wy = y + s * loc[:, :, 0] + c * loc[:, :, 1]
+        wyaw = yaw + loc[:, :, 2]
+        poses = np.stack([wx, wy, wyaw], axis=-1)
+        allowed = np.ones(n_prims, dtype=bool) if first_dir is None else prims.direction == float(first_dir)
+        free = self.checker.free(poses[allowed].reshape(-1, 3)).reshape(-1, n_samp).all(axis=1)
+        idx = np.flatnonzero(allowed)[free]
+        if idx.size == 0:
+            return
+        ends = poses[idx, -1, :]
+        clearance = self.checker.clearance_m(ends)
+        obstacle = p.obstacle_cost_factor * p.step_m * np.clip(1.0 - clearance / p.obstacle_cost_distance_m, 0.0, 1.0)
+        change = (d != 0.0) & (prims.direction[idx] != d)
+        step_cost = prims.base_cost[idx] + obstacle + np.where(change, p.direction_change_cost_m, 0.0)
+        h_hol = hol.at(ends[:, 0], ends[:, 1]) if hol is not None else np.zeros(idx.size)
+        g_here = store.gs[node]
+        for k, prim in enumerate(idx):
+            ex, ey, eyaw = float(ends[k, 0]), float(ends[k, 1]), float(ends[k, 2])
+            nd = float(prims.direction[prim])
+            nkey = self._key(ex, ey, eyaw, nd, bin_width)
+            if nkey in closed:
+                continue
+            ng = g_here + float(step_cost[k])
+            hk = float(h_hol[k])
+            if ng >= best_g.get(nkey, math.inf) or not math.isfinite(hk):
+                continue
+            best_g[nkey] = ng
+            heapq.heappush(heap, (ng + hk, store.add(ex, ey, eyaw, nd, ng, node, poses[prim])))
+
+    def _key(self, x: float, y: float, yaw: float, d: float, bin_width: float) -> tuple[int, int, int, int]:
+        """The closed-set cell of a node: (x, y, heading bin, driving direction)."""
+        res = self.params.xy_resolution_m
+        return (math.floor(x / res), math.floor(y / res), round(yaw / bin_width) % self.params.heading_bins, int(d))
+
+    def _at_goal(self, x: float, y: float, yaw: float, d: float, goal: SearchGoal) -> bool:
+        p = self.params
+        gp = goal.pose
+        if math.hypot(x - gp.x_m, y - gp.y_m) > p.goal_position_tolerance_m:
+            return False
+        if abs(math.remainder(yaw - gp.yaw_rad, 2 * math.pi)) > p.goal_heading_tolerance_rad:
+            return False
+        return goal.final_direction is None or d == goal.final_direction
+
+    def _analytic(self, x: float, y: float, yaw: float, d: float, goal: SearchGoal, at_root: bool,
+                  first_dir: int | None) -> tuple[FloatArray, FloatArray, float] | None:
+        """The Reeds-Shepp curve to the goal if it is collision-free and obeys the gear rules."""
+        p = self.params
+        gp = goal.pose
+        path = reeds_shepp_path((x, y, yaw), (gp.x_m, gp.y_m, gp.yaw_rad), self.vehicle.turning_radius_m)
+        if not path.segments:
+            return None
+        if goal.final_direction is not None and math.copysign(1, path.segments[-1][1]) != goal.final_direction:
+            return None
+        if at_root and first_dir is not None and math.copysign(1, path.segments[0][1]) != first_dir:
+            return None
+        poses, directions = sample_path((x, y, yaw), path, p.sample_spacing_m)
+        if not self.checker.all_free(poses[1:]):
+            return None
+        cost = 0.0
+        prev = d
+        for _kind, length in path.segments:
+            sign = 1.0 if length > 0 else -1.0
+            cost += abs(length) * (1.0 if sign > 0 else p.reverse_cost_factor)
+            if prev != 0.0 and sign != prev:
+                cost += p.direction_change_cost_m
+            prev = sign
+        clearance = self.checker.clearance_m(poses)
+        seg = np.hypot(np.diff(poses[:, 0]), np.diff(poses[:, 1]))
+        cost += float(np.sum(p.obstacle_cost_factor * seg * np.clip(
+            1.0 - clearance[1:] / p.obstacle_cost_distance_m, 0.0, 1.0)))
+        return poses[1:], directions[1:], cost
+
+    @staticmethod
+    def _result(node: int, store: _Store, cost: float, expansions: int,
+                tail: tuple[FloatArray, FloatArray, float] | None) -> SearchResult:
+        chain = []
+        n = node
+        while n >= 0:
+            chain.append(n)
+            n = store.parents[n]
+        chain.reverse()
+        pose_parts: list[FloatArray] = [np.array([[store.xs[0], store.ys[0], store.yaws[0]]])]
+        dir_parts: list[FloatArray] = [np.array([0.0])]
+        for n in chain[1:]:
+            smp = store.samples[n]
+            assert smp is not None
+            pose_parts.append(smp)
+            dir_parts.append(np.full(smp.shape[0], store.dirs[n]))
+        if tail is not None:
+            pose_parts.append(tail[0])
+            dir_parts.append(tail[1])
+        poses = np.concatenate(pose_parts)
+        directions = np.concatenate(dir_parts)
+        if directions.size > 1:
+            directions[0] = directions[1]
+        elif directions.size == 1:
+            directions[0] = 1.0
+        return SearchResult(True, "found", poses, directions, cost, expansions, analytic=tail is not None)
+
+
+class _Store:
+    """Node storage as parallel lists (index = node id); samples are the poses of the arriving arc."""
+
+    def __init__(self, start: Pose2D, direction: float) -> None:
+        self.xs = [start.x_m]
+        self.ys = [start.y_m]
+        self.yaws = [start.yaw_rad]
+        self.dirs = [direction]
+        self.gs = [0.0]
+        self.parents = [-1]
+        self.samples: list[FloatArray | None] = [None]
+        self.evaluated = [False]
+
+    def add(self, x: float, y: float, yaw: float, d: float, g: float, parent: int, samples: FloatArray) -> int:
+        self.xs.append(x)
+        self.ys.append(y)
+        self.yaws.append(yaw)
+        self.dirs.append(d)
+        self.gs.append(g)
+        self.parents.append(parent)
+        self.samples.append(samples)
+        self.evaluated.append(False)
+        return len(self.xs) - 1
+
+
+def _xyyaw(pose: Pose2D) -> FloatArray:
+    return np.array([pose.x_m, pose.y_m, pose.yaw_rad])
+
+
+def _point(pose: Pose2D) -> Point:
+    return Point(pose.x_m, pose.y_m)
