@@ -7,7 +7,7 @@ over the highest speed on the map, which never overestimates (every edge is at l
 its chord and every delay is >= 0), so A* returns optimal legs.
 
 The search is our own rather than ``networkx.astar_path`` because the planner reroutes inside its
-100 ms cycle: flat adjacency lists and a per-target heuristic table make it several times faster
+100 ms cycle: flat adjacency lists of (node, cost, edge) tuples and an inlined heuristic make it faster
 on the same graph and weights (``benchmarks/bench_routing.py`` measures both in one run).
 """
 
@@ -17,8 +17,6 @@ import heapq
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-
-import numpy as np
 
 from annieway_gym.types import Maneuver, Mission, Pose2D
 from annieway_gym.world.road_graph import Edge, EdgeKind, NodeKind, RoadGraph
@@ -144,37 +142,101 @@ class MissionPlanner:
         self.costs = edge_costs(g, self.params)
         speeds = [e.length_m / c for e, c in zip(g.edges, self.costs, strict=True) if c > 0]
         self.max_speed_mps = max(speeds, default=1.0)
-        self._xs = np.array([n.x_m for n in g.nodes])
-        self._ys = np.array([n.y_m for n in g.nodes])
+        self._xs = [n.x_m for n in g.nodes]
+        self._ys = [n.y_m for n in g.nodes]
         self._adjacency: list[list[tuple[int, float, int]]] = [
             [(g.edges[e].dst, self.costs[e], e) for e in out] for out in g.out_edges]
-        self._heuristics: dict[int, list[float]] = {}
+        self._contract()
+
+    def _contract(self) -> None:
+        """Contract lane chains into super-edges between junction nodes.
+
+        Most nodes lie inside a lane with one edge in and one out; the search only needs the
+        junctions (branching or merging nodes and checkpoints). Each super-edge keeps the
+        original edges so a path expands back exactly; costs add up, so optima are unchanged.
+        """
+        g = self.graph
+        n = len(g.nodes)
+        key = [len(g.out_edges[i]) != 1 or len(g.in_edges[i]) != 1 or g.nodes[i].checkpoint_id is not None
+               for i in range(n)]
+        self._key = key
+        self._chains: list[tuple[int, float, tuple[int, ...]]] = []  # (end node, cost, edges)
+        self._chain_of_edge = [-1] * len(g.edges)
+        self._next_key: list[int] = list(range(n))  # for a chain node: the chain it lies on
+        adjacency: list[list[tuple[int, float, int]]] = [[] for _ in range(n)]
+        for u in range(n):
+            if not key[u]:
+                continue
+            for first in g.out_edges[u]:
+                edges, cost, v = [first], self.costs[first], g.edges[first].dst
+                while not key[v] and v != u:
+                    e = g.out_edges[v][0]
+                    edges.append(e)
+                    cost += self.costs[e]
+                    v = g.edges[e].dst
+                chain = len(self._chains)
+                self._chains.append((v, cost, tuple(edges)))
+                for e in edges:
+                    self._chain_of_edge[e] = chain
+                adjacency[u].append((v, cost, chain))
+        self._super_adjacency = adjacency
 
     # --- search -------------------------------------------------------------------------------
-    def heuristic_to(self, target: int) -> list[float]:
-        """Admissible lower bound of the travel time from every node to ``target``."""
-        table = self._heuristics.get(target)
-        if table is None:
-            dist = np.hypot(self._xs - self._xs[target], self._ys - self._ys[target])
-            table = (dist / self.max_speed_mps).tolist()
-            self._heuristics[target] = table
-        return table
+    def heuristic(self, node: int, target: int) -> float:
+        """Admissible lower bound of the travel time from ``node`` to ``target`` (seconds)."""
+        return math.hypot(self._xs[node] - self._xs[target], self._ys[node] - self._ys[target]) / self.max_speed_mps
 
     def shortest_path(self, source: int, target: int) -> tuple[float, list[int]] | None:
-        """A* from node ``source`` to node ``target``: (cost, edge list) or None if unreachable."""
+        """A* from node ``source`` to node ``target``: (cost, edge list) or None if unreachable.
+
+        Searches the contracted graph when both ends are junctions or lie on a chain that
+        leads to one (the usual case: checkpoints are junctions), else the full graph.
+        """
         if source == target:
             return 0.0, []
-        h = self.heuristic_to(target)
-        blocked = {e.index for e in self.graph.edges if e.is_blocked}
-        adjacency = self._adjacency
+        if not self._key[target]:
+            return self._search(source, target, self._adjacency, None)
+        prefix: list[int] = []
+        prefix_cost = 0.0
+        u = source
+        g = self.graph
+        while not self._key[u]:  # walk a chain start up to its junction
+            e = g.out_edges[u][0]
+            if e in g.blocked:
+                return None
+            prefix.append(e)
+            prefix_cost += self.costs[e]
+            u = g.edges[e].dst
+            if u == target:
+                return prefix_cost, prefix
+            if u == source:
+                return None
+        blocked_chains = {self._chain_of_edge[e] for e in g.blocked}
+        found = self._search(u, target, self._super_adjacency, blocked_chains)
+        if found is None:
+            return None
+        cost, chains = found
+        edges = prefix + [e for c in chains for e in self._chains[c][2]]
+        return prefix_cost + cost, edges
+
+    def _search(self, source: int, target: int, adjacency: list[list[tuple[int, float, int]]],
+                blocked: set[int] | None) -> tuple[float, list[int]] | None:
+        """Plain A* over ``adjacency`` lists of (node, cost, arc); returns the arcs of the path."""
+        if source == target:
+            return 0.0, []
+        xs, ys, hypot = self._xs, self._ys, math.hypot
+        tx, ty, inv_v = xs[target], ys[target], 1.0 / self.max_speed_mps
+        if blocked is None:
+            blocked = self.graph.blocked
+        # With a consistent heuristic a node's first pop is final, so stale heap entries are
+        # recognised by their cost (lazy deletion) instead of a closed set.
         best = {source: 0.0}
         came: dict[int, tuple[int, int]] = {}
-        closed: set[int] = set()
-        heap = [(h[source], 0.0, source)]
-        push, pop = heapq.heappush, heapq.heappop
+        heap = [(hypot(xs[source] - tx, ys[source] - ty) * inv_v, 0.0, source)]
+        push, pop, inf = heapq.heappush, heapq.heappop, math.inf
         while heap:
             _, g_u, u = pop(heap)
-            if u in closed:
+            if g_u > best[u]:
                 continue
             if u == target:
                 edges = []
@@ -183,15 +245,14 @@ class MissionPlanner:
                     edges.append(e)
                 edges.reverse()
                 return g_u, edges
-            closed.add(u)
             for v, w, e in adjacency[u]:
-                if v in closed or (blocked and e in blocked):
+                if blocked and e in blocked:
                     continue
                 g_v = g_u + w
-                if g_v < best.get(v, math.inf):
+                if g_v < best.get(v, inf):
                     best[v] = g_v
                     came[v] = (u, e)
-                    push(heap, (g_v + h[v], g_v, v))
+                    push(heap, (g_v + hypot(xs[v] - tx, ys[v] - ty) * inv_v, g_v, v))
         return None
 
     # --- missions -----------------------------------------------------------------------------

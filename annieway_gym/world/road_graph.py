@@ -195,6 +195,7 @@ class RoadGraph:
     lane_edges: dict[LaneId, list[int]]
     checkpoint_node: dict[int, int]
     sample_step_m: float = 1.0
+    blocked: set[int] = field(default_factory=set)  # edges annotated Blocked (kept in step with the flags)
     _tree: cKDTree | None = field(default=None, repr=False)
     _tree_edge: npt.NDArray[np.int64] | None = field(default=None, repr=False)
 
@@ -251,15 +252,18 @@ class RoadGraph:
 
     # --- blockades ------------------------------------------------------------------------------
     def mark_blocked(self, edge: int) -> None:
+        """Annotate an edge ``Blocked`` (a blockade was seen on it): routing avoids it."""
         self.edges[edge].annotations |= Annotation.BLOCKED
+        self.blocked.add(edge)
 
     def clear_blocked(self, edges: Iterable[int] | None = None) -> None:
-        for e in (range(len(self.edges)) if edges is None else edges):
+        for e in (list(self.blocked) if edges is None else edges):
             self.edges[e].annotations &= ~Annotation.BLOCKED
+            self.blocked.discard(e)
 
     @property
     def blocked_edges(self) -> list[int]:
-        return [e.index for e in self.edges if e.is_blocked]
+        return sorted(self.blocked)
 
     # --- speed limits ---------------------------------------------------------------------------
     def apply_speed_limits(self, mission: Mission) -> None:

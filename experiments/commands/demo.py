@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
         if area == "a":
             area_a_edges = route.edges
             map_path = save_map(graph, out / "nqe_area_a_route.png", area_a_edges, title="NQE area A mission")
-    console = Console()
+    console = Console(width=max(Console().width, 120))
     console.print(table)
     console.print(f"map with the area A route: {map_path}")
     return 0
