@@ -239,7 +239,7 @@ class MissionPlanner:
             if g_u > best[u]:
                 continue
             if u == target:
-                edges = []
+                edges: list[int] = []
                 while u != source:
                     u, e = came[u]
                     edges.append(e)
@@ -273,7 +273,8 @@ class MissionPlanner:
                 raise RouteError(f"checkpoint {cid} (mission position {k + 1}) is not in RNDF {g.rndf.name!r}")
             targets.append(g.checkpoint_node[cid])
         if start_pose is None:
-            start_node, edges, cost = targets[0], [], 0.0
+            start_node, cost = targets[0], 0.0
+            edges: list[int] = []
             start_edge, start_station = None, 0.0
             legs_from = 1
             leg_times = [0.0]
@@ -307,7 +308,7 @@ class MissionPlanner:
         g = self.graph
         matches = g.nearest_edges(pose, self.params.start_search_radius_m, include_blocked=False)
         if not matches:
-            raise RouteError(f"no lane within {self.params.start_search_radius_m:.0f} m of the start pose "
+            raise RouteError(f"no unblocked lane within {self.params.start_search_radius_m:.0f} m of the start pose "
                              f"({pose.x_m:.1f}, {pose.y_m:.1f})")
         for m in matches:
             edge = g.edges[m.edge]

@@ -224,8 +224,9 @@ class Trajectory:
     ) -> Trajectory:
         """Build from rows ``(t, x, y, yaw, v, a, curvature)``."""
         arr = np.asarray(samples, dtype=np.float64).reshape(-1, 7)
-        return cls(*(arr[:, i].copy() for i in range(7)), gear=gear, turn_signal=turn_signal,
-                   start_time_s=start_time_s)
+        return cls(t_s=arr[:, 0].copy(), x_m=arr[:, 1].copy(), y_m=arr[:, 2].copy(), yaw_rad=arr[:, 3].copy(),
+                   v_mps=arr[:, 4].copy(), a_mps2=arr[:, 5].copy(), curvature_1pm=arr[:, 6].copy(), gear=gear,
+                   turn_signal=turn_signal, start_time_s=start_time_s)
 
     @classmethod
     def standstill(cls, pose: Pose2D, gear: Gear = Gear.DRIVE, start_time_s: float = 0.0,

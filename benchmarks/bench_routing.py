@@ -7,6 +7,7 @@ parsing the NQE RNDF (target: under 50 ms) and building its road graph.
 
 from __future__ import annotations
 
+import itertools
 import math
 import statistics
 import sys
@@ -54,7 +55,7 @@ def main() -> int:
         planner = MissionPlanner(graph)
         nxg = graph.to_networkx(planner.costs)
         targets = [graph.checkpoint_node[c] for c in mission.checkpoints]
-        legs = [(a, b) for a, b in zip(targets, targets[1:], strict=False) if a != b]
+        legs = [(a, b) for a, b in itertools.pairwise(targets) if a != b]
 
         def ours(legs: list[tuple[int, int]] = legs, planner: MissionPlanner = planner) -> list[float]:
             out = []
@@ -68,7 +69,7 @@ def main() -> int:
             out = []
             for a, b in legs:
                 path = nx.astar_path(nxg, a, b, heuristic=planner.heuristic, weight="weight")
-                out.append(sum(nxg[u][v]["weight"] for u, v in zip(path, path[1:], strict=False)))
+                out.append(sum(nxg[u][v]["weight"] for u, v in itertools.pairwise(path)))
             return out
 
         ours_costs, peer_costs = ours(), peer()

@@ -103,7 +103,7 @@ def resample_polyline(points: FloatArray, step_m: float) -> FloatArray:
     s = cumulative_length(points)
     if len(points) < 2 or s[-1] <= 0:
         return points.copy()
-    n = max(int(math.ceil(s[-1] / step_m)), 1)
+    n = max(math.ceil(s[-1] / step_m), 1)
     stations = np.linspace(0.0, s[-1], n + 1)
     return np.column_stack([np.interp(stations, s, points[:, 0]), np.interp(stations, s, points[:, 1])])
 
@@ -118,7 +118,7 @@ def hermite_curve(p0: FloatArray, yaw0: float, p1: FloatArray, yaw1: float, step
     chord = float(np.hypot(*(p1 - p0)))
     if chord < 1e-6:
         return np.vstack([p0, p1])
-    n = max(int(math.ceil(chord * 1.6 / step_m)), 2)
+    n = max(math.ceil(chord * 1.6 / step_m), 2)
     t = np.linspace(0.0, 1.0, n + 1)[:, None]
     m0 = chord * np.array([math.cos(yaw0), math.sin(yaw0)])
     m1 = chord * np.array([math.cos(yaw1), math.sin(yaw1)])

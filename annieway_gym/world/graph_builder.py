@@ -175,6 +175,14 @@ class _Builder:
         yaw0 = self._lane_heading(src, arriving=True)
         yaw1 = self._lane_heading(dst, arriving=False)
         turn = wrap_angle(yaw1 - yaw0)
+        lane_edge = next((e for e in self.lane_edges.get(a.waypoint_id[:2], []) if self.edges[e].src == src
+                          and self.edges[e].dst == dst), None)
+        if lane_edge is not None:
+            # An exit to the lane's own next waypoint (NQE lane 19): the lane crosses an intersection
+            # there, so its edge is the intersection connector.
+            self.edges[lane_edge].kind = EdgeKind.VIRTUAL
+            self.edges[lane_edge].annotations |= Annotation.VIRTUAL
+            return
         width = min(self.lane_width[(a.waypoint_id[0], a.waypoint_id[1])],
                     self.lane_width[(b.waypoint_id[0], b.waypoint_id[1])])
         if abs(turn) >= self.p.uturn_min_angle_rad and a.waypoint_id[0] == b.waypoint_id[0]:
@@ -269,7 +277,7 @@ class _Builder:
                     if not allowed or target is None:
                         continue
                     dst = self._change_target(edge, target)
-                    if dst is None or dst in exit_nodes and self.nodes[dst].is_stop:
+                    if dst is None or (dst in exit_nodes and self.nodes[dst].is_stop):
                         continue
                     line = np.vstack([self._xy(edge.src), self._xy(dst)])
                     self._add_edge(edge.src, dst, EdgeKind.LANE_CHANGE, line, edge.width_m, lane_id[0],
@@ -310,6 +318,37 @@ class _Builder:
 
     # --- intersections ------------------------------------------------------------------------
     def _intersections(self) -> list[Intersection]:
+        result: list[Intersection] = []
+        for members in self._connector_clusters():
+            index = len(result)
+            member_set = set(members)
+            entries = tuple(sorted({self.edges[m].src for m in members}))
+            exits = tuple(sorted({self.edges[m].dst for m in members}))
+            prio = tuple(n for n in entries if not self.nodes[n].is_stop)
+            pts = np.array([self._xy(n) for n in entries + exits])
+            result.append(Intersection(
+                index=index, virtual_edges=tuple(sorted(members)), entry_nodes=entries, exit_nodes=exits,
+                stop_entries=tuple(n for n in entries if self.nodes[n].is_stop), priority_entries=prio,
+                conflicts={m: tuple(c for c in self.edges[m].crossing if c in member_set) for m in members},
+                centre_xy_m=(float(pts[:, 0].mean()), float(pts[:, 1].mean()))))
+            for m in members:
+                edge = self.edges[m]
+                edge.intersection = index
+                if not self.nodes[edge.src].is_stop:
+                    edge.annotations |= Annotation.PRIORITY_LANE
+            # lanes that run through the intersection or enter it without a stop line have priority
+            for edge in self.edges:
+                if edge.kind is not EdgeKind.LANE:
+                    continue
+                passes_through = bool(set(edge.crossing) & member_set)
+                if passes_through:
+                    edge.intersection = index
+                if passes_through or edge.dst in prio:
+                    edge.annotations |= Annotation.PRIORITY_LANE
+        return result
+
+    def _connector_clusters(self) -> list[list[int]]:
+        """Group intersection connectors: crossing ones, and ones whose end points are close."""
         virtual = [e for e in self.edges if e.kind is EdgeKind.VIRTUAL]
         parent = {e.index: e.index for e in virtual}
 
@@ -323,7 +362,6 @@ class _Builder:
             for c in e.crossing:
                 if c in parent:
                     parent[find(c)] = find(e.index)
-        # Connectors whose end points are close (shared or across the junction) form one intersection.
         ends = [(e.index, n) for e in virtual for n in (e.src, e.dst)]
         if ends:
             tree = cKDTree(np.array([self._xy(n) for _, n in ends]))
@@ -332,34 +370,7 @@ class _Builder:
         clusters: dict[int, list[int]] = {}
         for e in virtual:
             clusters.setdefault(find(e.index), []).append(e.index)
-        result = []
-        for members in sorted(clusters.values(), key=min):
-            index = len(result)
-            entries = tuple(sorted({self.edges[m].src for m in members}))
-            exits = tuple(sorted({self.edges[m].dst for m in members}))
-            stops = tuple(n for n in entries if self.nodes[n].is_stop)
-            prio = tuple(n for n in entries if not self.nodes[n].is_stop)
-            conflicts = {m: tuple(c for c in self.edges[m].crossing if c in set(members)) for m in members}
-            pts = np.array([self._xy(n) for n in entries + exits])
-            result.append(Intersection(index=index, virtual_edges=tuple(sorted(members)), entry_nodes=entries,
-                                       exit_nodes=exits, stop_entries=stops, priority_entries=prio,
-                                       conflicts=conflicts, centre_xy_m=(float(pts[:, 0].mean()),
-                                                                         float(pts[:, 1].mean()))))
-            member_set = set(members)
-            for m in members:
-                edge = self.edges[m]
-                edge.intersection = index
-                if not self.nodes[edge.src].is_stop:
-                    edge.annotations |= Annotation.PRIORITY_LANE
-            for edge in self.edges:
-                if edge.kind is not EdgeKind.LANE:
-                    continue
-                passes_through = bool(set(edge.crossing) & member_set)
-                if passes_through:
-                    edge.intersection = index
-                if passes_through or edge.dst in prio:
-                    edge.annotations |= Annotation.PRIORITY_LANE
-        return result
+        return sorted(clusters.values(), key=min)
 
     # --- zones --------------------------------------------------------------------------------
     def _zones(self) -> dict[int, ZoneArea]:
@@ -440,7 +451,7 @@ def _spline_pieces(points: FloatArray, step_m: float) -> list[FloatArray]:
     fy = Akima1DInterpolator(knots, points[:, 1], method="makima")
     pieces = []
     for i in range(n - 1):
-        m = max(int(math.ceil(chord[i] / step_m)), 1)
+        m = max(math.ceil(chord[i] / step_m), 1)
         t = np.linspace(knots[i], knots[i + 1], m + 1)
         piece = np.column_stack([fx(t), fy(t)])
         piece[0], piece[-1] = points[i], points[i + 1]
