@@ -52,9 +52,9 @@ class Reference:
         times = np.arange(time_s, end, step_s)
         if times.size == 0 or end - times[-1] > 1e-6:
             times = np.append(times, end) if end > time_s else np.array([time_s])
-        cols = [np.interp(times, tr.t_s, arr) for arr in (tr.x_m, tr.y_m, tr.yaw_rad, tr.v_mps, tr.a_mps2,
-                                                           tr.curvature_1pm)]
-        return Trajectory(times - time_s, *cols, gear=tr.gear, start_time_s=time_s)
+        x, y, yaw, v, a, k = (np.interp(times, tr.t_s, arr) for arr in (tr.x_m, tr.y_m, tr.yaw_rad, tr.v_mps,
+                                                                        tr.a_mps2, tr.curvature_1pm))
+        return Trajectory(times - time_s, x, y, yaw, v, a, k, gear=tr.gear, start_time_s=time_s)
 
 
 def build(curvature: CurvatureFn, phases: Sequence[tuple[float, float]], v0_mps: float = 0.0,
@@ -69,7 +69,7 @@ def build(curvature: CurvatureFn, phases: Sequence[tuple[float, float]], v0_mps:
     direction = 1.0 if gear != Gear.REVERSE else -1.0
     course = start.yaw_rad if direction > 0 else start.yaw_rad + math.pi
     x, y, v, s, t = start.x_m, start.y_m, v0_mps, 0.0, 0.0
-    rows: list[tuple[float, ...]] = []
+    rows: list[tuple[float, float, float, float, float, float, float]] = []
     stops: list[float] = []
     moving = v0_mps > 0.0
 
