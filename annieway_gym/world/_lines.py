@@ -201,3 +201,7 @@ class FormatError(ValueError):
         self.line = line
         self.message = message
         super().__init__(f"{source}:{line}: {message}")
+
+    def __reduce__(self) -> tuple[type[FormatError], tuple[str, int, str]]:
+        # rebuilt from its three fields, so it survives pickling (worker processes, multiprocessing)
+        return (type(self), (self.source, self.line, self.message))

@@ -12,6 +12,7 @@ and lane waypoints).
 from __future__ import annotations
 
 import dataclasses
+import pickle
 import warnings
 from pathlib import Path
 
@@ -652,3 +653,13 @@ def test_lenient_spot_with_repeated_waypoint_cannot_be_kept() -> None:
         warnings.simplefilter("ignore", RndfWarning)
         with pytest.raises(RndfError, match=r"mini\.rndf:40: spot 3.1 must have 2 distinct waypoints, found 1"):
             parse_rndf(text, source=SRC, strict=False)
+
+
+def test_error_survives_pickling() -> None:
+    """Errors cross process boundaries (parallel workers) with their fields intact."""
+    with pytest.raises(RndfError) as info:
+        parse_rndf(mutate(replace={18: "1.1.2 95.0 -77.0"}), source=SRC)
+    copy = pickle.loads(pickle.dumps(info.value))
+    assert type(copy) is RndfError
+    assert (copy.source, copy.line, copy.message, str(copy)) == (
+        info.value.source, info.value.line, info.value.message, str(info.value))
