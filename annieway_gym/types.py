@@ -99,7 +99,10 @@ class Pose2D:
 
 @dataclass(frozen=True, slots=True)
 class EgoState:
-    """The own vehicle as localisation reports it."""
+    """The own vehicle as localisation reports it.
+
+    ``speed_mps`` is signed along the vehicle's x-axis: negative while rolling backwards.
+    """
 
     pose: Pose2D
     speed_mps: float
@@ -238,7 +241,13 @@ class Trajectory:
 
 @dataclass(frozen=True, slots=True)
 class ControlCommand:
-    """What the controller gives the simulator ego or the CAN adapter."""
+    """What the controller gives the simulator ego or the CAN adapter.
+
+    ``accel_mps2`` is along the direction of travel that ``gear`` selects: positive speeds the car
+    up forwards in DRIVE and backwards in REVERSE (the acceleration along the vehicle x-axis is
+    ``accel_mps2`` in DRIVE and ``-accel_mps2`` in REVERSE); in PARK and NEUTRAL it is <= 0 (brake).
+    ``curvature_1pm`` is ``tan(steering_angle_rad) / wheelbase``, positive when steered left.
+    """
 
     steering_angle_rad: float
     curvature_1pm: float

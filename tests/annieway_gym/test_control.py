@@ -35,10 +35,14 @@ def assert_within_limits(log: Log, params: ControllerParams = P) -> None:
 
 @pytest.mark.parametrize("dt", RATES_S)
 def test_straight_at_10mps(dt: float) -> None:
+    """Starting 0.5 m to the side and 1 m/s slow, it settles onto the line and the speed."""
     ref = refs.straight(10.0, 20.0)
-    log = run(ref, TrajectoryController(), bicycle_at(ref), 20.0, dt_s=dt)
-    assert log.after(2.0, "lateral_m").max() < 0.1
-    assert log.after(2.0, "speed_error_mps").max() < 0.3
+    car = bicycle_at(ref, dy_m=0.5)
+    car.speed_mps = 9.0
+    log = run(ref, TrajectoryController(), car, 20.0, dt_s=dt)
+    assert log.lateral_m[0] == pytest.approx(0.5) and log.speed_error_mps[0] == pytest.approx(1.0)
+    assert log.after(3.0, "lateral_m").max() < 0.1
+    assert log.after(3.0, "speed_error_mps").max() < 0.3
     assert log.x_m[-1] == pytest.approx(10.0 * (20.0 - dt), abs=0.5)
     assert set(log.faults) == {None}
     assert_within_limits(log)
