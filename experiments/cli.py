@@ -20,6 +20,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "experiments.commands.demo",
     "experiments.commands.map",
     "experiments.commands.route",
+    "experiments.commands.statechart",
 )
 
 
