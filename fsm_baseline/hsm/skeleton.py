@@ -79,7 +79,9 @@ class _Counted(State):
         self.context.exits += 1
 
 
-class Top(_Counted):
+class Top(State):
+    """The root (Boost's state machine itself): never exited, so it counts nothing."""
+
     initial = "Pause"
 
     @reacts(EvError, targets=("Error",))
