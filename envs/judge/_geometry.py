@@ -1,0 +1,114 @@
+"""Vectorised footprint geometry: oriented boxes, their overlap, points projected on a polyline.
+
+Everything is numpy over arrays of boxes so that a frame costs O(objects) array work.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+
+def box_corners(x_m: npt.ArrayLike, y_m: npt.ArrayLike, yaw_rad: npt.ArrayLike, length_m: npt.ArrayLike,
+                width_m: npt.ArrayLike) -> FloatArray:
+    """Corners (..., 4, 2) of boxes centred at (x, y): front-left, rear-left, rear-right, front-right."""
+    x, y, yaw, length, width = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in
+                                                     (x_m, y_m, yaw_rad, length_m, width_m)))
+    c, s = np.cos(yaw), np.sin(yaw)
+    hl, hw = length / 2.0, width / 2.0
+    lon = np.stack([hl, -hl, -hl, hl], axis=-1)
+    lat = np.stack([hw, hw, -hw, -hw], axis=-1)
+    cx = x[..., None] + lon * c[..., None] - lat * s[..., None]
+    cy = y[..., None] + lon * s[..., None] + lat * c[..., None]
+    return np.stack([cx, cy], axis=-1)
+
+
+def boxes_overlap(a: FloatArray, b: FloatArray) -> BoolArray:
+    """Whether rectangles ``a`` and ``b`` (..., 4, 2) intersect (separating-axis test, broadcast)."""
+    a, b = np.broadcast_arrays(a, b)
+    axes = np.concatenate([a[..., 1:3, :] - a[..., 0:2, :], b[..., 1:3, :] - b[..., 0:2, :]], axis=-2)
+    pa = np.einsum("...ck,...ak->...ac", a, axes)
+    pb = np.einsum("...ck,...ak->...ac", b, axes)
+    separated = (pa.max(axis=-1) < pb.min(axis=-1)) | (pb.max(axis=-1) < pa.min(axis=-1))
+    return np.asarray(~separated.any(axis=-1))
+
+
+def ego_frame(x_m: float, y_m: float, yaw_rad: float, px: FloatArray, py: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Points in the frame of a pose: (longitudinal ahead, lateral to the left)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    dx, dy = px - x_m, py - y_m
+    return dx * c + dy * s, -dx * s + dy * c
+
+
+class Polyline:
+    """A polyline with its arc lengths, projecting many points at once."""
+
+    __slots__ = ("a", "cum", "length_m", "points", "seg", "seg_len", "seg_len2")
+
+    def __init__(self, points: FloatArray) -> None:
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        if len(pts) == 1:
+            pts = np.vstack([pts, pts + np.array([1e-3, 0.0])])
+        self.points = pts
+        self.a = pts[:-1]
+        self.seg = pts[1:] - pts[:-1]
+        self.seg_len2 = np.maximum(np.einsum("ij,ij->i", self.seg, self.seg), 1e-12)
+        self.seg_len = np.sqrt(self.seg_len2)
+        self.cum = np.concatenate([[0.0], np.cumsum(self.seg_len)])
+        self.length_m = float(self.cum[-1])
+
+    def project(self, px: FloatArray, py: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """For points (M,): station along (m), signed lateral offset (left positive, m), segment heading (rad).
+
+        Points beyond the ends get a station extended along the end segments (negative before the
+        start, above the length past the end), so "how far ahead" stays meaningful there.
+        """
+        p = np.stack([np.asarray(px, dtype=float), np.asarray(py, dtype=float)], axis=-1)  # (M, 2)
+        rel = p[:, None, :] - self.a[None, :, :]  # (M, N, 2)
+        t_raw = np.einsum("mnk,nk->mn", rel, self.seg) / self.seg_len2
+        t = np.clip(t_raw, 0.0, 1.0)
+        closest = self.a[None] + self.seg[None] * t[..., None]
+        d2 = np.sum((p[:, None, :] - closest) ** 2, axis=-1)
+        i = np.argmin(d2, axis=1)
+        m = np.arange(len(p))
+        ti = t[m, i]
+        last = len(self.seg) - 1
+        ti = np.where((i == 0) & (t_raw[m, i] < 0.0), t_raw[m, i], ti)
+        ti = np.where((i == last) & (t_raw[m, i] > 1.0), t_raw[m, i], ti)
+        station = self.cum[i] + ti * self.seg_len[i]
+        seg = self.seg[i]
+        r = rel[m, i]
+        cross = (seg[:, 0] * r[:, 1] - seg[:, 1] * r[:, 0]) / self.seg_len[i]
+        heading = np.arctan2(seg[:, 1], seg[:, 0])
+        return station, cross, heading
+
+    def project_one(self, x_m: float, y_m: float) -> tuple[float, float, float]:
+        s, o, h = self.project(np.array([x_m]), np.array([y_m]))
+        return float(s[0]), float(o[0]), float(h[0])
+
+
+def wrap(angle_rad: npt.ArrayLike) -> FloatArray:
+    """Angles wrapped to [-pi, pi)."""
+    return np.asarray((np.asarray(angle_rad, dtype=float) + math.pi) % (2.0 * math.pi) - math.pi)
+
+
+def ray_hits_polyline(x_m: FloatArray, y_m: FloatArray, yaw_rad: FloatArray, line: Polyline,
+                      half_width_m: FloatArray) -> FloatArray:
+    """Distance ahead along each ray (x, y, yaw) to the first polyline vertex within ``half_width_m`` of it.
+
+    ``inf`` where the ray misses: used to ask how far an approaching vehicle is from the ego's path.
+    """
+    pts = line.points
+    c, s = np.cos(yaw_rad)[:, None], np.sin(yaw_rad)[:, None]
+    dx = pts[None, :, 0] - x_m[:, None]
+    dy = pts[None, :, 1] - y_m[:, None]
+    ahead = dx * c + dy * s
+    side = -dx * s + dy * c
+    hit = (ahead > 0.0) & (np.abs(side) <= half_width_m[:, None])
+    dist = np.where(hit, ahead, np.inf)
+    return np.asarray(dist.min(axis=1)) if dist.size else np.full(len(x_m), np.inf)

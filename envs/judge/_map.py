@@ -1,0 +1,326 @@
+"""What the judge needs from the road graph, precomputed once per episode so frames stay cheap.
+
+* :class:`LaneTracker` finds the lane edge a point is on by looking at the edge it was on last
+  time, its successors, predecessors, neighbours and the route window; the graph's global
+  ``nearest_edges`` is asked only when that local search fails, and at most every
+  ``lane_search_interval_s``.
+* Stop lines and checkpoints are tables of (position, heading, half width), tested as gates in a
+  single vectorised step.
+* The drivable area is the lanes (a point within half the lane width of a lane centre line), plus
+  zones, spots and intersection boxes as prepared shapely polygons.
+* A corridor is the ego's lane ahead as one polyline (the route's next edges, otherwise the lane's
+  own continuation), cached per edge; objects are projected on it to find the lead vehicle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from shapely.geometry import MultiPoint, Point, Polygon
+
+from annieway_gym.routing import Route
+from annieway_gym.types import Mission
+from annieway_gym.world.road_graph import Annotation, EdgeKind, NodeKind, RoadGraph
+from envs.judge._geometry import FloatArray, Polyline, wrap
+from envs.judge.params import JudgeParams
+
+TRACK_KINDS = (EdgeKind.LANE, EdgeKind.VIRTUAL, EdgeKind.UTURN)
+DEFAULT_HALF_WIDTH_M = 1.83
+CORRIDOR_AHEAD_M = 130.0
+
+
+@dataclass(frozen=True, slots=True)
+class LaneFix:
+    """Where a point is on a lane edge: station, signed offset (left positive), lane heading there."""
+
+    edge: int
+    station_m: float
+    offset_m: float
+    heading_rad: float
+    half_width_m: float
+    heading_error_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class Corridor:
+    """A lane ahead as one polyline; ``start_edge`` is the edge it begins on (station 0 = that edge's start)."""
+
+    line: Polyline
+    start_edge: int
+    half_width_m: float
+
+
+class MapIndex:
+    """Precomputed tables and caches over one road graph, mission and route."""
+
+    def __init__(self, graph: RoadGraph, mission: Mission, route: Route | None, params: JudgeParams) -> None:
+        self.graph = graph
+        self.mission = mission
+        self.route = route
+        self.p = params
+        self._lines: dict[int, Polyline] = {}
+        self._corridors: dict[tuple[int, int], Corridor] = {}
+        self._candidates: dict[int, tuple[int, ...]] = {}
+        self.route_pos: dict[int, list[int]] = {}
+        if route is not None:
+            for i, e in enumerate(route.edges):
+                self.route_pos.setdefault(e, []).append(i)
+        self._build_stop_table()
+        self._build_areas()
+        self.merge_edges = self._merge_edges()
+
+    # --- edges --------------------------------------------------------------------------------
+    def line(self, edge: int) -> Polyline:
+        line = self._lines.get(edge)
+        if line is None:
+            line = self._lines[edge] = Polyline(self.graph.edges[edge].polyline)
+        return line
+
+    def half_width(self, edge: int) -> float:
+        w = self.graph.edges[edge].width_m
+        return w / 2.0 if w > 0 else DEFAULT_HALF_WIDTH_M
+
+    def speed_limit(self, edge: int) -> float | None:
+        """The edge's MDF limit, or its area's limit in the mission when the graph has none applied."""
+        e = self.graph.edges[edge]
+        if e.max_speed_mps is not None:
+            return e.max_speed_mps
+        lim = self.mission.speed_limits.get(e.area_id)
+        return lim.max_mps if lim is not None else None
+
+    def zone_limit(self, zone_id: int) -> float | None:
+        lim = self.mission.speed_limits.get(zone_id)
+        return lim.max_mps if lim is not None else None
+
+    # --- lane tracking ------------------------------------------------------------------------
+    def candidates(self, edge: int) -> tuple[int, ...]:
+        """Edges the ego can be on one frame after being on ``edge``."""
+        cached = self._candidates.get(edge)
+        if cached is not None:
+            return cached
+        g = self.graph
+        e = g.edges[edge]
+        cands = {edge}
+        for n in (e.src, e.dst):
+            cands.update(g.out_edges[n])
+            cands.update(g.in_edges[n])
+        for nb in (e.left_neighbour, e.right_neighbour, *e.oncoming):
+            if nb is not None:
+                cands.add(nb)
+                nbe = g.edges[nb]
+                cands.update(g.out_edges[nbe.dst])
+                cands.update(g.in_edges[nbe.src])
+        result = tuple(sorted(c for c in cands if g.edges[c].kind in TRACK_KINDS))
+        self._candidates[edge] = result
+        return result
+
+    def fix_on(self, edges: tuple[int, ...] | list[int], x_m: float, y_m: float, yaw_rad: float,
+               prefer: set[int] | None = None, margin_m: float = 0.0) -> LaneFix | None:
+        """The best edge containing the point (|offset| <= half width + margin), by offset and heading."""
+        best: tuple[float, LaneFix] | None = None
+        px, py = np.array([x_m]), np.array([y_m])
+        for e in edges:
+            line = self.line(e)
+            s, o, h = line.project(px, py)
+            station, offset, heading = float(s[0]), float(o[0]), float(h[0])
+            if station < -0.5 or station > line.length_m + 0.5:
+                continue
+            hw = self.half_width(e)
+            if abs(offset) > hw + margin_m:
+                continue
+            err = abs(float(wrap(yaw_rad - heading)))
+            score = abs(offset) + 5.0 * err - (2.0 if prefer and e in prefer else 0.0)
+            if best is None or score < best[0]:
+                best = (score, LaneFix(e, min(max(station, 0.0), line.length_m), offset, heading, hw, err))
+        return best[1] if best else None
+
+    def global_fix(self, x_m: float, y_m: float, yaw_rad: float, radius_m: float) -> LaneFix | None:
+        from annieway_gym.types import Pose2D
+
+        matches = self.graph.nearest_edges(Pose2D(x_m, y_m, yaw_rad), radius_m)
+        return self.fix_on([m.edge for m in matches], x_m, y_m, yaw_rad)
+
+    def route_window(self, index: int, ahead: int = 6) -> list[int]:
+        if self.route is None:
+            return []
+        lo = max(index - 1, 0)
+        return self.route.edges[lo:index + ahead]
+
+    # --- corridor -------------------------------------------------------------------------------
+    def _next_edge(self, edge: int, route_index: int | None) -> tuple[int | None, int | None]:
+        g = self.graph
+        if self.route is not None and route_index is not None:
+            j = route_index + 1
+            while j < len(self.route.edges):
+                nxt = self.route.edges[j]
+                kind = g.edges[nxt].kind
+                if g.edges[nxt].src == g.edges[edge].dst and kind in TRACK_KINDS:
+                    return nxt, j
+                if kind is EdgeKind.LANE_CHANGE:
+                    break  # the lane ahead is this lane's own continuation
+                break
+        outs = [o for o in g.out_edges[g.edges[edge].dst] if g.edges[o].kind in TRACK_KINDS]
+        if not outs:
+            return None, None
+        same_lane = [o for o in outs if g.edges[o].lane_id is not None and g.edges[o].lane_id == g.edges[edge].lane_id]
+        pick = same_lane[0] if same_lane else min(outs, key=lambda o: (abs(g.edges[o].turn_angle_rad), o))
+        return pick, None
+
+    def corridor(self, edge: int, route_index: int | None) -> Corridor:
+        """The lane ahead from the start of ``edge``, following the route where it goes on in this lane."""
+        key = (edge, -1 if route_index is None else route_index)
+        cached = self._corridors.get(key)
+        if cached is not None:
+            return cached
+        parts = [self.graph.edges[edge].polyline]
+        total = self.graph.edges[edge].length_m
+        cur, idx = edge, route_index
+        seen = {edge}
+        while total < CORRIDOR_AHEAD_M:
+            nxt, idx = self._next_edge(cur, idx)
+            if nxt is None or nxt in seen:
+                break
+            seen.add(nxt)
+            parts.append(self.graph.edges[nxt].polyline[1:])
+            total += self.graph.edges[nxt].length_m
+            cur = nxt
+        pts = np.vstack([p for p in parts if len(p)])
+        corridor = Corridor(Polyline(pts), edge, self.half_width(edge))
+        self._corridors[key] = corridor
+        return corridor
+
+    # --- stop lines -----------------------------------------------------------------------------
+    def _node_half_width(self, node: int) -> float:
+        g = self.graph
+        for e in g.in_edges[node] + g.out_edges[node]:
+            if g.edges[e].kind in (EdgeKind.LANE, EdgeKind.SPOT):
+                return self.half_width(e)
+        if g.nodes[node].kind is NodeKind.SPOT:
+            for zone in g.zones.values():
+                for n, (a, b) in zone.spots.items():
+                    if node in (a, b):
+                        return zone.spot_width_m[n] / 2.0
+        return DEFAULT_HALF_WIDTH_M
+
+    def _build_stop_table(self) -> None:
+        g = self.graph
+        stops = [n.index for n in g.nodes if n.is_stop]
+        self.stop_nodes = np.array(stops, dtype=np.int64)
+        self.stop_xy = np.array([[g.nodes[n].x_m, g.nodes[n].y_m] for n in stops], dtype=float).reshape(-1, 2)
+        self.stop_heading = np.array([g.nodes[n].heading_rad for n in stops], dtype=float)
+        self.stop_hw = np.array([self._node_half_width(n) for n in stops], dtype=float)
+        inter = {}
+        for it in g.intersections:
+            for n in it.stop_entries:
+                inter[n] = it.index
+        self.stop_intersection = np.array([inter.get(n, -1) for n in stops], dtype=np.int64)
+        #: intersections where precedence among stop lines applies (two or more stop entries)
+        self.precedence_intersections = {it.index for it in g.intersections if len(it.stop_entries) >= 2}
+        self.stop_precedence = np.array([inter.get(n, -1) in self.precedence_intersections for n in stops],
+                                        dtype=bool)
+
+    def stop_gate(self, fx: FloatArray, fy: FloatArray, yaw: FloatArray,
+                  rows: np.ndarray | None = None) -> tuple[FloatArray, FloatArray, np.ndarray]:
+        """Front points (M,) against stop lines (S,): along distance past the line, lateral, gate ok (M, S).
+
+        The gate: within half a lane width (plus margin) of the stop node across the lane, and heading
+        within the checkpoint tolerance of the lane direction.
+        """
+        xy = self.stop_xy if rows is None else self.stop_xy[rows]
+        hd = self.stop_heading if rows is None else self.stop_heading[rows]
+        hw = self.stop_hw if rows is None else self.stop_hw[rows]
+        c, s = np.cos(hd)[None], np.sin(hd)[None]
+        dx = fx[:, None] - xy[None, :, 0]
+        dy = fy[:, None] - xy[None, :, 1]
+        along = dx * c + dy * s
+        lateral = -dx * s + dy * c
+        ok = (np.abs(lateral) <= hw[None] + self.p.stop_gate_lateral_margin_m) & \
+             (np.abs(wrap(yaw[:, None] - hd[None])) <= self.p.checkpoint_heading_tol_rad)
+        return along, lateral, ok
+
+    # --- drivable area --------------------------------------------------------------------------
+    def _build_areas(self) -> None:
+        g = self.graph
+        tol = self.p.drivable_tolerance_m
+        polys: list[Polygon] = []
+        self.zone_polys: dict[int, Polygon] = {}
+        for zone in g.zones.values():
+            if len(zone.perimeter_xy_m) >= 3:
+                poly = Polygon(zone.perimeter_xy_m).buffer(0)
+                self.zone_polys[zone.zone_id] = poly
+                polys.append(poly)
+            for n, (a, b) in zone.spots.items():
+                pa, pb = np.array(g.nodes[a].xy), np.array(g.nodes[b].xy)
+                d = pb - pa
+                length = float(np.hypot(*d))
+                if length < 1e-6:
+                    continue
+                u = d / length
+                v = np.array([-u[1], u[0]]) * zone.spot_width_m[n] / 2.0
+                polys.append(Polygon([pa + v, pb + u * 2.0 + v, pb + u * 2.0 - v, pa - v]))
+        for it in g.intersections:
+            pts = [g.nodes[n].xy for n in it.entry_nodes + it.exit_nodes]
+            if pts:
+                polys.append(MultiPoint(pts).convex_hull.buffer(DEFAULT_HALF_WIDTH_M))
+        for zone in g.zones.values():  # the abstract zone connections start and end on the perimeter
+            for n in zone.entry_nodes + zone.exit_nodes:
+                polys.append(Point(g.nodes[n].xy).buffer(2 * DEFAULT_HALF_WIDTH_M))
+        self.area = shapely.union_all([p.buffer(tol) for p in polys]) if polys else None
+        if self.area is not None:
+            shapely.prepare(self.area)
+        for poly in self.zone_polys.values():
+            shapely.prepare(poly)
+
+    def in_areas(self, xs: FloatArray, ys: FloatArray) -> np.ndarray:
+        if self.area is None:
+            return np.zeros(len(xs), dtype=bool)
+        return np.asarray(shapely.contains_xy(self.area, xs, ys))
+
+    def zone_of(self, x_m: float, y_m: float) -> int | None:
+        for zid, poly in self.zone_polys.items():
+            if shapely.contains_xy(poly, x_m, y_m):
+                return zid
+        return None
+
+    def lane_excess(self, edges: tuple[int, ...] | list[int], xs: FloatArray, ys: FloatArray) -> FloatArray:
+        """For points (M,): how far outside the nearest of ``edges`` they are (<= 0 inside a lane)."""
+        out = np.full(len(xs), np.inf)
+        for e in edges:
+            line = self.line(e)
+            s, o, _ = line.project(xs, ys)
+            inside_span = (s >= -0.5) & (s <= line.length_m + 0.5)
+            excess = np.where(inside_span, np.abs(o) - self.half_width(e), np.inf)
+            out = np.minimum(out, excess)
+        return out
+
+    # --- merges ---------------------------------------------------------------------------------
+    def _merge_edges(self) -> set[int]:
+        """Virtual lanes from a stop line that cross or join a priority lane: the ego merges into traffic."""
+        g = self.graph
+        result = set()
+        for it in g.intersections:
+            if not it.priority_entries:
+                continue
+            for e in it.virtual_edges:
+                if not g.nodes[g.edges[e].src].is_stop:
+                    continue
+                if any(g.edges[c].annotations & Annotation.PRIORITY_LANE for c in it.conflicts.get(e, ())):
+                    result.add(e)
+        return result
+
+
+def spot_geometry(graph: RoadGraph) -> dict[int, tuple[int, int, float]]:
+    """Spot checkpoint node -> (wp1 node, wp2 node, half width)."""
+    out = {}
+    for zone in graph.zones.values():
+        for n, (a, b) in zone.spots.items():
+            out[b] = (a, b, zone.spot_width_m[n] / 2.0)
+    return out
+
+
+def heading_between(graph: RoadGraph, a: int, b: int) -> float:
+    na, nb = graph.nodes[a], graph.nodes[b]
+    return math.atan2(nb.y_m - na.y_m, nb.x_m - na.x_m)

@@ -1,0 +1,606 @@
+"""The episode judge: per-frame bookkeeping, the episode report, and the same over a recorded log.
+
+Conventions (see ``docs/judge.md`` for every definition):
+
+* The snapshot's ego pose is the centre of its footprint (as in highway-env); the front bumper is
+  half the ego length ahead of it along the heading.
+* Durations accumulate backwards: frame k (k >= 1) holds for ``t_k - t_{k-1}`` with its own state.
+* Everything is derived from the frames and the road graph, so a log replay gives the same report
+  as the live episode.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Sequence
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon
+
+from annieway_gym.routing import MissionPlanner, Route, RouteError
+from annieway_gym.types import Gear, Mission, ObjectKind, Pose2D, WorldSnapshot
+from annieway_gym.world.road_graph import NodeKind, RoadGraph
+from envs.judge import darpa
+from envs.judge._geometry import FloatArray, box_corners, boxes_overlap, ego_frame, wrap
+from envs.judge._map import Corridor, LaneFix, MapIndex
+from envs.judge.params import CollisionEvent, JudgeParams
+from envs.judge.score import nuplan_score
+
+_EMPTY = np.zeros(0)
+
+
+def _json_float(v: float | None) -> float | None:
+    if v is None:
+        return None
+    f = float(v)
+    return f if math.isfinite(f) else None
+
+
+def _clean(obj: object) -> object:
+    """Make a report JSON-safe: numpy scalars to Python, inf/NaN to None."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, bool | np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        return _json_float(float(obj))
+    return obj
+
+
+class EpisodeJudge:
+    """Judges one episode frame by frame; :meth:`report` gives the metrics, DARPA criteria and score.
+
+    ``route`` is the mission planner's route the progress is measured along; without one the judge
+    plans it from the first frame's ego pose.
+    """
+
+    def __init__(self, graph: RoadGraph, mission: Mission, route: Route | None = None,
+                 params: JudgeParams | None = None) -> None:
+        self.graph = graph
+        self.mission = mission
+        self.route = route
+        self.p = params or JudgeParams()
+        self._m: MapIndex | None = None
+        self._frames = 0
+        self._t0 = 0.0
+        self._t = 0.0
+        self._pos: tuple[float, float] | None = None
+        self._path_m = 0.0
+        self._fix: LaneFix | None = None
+        self._last_global_s = -math.inf
+        self._standing = False
+        # series for comfort
+        self._ts: list[float] = []
+        self._vs: list[float] = []
+        self._acc: list[float] = []
+        self._yr: list[float] = []
+        # metrics
+        self.off_road_time_s = 0.0
+        self.off_road_frames = 0
+        self.max_off_road_m = 0.0
+        self.wrong_way_time_s = 0.0
+        self.wrong_way_m = 0.0
+        self._flow = 0.0  # cumulative progress along the lane flow (m)
+        self._flow_hist: deque[tuple[float, float]] = deque()
+        self.max_wrong_way_window_m = 0.0
+        self.overspeed_time_s = 0.0
+        self.overspeed_integral_m = 0.0
+        self.max_overspeed_mps = 0.0
+        self._limit: float | None = None
+        self.min_ttc_s = math.inf
+        self.collisions: list[dict[str, object]] = []
+        self._contact: dict[tuple[str, int], int] = {}  # key -> index into collisions
+        self._static_polys: dict[int, Polygon] = {}
+        # route progress
+        self._route_i = 0
+        self._progress_m = 0.0
+        self._route_cum: FloatArray = _EMPTY
+        self._route_len_m = 0.0
+        # checkpoints
+        self._cp_next = 0
+        self._cp_times: list[float] = []
+        self._cp_out_of_order = 0
+        self._cp_prev_along: FloatArray | None = None
+
+    # --- setup at the first frame -------------------------------------------------------------
+    def _setup(self, snap: WorldSnapshot) -> MapIndex:
+        if self.route is None and self.mission.checkpoints:
+            try:
+                self.route = MissionPlanner(self.graph).plan(self.mission, snap.ego.pose)
+            except RouteError:
+                self.route = None
+        m = MapIndex(self.graph, self.mission, self.route, self.p)
+        if self.route is not None and self.route.edges:
+            lengths = np.array([self.graph.edges[e].length_m for e in self.route.edges])
+            self._route_cum = np.concatenate([[0.0], np.cumsum(lengths)]) - self.route.start_station_m
+            self._route_len_m = float(self._route_cum[-1])
+        g = self.graph
+        cps = [g.checkpoint_node.get(c, -1) for c in self.mission.checkpoints]
+        self._cp_nodes = np.array(cps, dtype=np.int64)
+        valid = [n if n >= 0 else 0 for n in cps]
+        self._cp_xy = np.array([[g.nodes[n].x_m, g.nodes[n].y_m] for n in valid], dtype=float).reshape(-1, 2)
+        self._cp_heading = np.array([g.nodes[n].heading_rad for n in valid], dtype=float)
+        self._cp_hw = np.array([m._node_half_width(n) for n in valid], dtype=float)
+        self._cp_reach = np.array([self.p.spot_checkpoint_reach_m if g.nodes[n].kind is NodeKind.SPOT else 0.0
+                                   for n in valid], dtype=float)
+        self._inter = darpa.IntersectionJudge(m, self.p)
+        self._follow = darpa.FollowingJudge(self.p)
+        self._passing = darpa.PassingJudge(self.p)
+        self._merge = darpa.MergeJudge(m, self.p)
+        self._parking = darpa.ParkingJudge(m, self.p)
+        self._estop = darpa.EStopJudge(self.p)
+        return m
+
+    # --- lane fix ---------------------------------------------------------------------------------
+    def _locate(self, m: MapIndex, x: float, y: float, yaw: float, t: float) -> LaneFix | None:
+        window = m.route_window(self._route_i)
+        prefer = set(window)
+        cands: list[int] = list(window)
+        if self._fix is not None:
+            cands.extend(m.candidates(self._fix.edge))
+        fix = m.fix_on(tuple(dict.fromkeys(cands)), x, y, yaw, prefer) if cands else None
+        if fix is None and t - self._last_global_s >= self.p.lane_search_interval_s:
+            self._last_global_s = t
+            fix = m.global_fix(x, y, yaw, self.p.lane_search_m)
+        return fix
+
+    # --- route progress -------------------------------------------------------------------------
+    def _update_progress(self, m: MapIndex, x: float, y: float) -> None:
+        route = self.route
+        if route is None or not route.edges:
+            return
+        best: tuple[float, int, float] | None = None
+        for i in range(max(self._route_i - 1, 0), min(self._route_i + 6, len(route.edges))):
+            line = m.line(route.edges[i])
+            s, o, _ = line.project_one(x, y)
+            if s < -1.0 or s > line.length_m + 1.0:
+                continue
+            if abs(o) > m.half_width(route.edges[i]) + 2.0:
+                continue
+            if best is None or abs(o) < best[0] - 1e-9:
+                best = (abs(o), i, min(max(s, 0.0), line.length_m))
+        if best is None:
+            return
+        _, i, s = best
+        progress = float(self._route_cum[i]) + s
+        if progress > self._progress_m and progress - self._progress_m <= 60.0:
+            self._progress_m = progress
+            self._route_i = max(self._route_i, i)
+
+    def _progress_to_checkpoint(self, k: int) -> None:
+        route = self.route
+        if route is None or not route.edges:
+            return
+        offset = len(self.mission.checkpoints) - len(route.checkpoints)
+        j = k - offset
+        if 0 <= j < len(route.checkpoint_edge_index):
+            idx = route.checkpoint_edge_index[j]
+            if idx >= 0:
+                self._progress_m = max(self._progress_m, float(self._route_cum[idx + 1]))
+                self._route_i = max(self._route_i, min(idx + 1, len(route.edges) - 1))
+
+    # --- checkpoints ----------------------------------------------------------------------------
+    def _checkpoints(self, fx: float, fy: float, rx: float, ry: float, yaw: float, t: float) -> None:
+        """Front bumper crossing a checkpoint's perpendicular line within half a lane width, heading within 45°."""
+        if not len(self._cp_nodes):
+            return
+        c, s = np.cos(self._cp_heading), np.sin(self._cp_heading)
+        along = (fx - self._cp_xy[:, 0]) * c + (fy - self._cp_xy[:, 1]) * s + self._cp_reach
+        prev = self._cp_prev_along
+        if prev is None:  # the first frame: a checkpoint under the ego's footprint counts as crossed
+            prev = (rx - self._cp_xy[:, 0]) * c + (ry - self._cp_xy[:, 1]) * s + self._cp_reach
+        self._cp_prev_along = along
+        crossed = (prev < 0.0) & (along >= 0.0) & (self._cp_nodes >= 0)
+        if not crossed.any():
+            return
+        lateral = -(fx - self._cp_xy[:, 0]) * s + (fy - self._cp_xy[:, 1]) * c
+        ok = crossed & (np.abs(lateral) <= self._cp_hw) & \
+            (np.abs(wrap(yaw - self._cp_heading)) <= self.p.checkpoint_heading_tol_rad)
+        hit_nodes = set(self._cp_nodes[ok].tolist())
+        if not hit_nodes:
+            return
+        n = len(self._cp_nodes)
+        if self._cp_next < n and int(self._cp_nodes[self._cp_next]) in hit_nodes:
+            self._cp_times.append(t)
+            self._progress_to_checkpoint(self._cp_next)
+            self._cp_next += 1
+        elif any(int(self._cp_nodes[k]) in hit_nodes for k in range(self._cp_next + 1, n)):
+            self._cp_out_of_order += 1
+
+    # --- collisions -------------------------------------------------------------------------------
+    def _static_poly(self, obstacle_id: int, vertices: tuple[tuple[float, float], ...]) -> Polygon:
+        poly = self._static_polys.get(obstacle_id)
+        if poly is None:
+            poly = Polygon(vertices).buffer(0)
+            shapely.prepare(poly)
+            self._static_polys[obstacle_id] = poly
+        return poly
+
+    def _fault(self, f: darpa.FrameView, k: int | None) -> bool:
+        """nuPlan-like: a standing ego is never at fault; hitting a standing thing or something ahead is;
+        being hit from behind is not; a side contact is when the ego is not within one lane."""
+        p = self.p
+        if f.speed_mps < p.collision_stopped_speed_mps:
+            return False
+        if k is None or f.ov[k] < p.collision_stopped_speed_mps:
+            return True
+        lon, lat = ego_frame(f.x_m, f.y_m, f.yaw_rad, f.ox[k:k + 1], f.oy[k:k + 1])
+        lo, la = float(lon[0]), float(lat[0])
+        if lo < 0.0 and abs(la) < abs(lo):
+            return False  # rear
+        if lo > 0.0 and abs(la) <= lo:
+            return True  # front
+        fix = f.fix
+        in_lane = fix is not None and abs(fix.offset_m) + f.width_m / 2.0 <= fix.half_width_m
+        return not in_lane
+
+    def _collisions(self, f: darpa.FrameView, snap: WorldSnapshot, reported: Sequence[CollisionEvent]) -> None:
+        ego_box = box_corners(f.x_m, f.y_m, f.yaw_rad, f.length_m, f.width_m)
+        now: dict[tuple[str, int], tuple[bool, str]] = {}
+        if len(f.ids):
+            near = np.hypot(f.ox - f.x_m, f.oy - f.y_m) < (f.length_m + f.olen) / 2.0 + (f.width_m + f.owid) / 2.0
+            if near.any():
+                k = np.flatnonzero(near)
+                hit = boxes_overlap(ego_box[None], box_corners(f.ox[k], f.oy[k], f.oyaw[k], f.olen[k], f.owid[k]))
+                for j in k[hit].tolist():
+                    kind = "vehicle" if f.ovehicle[j] else self._kind(snap, j)
+                    now[("obj", int(f.ids[j]))] = (self._fault(f, j), kind)
+        if snap.static_obstacles:
+            ego_poly = Polygon(ego_box)
+            for ob in snap.static_obstacles:
+                if self._static_poly(ob.obstacle_id, ob.polygon_m).intersects(ego_poly):
+                    now[("static", ob.obstacle_id)] = (self._fault(f, None), "object")
+        static_ids = {ob.obstacle_id for ob in snap.static_obstacles}
+        reported_keys: dict[tuple[str, int], bool] = {}
+        for ev in reported:
+            key = ("obj", ev.other_id) if ev.other_id in f.id_index or ev.other_id not in static_ids \
+                else ("static", ev.other_id)
+            reported_keys[key] = ev.at_fault
+            if key not in now:
+                ki = f.id_index.get(ev.other_id)
+                kind = "object" if key[0] == "static" else ("vehicle" if ki is None or f.ovehicle[ki]
+                                                             else self._kind(snap, ki))
+                now[key] = (ev.at_fault, kind)
+        for key, (fault, kind) in now.items():
+            if key in reported_keys:
+                fault = reported_keys[key]
+            if key in self._contact:
+                if key in reported_keys:  # the simulator's verdict on a contact the geometry saw first
+                    self.collisions[self._contact[key]]["at_fault"] = fault
+                continue
+            self._contact[key] = len(self.collisions)
+            self.collisions.append({"time_s": f.t_s, "other_id": key[1], "at_fault": fault, "kind": kind})
+        for key in list(self._contact):
+            if key not in now:
+                del self._contact[key]
+
+    @staticmethod
+    def _kind(snap: WorldSnapshot, k: int) -> str:
+        kind = snap.objects[k].kind
+        return "pedestrian" if kind is ObjectKind.PEDESTRIAN else "object"
+
+    # --- time to collision ----------------------------------------------------------------------
+    def _ttc(self, f: darpa.FrameView, signed_speed: float) -> None:
+        """Constant-velocity boxes every ``ttc_step_s`` up to ``ttc_horizon_s``: agents ahead of the ego,
+        and beside it while it is out of its lane centre (changing lanes); contacts already happening
+        are collisions, not TTC."""
+        p = self.p
+        if f.speed_mps < p.stop_speed_mps or not len(f.ids):
+            return
+        lon, lat = ego_frame(f.x_m, f.y_m, f.yaw_rad, f.ox, f.oy)
+        reach = (f.speed_mps + f.ov) * p.ttc_horizon_s + (f.length_m + f.olen) / 2.0 + (f.width_m + f.owid) / 2.0
+        changing = f.fix is None or abs(f.fix.offset_m) > p.pass_offset_m
+        direction = 1.0 if signed_speed >= 0 else -1.0
+        ahead = lon * direction > 0.0
+        lateral = changing & (np.abs(lon) < (f.length_m + f.olen) / 2.0)
+        sel = (np.hypot(lon, lat) < reach) & (ahead | lateral)
+        in_contact = np.array([("obj", int(i)) in self._contact for i in f.ids], dtype=bool)
+        sel &= ~in_contact
+        if not sel.any():
+            return
+        k = np.flatnonzero(sel)
+        steps = np.arange(1, round(p.ttc_horizon_s / p.ttc_step_s) + 1) * p.ttc_step_s  # (T,)
+        ex = f.x_m + signed_speed * math.cos(f.yaw_rad) * steps
+        ey = f.y_m + signed_speed * math.sin(f.yaw_rad) * steps
+        ego = box_corners(ex, ey, f.yaw_rad, f.length_m, f.width_m)[:, None]  # (T,1,4,2)
+        vx = f.ov[k] * np.cos(f.oyaw[k])
+        vy = f.ov[k] * np.sin(f.oyaw[k])
+        ox = f.ox[k][None] + vx[None] * steps[:, None]
+        oy = f.oy[k][None] + vy[None] * steps[:, None]
+        objs = box_corners(ox, oy, np.broadcast_to(f.oyaw[k], ox.shape), np.broadcast_to(f.olen[k], ox.shape),
+                           np.broadcast_to(f.owid[k], ox.shape))  # (T,M,4,2)
+        hit = boxes_overlap(ego, objs)  # (T, M)
+        if hit.any():
+            first = int(np.argmax(hit.any(axis=1)))
+            self.min_ttc_s = min(self.min_ttc_s, float(steps[first]))
+
+    # --- frames -----------------------------------------------------------------------------------
+    def add_frame(self, snapshot: WorldSnapshot, collisions: Sequence[CollisionEvent] = ()) -> None:
+        """Take one policy step's snapshot (and the simulator's collision events in that step)."""
+        p = self.p
+        if self._m is None:
+            self._m = self._setup(snapshot)
+            self._t0 = snapshot.time_s
+        m = self._m
+        ego = snapshot.ego
+        t = snapshot.time_s
+        dt = max(t - self._t, 0.0) if self._frames else 0.0
+        x, y, yaw = ego.pose.x_m, ego.pose.y_m, ego.pose.yaw_rad
+        v = abs(ego.speed_mps)
+        half = ego.length_m / 2.0
+        fx, fy = x + half * math.cos(yaw), y + half * math.sin(yaw)
+        rx, ry = x - half * math.cos(yaw), y - half * math.sin(yaw)
+        step_m = 0.0 if self._pos is None else math.hypot(x - self._pos[0], y - self._pos[1])
+        self._path_m += step_m
+        # standstill with hysteresis
+        was = self._standing
+        if self._frames == 0:
+            self._standing = v < p.stop_speed_mps
+        elif was and v > p.moving_speed_mps:
+            self._standing = False
+        elif not was and v < p.stop_speed_mps:
+            self._standing = True
+        stop_onset = self._standing and (not was or self._frames == 0)
+        motion_onset = was and not self._standing
+
+        prev_fix = self._fix
+        fix = self._locate(m, x, y, yaw, t)
+        self._fix = fix if fix is not None else self._fix
+        self._update_progress(m, x, y)
+        self._drivable(m, x, y, yaw, ego.length_m, ego.width_m, fix, dt)
+        self._direction(fix, prev_fix, x, y, v, t, dt)
+        self._speed(m, fix, x, y, v, dt)
+
+        ids, ox, oy, oyaw, ov, olen, owid, oveh = _objects(snapshot)
+        id_index = {int(i): k for k, i in enumerate(ids.tolist())}
+        corridor = m.corridor(fix.edge, self._route_index_of(fix.edge)) if fix is not None else None
+        ego_s = 0.0
+        lead = None
+        if corridor is not None and fix is not None:
+            ego_s = fix.station_m
+            lead = _lead(corridor, ego_s, ego.length_m, ids, ox, oy, oyaw, ov, olen, p.lead_range_m)
+        f = darpa.FrameView(t, dt, x, y, yaw, v, ego.gear, ego.length_m, ego.width_m, fx, fy, fix, corridor, ego_s,
+                            lead, self._limit, self._standing, stop_onset, motion_onset, snapshot.operator,
+                            ids, ox, oy, oyaw, ov, olen, owid, oveh, id_index, self._path_m)
+        self._collisions(f, snapshot, collisions)
+        self._ttc(f, ego.speed_mps if ego.gear != Gear.REVERSE else -v)
+        self._checkpoints(fx, fy, rx, ry, yaw, t)
+        self._inter.update(f)
+        ap = self._inter.approach
+        at_line = ap is not None and ap.registered_s is not None
+        self._follow.update(f, at_line)
+        self._passing.update(f)
+        self._merge.update(f)
+        self._parking.update(f)
+        self._estop.update(f)
+
+        self._ts.append(t)
+        self._vs.append(ego.speed_mps)
+        self._acc.append(ego.accel_mps2)
+        self._yr.append(ego.yaw_rate_rps)
+        self._pos = (x, y)
+        self._t = t
+        self._frames += 1
+
+    def _route_index_of(self, edge: int) -> int | None:
+        assert self._m is not None
+        positions = self._m.route_pos.get(edge)
+        if not positions:
+            return None
+        return min(positions, key=lambda i: abs(i - self._route_i))
+
+    def _drivable(self, m: MapIndex, x: float, y: float, yaw: float, length: float, width: float,
+                  fix: LaneFix | None, dt: float) -> None:
+        """Off road: a footprint corner more than ``drivable_tolerance_m`` outside lanes, zones, spots and
+        intersection boxes."""
+        corners = box_corners(x, y, yaw, length, width)
+        cx, cy = corners[:, 0], corners[:, 1]
+        inside = m.in_areas(cx, cy)
+        if inside.all():
+            return
+        edges = m.candidates(fix.edge) if fix is not None else ()
+        excess = m.lane_excess(edges, cx, cy) if edges else np.full(4, np.inf)
+        outside = ~inside & (excess > self.p.drivable_tolerance_m)
+        if outside.any():  # a second, global look before calling it off road
+            for j in np.flatnonzero(outside).tolist():
+                near = m.global_fix(float(cx[j]), float(cy[j]), yaw, self.p.lane_search_m)
+                if near is not None:
+                    excess[j] = min(excess[j], abs(near.offset_m) - near.half_width_m)
+                else:
+                    matches = m.graph.nearest_edges(Pose2D(float(cx[j]), float(cy[j]), yaw), self.p.lane_search_m)
+                    if matches:
+                        excess[j] = min(excess[j], min(mt.distance_m - m.half_width(mt.edge) for mt in matches))
+            outside = ~inside & (excess > self.p.drivable_tolerance_m)
+        if outside.any():
+            self.off_road_frames += 1
+            self.off_road_time_s += dt
+            worst = float(np.max(np.where(outside, excess, 0.0)))
+            self.max_off_road_m = max(self.max_off_road_m, worst if math.isfinite(worst) else self.p.lane_search_m)
+
+    def _direction(self, fix: LaneFix | None, prev: LaneFix | None, x: float, y: float, v: float, t: float,
+                   dt: float) -> None:
+        """Progress along the lane flow of the lane the ego is on; nuPlan's 1 s window of backward motion."""
+        if self._pos is not None and fix is not None:
+            dx, dy = x - self._pos[0], y - self._pos[1]
+            along = dx * math.cos(fix.heading_rad) + dy * math.sin(fix.heading_rad)
+            self._flow += along
+            if along < 0.0:
+                self.wrong_way_m += -along
+            if along < 0.0 and v > self.p.stop_speed_mps:
+                self.wrong_way_time_s += dt
+        hist = self._flow_hist
+        hist.append((t, self._flow))
+        while len(hist) > 1 and hist[1][0] <= t - self.p.wrong_way_window_s:
+            hist.popleft()
+        peak = max(f for _, f in hist)
+        self.max_wrong_way_window_m = max(self.max_wrong_way_window_m, peak - self._flow)
+
+    def _speed(self, m: MapIndex, fix: LaneFix | None, x: float, y: float, v: float, dt: float) -> None:
+        """Speed above the MDF limit of the lane (or zone) the ego is on; the last known limit between lanes."""
+        if fix is not None:
+            self._limit = m.speed_limit(fix.edge)
+        else:
+            zone = m.zone_of(x, y)
+            if zone is not None:
+                self._limit = m.zone_limit(zone)
+        if self._limit is None:
+            return
+        over = v - self._limit
+        if over > self.p.overspeed_tolerance_mps:
+            self.overspeed_time_s += dt
+        if over > 0.0:
+            self.overspeed_integral_m += over * dt
+            self.max_overspeed_mps = max(self.max_overspeed_mps, over)
+
+    # --- report -----------------------------------------------------------------------------------
+    def _comfort(self) -> dict[str, float]:
+        """Finite differences of the reported acceleration and yaw rate (no smoothing)."""
+        t = np.asarray(self._ts)
+        v = np.asarray(self._vs)
+        a = np.asarray(self._acc)
+        yr = np.asarray(self._yr)
+        lat = v * yr
+        out = {"min_lon_accel_mps2": float(a.min()) if a.size else 0.0,
+               "max_lon_accel_mps2": float(a.max()) if a.size else 0.0,
+               "max_abs_lat_accel_mps2": float(np.abs(lat).max()) if lat.size else 0.0,
+               "max_abs_yaw_rate_rps": float(np.abs(yr).max()) if yr.size else 0.0,
+               "max_abs_yaw_accel_rps2": 0.0, "max_abs_lon_jerk_mps3": 0.0, "max_abs_jerk_mps3": 0.0}
+        if t.size >= 2:
+            dt = np.diff(t)
+            good = dt > 1e-9
+            if good.any():
+                dt = dt[good]
+                jl = np.diff(a)[good] / dt
+                jt = np.diff(lat)[good] / dt
+                out["max_abs_lon_jerk_mps3"] = float(np.abs(jl).max())
+                out["max_abs_jerk_mps3"] = float(np.hypot(jl, jt).max())
+                out["max_abs_yaw_accel_rps2"] = float(np.abs(np.diff(yr)[good] / dt).max())
+        return out
+
+    def report(self) -> dict[str, object]:
+        """The episode's metrics, ``darpa`` criteria and nuPlan-style ``score`` (JSON-serialisable)."""
+        p = self.p
+        n_cp = len(self.mission.checkpoints)
+        visited = self._cp_next
+        success = n_cp > 0 and visited == n_cp
+        duration = self._t - self._t0 if self._frames else 0.0
+        if success:
+            completion = 1.0
+        elif self._route_len_m > 0:
+            completion = min(max(self._progress_m / self._route_len_m, 0.0), 1.0)
+        else:
+            completion = visited / n_cp if n_cp else 0.0
+        at_fault = [c for c in self.collisions if c["at_fault"]]
+        comfort = self._comfort()
+        criteria: dict[str, darpa.Criterion] = {}
+        events: dict[str, list[dict[str, object]]] = {}
+        if self._m is not None:
+            criteria["checkpoints"] = darpa.criterion(visited, success)
+            criteria.update(self._inter.results())
+            criteria.update(self._follow.results())
+            criteria.update(self._passing.results())
+            criteria.update(self._merge.results())
+            criteria.update(self._parking.results([float(str(c["time_s"])) for c in self.collisions]))
+            criteria.update(self._estop.results())
+            criteria["speed_limit"] = darpa.criterion(self.overspeed_time_s, self.overspeed_time_s == 0.0)
+            criteria["stays_on_road"] = darpa.criterion(self.off_road_time_s, self.off_road_frames == 0)
+            criteria["no_collision"] = darpa.criterion(len(at_fault), not at_fault)
+            for tracker in (self._inter, self._follow, self._passing, self._merge):
+                events.update(tracker.events())
+        route = self.route
+        reference = self._route_len_m
+        if route is not None and route.expected_time_s > 0 and duration > 0:
+            reference = self._route_len_m * min(1.0, duration / route.expected_time_s)
+        progress = self._route_len_m * completion if self._route_len_m > 0 else self._progress_m
+        score = nuplan_score(
+            at_fault_vehicle_collisions=sum(1 for c in at_fault if c["kind"] in ("vehicle", "pedestrian")),
+            at_fault_object_collisions=sum(1 for c in at_fault if c["kind"] == "object"),
+            off_road_frames=self.off_road_frames, max_wrong_way_window_m=self.max_wrong_way_window_m,
+            progress_m=progress if reference > 0 else 1.0, reference_progress_m=reference if reference > 0 else 1.0,
+            min_ttc_s=self.min_ttc_s if math.isfinite(self.min_ttc_s) else None,
+            overspeed_integral_m=self.overspeed_integral_m, duration_s=duration, comfort=comfort, params=p)
+        report: dict[str, object] = {
+            "success": success,
+            "goal_reached": success,
+            "route_completion": completion,
+            "route_length_m": self._route_len_m,
+            "progress_m": progress,
+            "time_s": duration,
+            "time_to_goal_s": (self._cp_times[-1] - self._t0) if success else None,
+            "frames": self._frames,
+            "checkpoints_total": n_cp,
+            "checkpoints_visited": visited,
+            "checkpoint_times_s": list(self._cp_times),
+            "checkpoints_out_of_order": self._cp_out_of_order,
+            "collisions": len(self.collisions),
+            "at_fault_collisions": len(at_fault),
+            "collision_events": [dict(c) for c in self.collisions],
+            "off_road_time_s": self.off_road_time_s,
+            "max_off_road_m": self.max_off_road_m,
+            "wrong_direction_time_s": self.wrong_way_time_s,
+            "wrong_direction_m": self.wrong_way_m,
+            "max_wrong_way_window_m": self.max_wrong_way_window_m,
+            "overspeed_time_s": self.overspeed_time_s,
+            "overspeed_integral_m": self.overspeed_integral_m,
+            "max_overspeed_mps": self.max_overspeed_mps,
+            "min_ttc_s": self.min_ttc_s if math.isfinite(self.min_ttc_s) else None,
+            **comfort,
+            "darpa": criteria,
+            "darpa_events": events,
+            "score": score,
+        }
+        result = _clean(report)
+        assert isinstance(result, dict)
+        return result
+
+
+def _objects(snap: WorldSnapshot) -> tuple[np.ndarray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
+                                            FloatArray, np.ndarray]:
+    objs = snap.objects
+    if not objs:
+        z = np.zeros(0)
+        return np.zeros(0, dtype=np.int64), z, z, z, z, z, z, np.zeros(0, dtype=bool)
+    ids = np.array([o.object_id for o in objs], dtype=np.int64)
+    arr = np.array([(o.pose.x_m, o.pose.y_m, o.pose.yaw_rad, abs(o.speed_mps), o.length_m, o.width_m)
+                    for o in objs], dtype=float)
+    yaw = arr[:, 2].copy()
+    veh = np.array([o.kind in (ObjectKind.VEHICLE, ObjectKind.UNKNOWN) for o in objs], dtype=bool)
+    return ids, arr[:, 0], arr[:, 1], yaw, arr[:, 3], arr[:, 4], arr[:, 5], veh
+
+
+def _lead(corridor: Corridor, ego_s: float, ego_len: float, ids: np.ndarray, ox: FloatArray, oy: FloatArray,
+          oyaw: FloatArray, ov: FloatArray, olen: FloatArray, range_m: float) -> darpa.Lead | None:
+    """The nearest object ahead in the corridor (centre within half a lane width), standing or driving along it."""
+    if not len(ids):
+        return None
+    s, o, h = corridor.line.project(ox, oy)
+    gap = s - ego_s - (ego_len + olen) / 2.0
+    same = (np.abs(wrap(oyaw - h)) < math.radians(45)) | (ov < 0.5)
+    ok = (np.abs(o) <= corridor.half_width_m) & (s > ego_s) & (gap <= range_m) & same & \
+        (s <= corridor.line.length_m)
+    if not ok.any():
+        return None
+    k = int(np.flatnonzero(ok)[np.argmin(gap[ok])])
+    return darpa.Lead(int(ids[k]), float(gap[k]), float(ov[k]), float(olen[k]), float(s[k]))
+
+
+def judge_episode(graph: RoadGraph, mission: Mission, route: Route | None, frames: Sequence[WorldSnapshot],
+                  collisions: Sequence[CollisionEvent] = (), params: JudgeParams | None = None) -> dict[str, object]:
+    """Judge a recorded episode: each collision event goes with the first frame at or after its time."""
+    judge = EpisodeJudge(graph, mission, route, params)
+    pending = sorted(collisions, key=lambda c: c.time_s)
+    j = 0
+    for k, snap in enumerate(frames):
+        batch = []
+        last = k == len(frames) - 1
+        while j < len(pending) and (pending[j].time_s <= snap.time_s + 1e-9 or last):
+            batch.append(pending[j])
+            j += 1
+        judge.add_frame(snap, batch)
+    return judge.report()
