@@ -81,6 +81,17 @@ class FootprintChecker:
         self.inflation_m = 2 * grid.cell_half_diagonal_m + heading_margin + self.pose_margin_m
         self._circles = _covering_circles(vehicle, self.pose_margin_m)
         self._offsets = _footprint_offsets(vehicle, self.inflation_m, res, bins)
+        self._pad = int(np.max(np.abs(self._offsets))) + 1
+        self._set_grid(grid)
+
+    def _set_grid(self, grid: ObstacleGrid) -> None:
+        """Pad the occupancy (padding counts as occupied) so one flat gather needs no clipping."""
+        self.grid = grid
+        pad = self._pad
+        padded = np.pad(grid.occupied, pad, mode="constant", constant_values=True)
+        self._occupied_flat = padded.ravel()
+        self._stride = padded.shape[1]
+        self._flat_offsets = (self._offsets[:, :, 0] * self._stride + self._offsets[:, :, 1]).astype(np.intp)
 
     def with_grid(self, grid: ObstacleGrid) -> FootprintChecker:
         """The same checker on another grid of the same resolution (offsets are reused)."""
@@ -88,7 +99,7 @@ class FootprintChecker:
             raise ValueError("with_grid needs a grid of the same resolution")
         clone = object.__new__(FootprintChecker)
         clone.__dict__.update(self.__dict__)
-        clone.grid = grid
+        clone._set_grid(grid)
         return clone
 
     def free(self, poses: FloatArray) -> BoolArray:
@@ -118,13 +129,11 @@ class FootprintChecker:
         return np.asarray(np.all(d > self._circles.radius_m, axis=1))
 
     def _cells_clear(self, poses: FloatArray) -> BoolArray:
-        grid = self.grid
-        ix, iy = grid.cell_index(poses[:, 0], poses[:, 1])
+        ix, iy = self.grid.cell_index(poses[:, 0], poses[:, 1])
+        base = (ix + self._pad) * self._stride + (iy + self._pad)
         bins = np.rint(poses[:, 2] / self._bin_width_rad).astype(np.intp) % self._offsets.shape[0]
-        off = self._offsets[bins]  # (N, K, 2)
-        gx = np.clip(ix[:, None] + off[:, :, 0], 0, grid.occupied.shape[0] - 1)
-        gy = np.clip(iy[:, None] + off[:, :, 1], 0, grid.occupied.shape[1] - 1)
-        return np.asarray(~np.any(grid.occupied[gx, gy], axis=1))
+        cells = base[:, None] + self._flat_offsets[bins]
+        return np.asarray(~np.any(self._occupied_flat[cells], axis=1))
 
     def clearance_m(self, poses: FloatArray) -> FloatArray:
         """Approximate distance from the car's sides to the nearest obstacle (for the cost)."""

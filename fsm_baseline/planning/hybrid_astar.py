@@ -28,7 +28,7 @@ from annieway_gym.types import FloatArray, Pose2D
 from fsm_baseline.planning.footprint import FootprintChecker
 from fsm_baseline.planning.heuristics import HolonomicHeuristic, NonholonomicHeuristic
 from fsm_baseline.planning.params import HeuristicMode, SearchParams, VehicleParams
-from fsm_baseline.planning.reeds_shepp import arc_poses, reeds_shepp_path, sample_path
+from fsm_baseline.planning.reeds_shepp import arc_poses, reeds_shepp_length, reeds_shepp_path, sample_path
 
 Clock = Callable[[], float]
 
@@ -45,6 +45,18 @@ class SearchGoal:
     final_direction: int | None = None
     start_direction: int | None = None
     label: str = "pose"
+    along_tolerance_m: float = 0.0
+
+    def target_for(self, x_m: float, y_m: float) -> tuple[float, float, float]:
+        """The goal pose nearest to (x, y) on the goal's line segment (``along_tolerance_m`` either
+        way along its heading); the pose itself when the tolerance is zero (a K-turn may end
+        anywhere along the oncoming lane)."""
+        gp = self.pose
+        if self.along_tolerance_m <= 0.0:
+            return (gp.x_m, gp.y_m, gp.yaw_rad)
+        c, s = math.cos(gp.yaw_rad), math.sin(gp.yaw_rad)
+        lon = min(max(c * (x_m - gp.x_m) + s * (y_m - gp.y_m), -self.along_tolerance_m), self.along_tolerance_m)
+        return (gp.x_m + lon * c, gp.y_m + lon * s, gp.yaw_rad)
 
 
 @dataclass(frozen=True)
@@ -119,7 +131,7 @@ class HybridAStar:
         """Plan from ``start`` to ``goal``; never raises on a bad problem (see ``reason``)."""
         t0 = self.clock()
         budget = self.params.timeout_s if timeout_s is None else timeout_s
-        problem = self._check_problem(start, goal)
+        problem = self.check_problem(start, goal)
         if problem is not None:
             return SearchResult(False, problem, planning_time_s=self.clock() - t0)
         try:
@@ -129,7 +141,8 @@ class HybridAStar:
         return SearchResult(result.found, result.reason, result.poses, result.directions, result.cost,
                             result.expansions, self.clock() - t0, result.analytic)
 
-    def _check_problem(self, start: Pose2D, goal: SearchGoal) -> str | None:
+    def check_problem(self, start: Pose2D, goal: SearchGoal) -> str | None:
+        """The reason the problem cannot be searched (bad pose, in collision, outside), or None."""
         if not start.is_finite():
             return "start pose is not finite"
         if not goal.pose.is_finite():
@@ -150,6 +163,9 @@ class HybridAStar:
         p = self.params
         gx, gy, gyaw = goal.pose.x_m, goal.pose.y_m, goal.pose.yaw_rad
         rs_h = NonholonomicHeuristic((gx, gy, gyaw), self.vehicle.turning_radius_m)
+        if goal.along_tolerance_m > 0.0:
+            radius = self.vehicle.turning_radius_m
+            rs_h = _LineGoalHeuristic(goal, radius)  # type: ignore[assignment]
         hol: HolonomicHeuristic | None = None
         if p.heuristic_mode is HeuristicMode.NONHOLONOMIC_AND_HOLONOMIC:
             hol = HolonomicHeuristic(self.checker.grid, (gx, gy), p.holonomic_resolution_m,
@@ -162,7 +178,7 @@ class HybridAStar:
         xs, ys, yaws, dirs, gs, evaluated = store.xs, store.ys, store.yaws, store.dirs, store.gs, store.evaluated
         closed: set[tuple[int, int, int, int]] = set()
         best_g: dict[tuple[int, int, int, int], float] = {}
-        h0 = hol(start.x_m, start.y_m) if hol is not None else 0.0
+        h0 = p.heuristic_weight * hol(start.x_m, start.y_m) if hol is not None else 0.0
         heap: list[tuple[float, int]] = [(h0, 0)]
         expansions = 0
         bin_width = 2 * math.pi / p.heading_bins
@@ -179,7 +195,7 @@ class HybridAStar:
             if not evaluated[node]:
                 evaluated[node] = True
                 h_rs = rs_h(x, y, yaw)
-                h = max(h_rs, hol(x, y) if hol is not None else 0.0)
+                h = p.heuristic_weight * max(h_rs, hol(x, y) if hol is not None else 0.0)
                 if gs[node] + h > f + 1e-9:
                     heapq.heappush(heap, (gs[node] + h, node))
                     continue
@@ -187,7 +203,7 @@ class HybridAStar:
             expansions += 1
             if self._at_goal(x, y, yaw, d, goal):
                 return self._result(node, store, gs[node], expansions, None)
-            h_here = f - gs[node]
+            h_here = (f - gs[node]) / p.heuristic_weight
             if expansions % p.analytic_expansion_interval == 0 or h_here < near_goal_m * 0.25:
                 if h_here <= p.analytic_expansion_max_length_m:
                     tail = self._analytic(x, y, yaw, d, goal, node == 0 and first_dir is not None, first_dir)
@@ -233,7 +249,7 @@ class HybridAStar:
             if ng >= best_g.get(nkey, math.inf) or not math.isfinite(hk):
                 continue
             best_g[nkey] = ng
-            heapq.heappush(heap, (ng + hk, store.add(ex, ey, eyaw, nd, ng, node, poses[prim])))
+            heapq.heappush(heap, (ng + p.heuristic_weight * hk, store.add(ex, ey, eyaw, nd, ng, node, poses[prim])))
 
     def _key(self, x: float, y: float, yaw: float, d: float, bin_width: float) -> tuple[int, int, int, int]:
         """The closed-set cell of a node: (x, y, heading bin, driving direction)."""
@@ -242,10 +258,10 @@ class HybridAStar:
 
     def _at_goal(self, x: float, y: float, yaw: float, d: float, goal: SearchGoal) -> bool:
         p = self.params
-        gp = goal.pose
-        if math.hypot(x - gp.x_m, y - gp.y_m) > p.goal_position_tolerance_m:
+        tx, ty, tyaw = goal.target_for(x, y)
+        if math.hypot(x - tx, y - ty) > p.goal_position_tolerance_m:
             return False
-        if abs(math.remainder(yaw - gp.yaw_rad, 2 * math.pi)) > p.goal_heading_tolerance_rad:
+        if abs(math.remainder(yaw - tyaw, 2 * math.pi)) > p.goal_heading_tolerance_rad:
             return False
         return goal.final_direction is None or d == goal.final_direction
 
@@ -253,8 +269,7 @@ class HybridAStar:
                   first_dir: int | None) -> tuple[FloatArray, FloatArray, float] | None:
         """The Reeds-Shepp curve to the goal if it is collision-free and obeys the gear rules."""
         p = self.params
-        gp = goal.pose
-        path = reeds_shepp_path((x, y, yaw), (gp.x_m, gp.y_m, gp.yaw_rad), self.vehicle.turning_radius_m)
+        path = reeds_shepp_path((x, y, yaw), goal.target_for(x, y), self.vehicle.turning_radius_m)
         if not path.segments:
             return None
         if goal.final_direction is not None and math.copysign(1, path.segments[-1][1]) != goal.final_direction:
@@ -304,6 +319,17 @@ class HybridAStar:
         elif directions.size == 1:
             directions[0] = 1.0
         return SearchResult(True, "found", poses, directions, cost, expansions, analytic=tail is not None)
+
+
+class _LineGoalHeuristic:
+    """Reeds-Shepp distance to the nearest pose of a goal line (the target moves with the node)."""
+
+    def __init__(self, goal: SearchGoal, radius_m: float) -> None:
+        self.goal = goal
+        self.radius_m = radius_m
+
+    def __call__(self, x_m: float, y_m: float, yaw_rad: float) -> float:
+        return reeds_shepp_length((x_m, y_m, yaw_rad), self.goal.target_for(x_m, y_m), self.radius_m)
 
 
 class _Store:

@@ -65,6 +65,8 @@ class SearchParams:
     the cell of their parent. Costs are metres of driving: reversing costs ``reverse_cost_factor``
     per metre, a cusp ``direction_change_cost_m``, and driving within ``obstacle_cost_distance_m``
     of an obstacle up to ``obstacle_cost_factor`` extra per metre (the obstacle-sensitive cost).
+    ``heuristic_weight`` > 1 trades optimality for speed (weighted A*; the heuristics stay
+    admissible, the weight is applied on top).
     """
 
     xy_resolution_m: float = 0.5
@@ -80,6 +82,7 @@ class SearchParams:
     analytic_expansion_interval: int = 5
     analytic_expansion_max_length_m: float = 60.0
     heuristic_mode: HeuristicMode = HeuristicMode.NONHOLONOMIC_AND_HOLONOMIC
+    heuristic_weight: float = 1.0
     holonomic_resolution_m: float = 0.5
     timeout_s: float = 5.0
     max_expansions: int = 200_000
@@ -128,8 +131,8 @@ class ZonePlannerParams:
     collision: CollisionParams = field(default_factory=CollisionParams)
     speed: SpeedParams = field(default_factory=SpeedParams)
     replan: ReplanParams = field(default_factory=ReplanParams)
-    smoothing_iterations: int = 40
-    smoothing_weight: float = 0.25
+    smoothing_iterations: int = 60
+    smoothing_weight: float = 0.05
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,0 +1,174 @@
+"""From a searched path (poses + gear per pose) to the ``Trajectory`` segments the controller tracks.
+
+A path with cusps becomes one trajectory per gear; each segment starts and ends at standstill
+(the car stops at every cusp to change gear). Segments are smoothed first — a few
+fourth-difference passes with the ends and cusps held — and the smoothing is undone step by step wherever it would
+make the footprint collide, so the smoothed path is collision-free under the same checker.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from annieway_gym.types import FloatArray, Gear, Trajectory
+from fsm_baseline.planning.footprint import FootprintChecker
+from fsm_baseline.planning.params import SpeedParams
+
+MIN_SEGMENT_LENGTH_M = 0.01
+GEAR_CHANGE_DWELL_S = 1.0
+SMOOTHING_RAMP_SAMPLES = 10.0
+
+
+@dataclass(frozen=True)
+class PathSegment:
+    """Poses (N, 3) of rear-axle x, y, yaw driven in one gear (``direction`` +1 forward, -1 reverse)."""
+
+    poses: FloatArray
+    direction: int
+
+    @property
+    def gear(self) -> Gear:
+        return Gear.DRIVE if self.direction > 0 else Gear.REVERSE
+
+    @property
+    def length_m(self) -> float:
+        return float(np.sum(np.hypot(np.diff(self.poses[:, 0]), np.diff(self.poses[:, 1]))))
+
+
+def split_at_cusps(poses: FloatArray, directions: FloatArray) -> list[PathSegment]:
+    """Cut a path where the gear changes; the cusp pose ends one segment and starts the next.
+
+    Segments shorter than :data:`MIN_SEGMENT_LENGTH_M` are dropped (a numerical artefact).
+    """
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    directions = np.asarray(directions, dtype=np.float64).ravel()
+    if poses.shape[0] < 2:
+        return []
+    out: list[PathSegment] = []
+    begin = 0
+    for i in range(1, poses.shape[0]):
+        last = i == poses.shape[0] - 1
+        if last or directions[i + 1] != directions[i]:
+            seg = PathSegment(poses[begin: i + 1].copy(), 1 if directions[i] >= 0 else -1)
+            if seg.length_m >= MIN_SEGMENT_LENGTH_M:
+                if out and out[-1].direction == seg.direction:  # a dropped sliver between two equal gears
+                    out[-1] = PathSegment(np.vstack([out[-1].poses, seg.poses[1:]]), seg.direction)
+                else:
+                    out.append(seg)
+            begin = i
+    return out
+
+
+def _headings(xy: FloatArray, direction: int, yaw_start: float, yaw_end: float) -> FloatArray:
+    d = np.diff(xy, axis=0)
+    yaw = np.arctan2(d[:, 1], d[:, 0]) + (0.0 if direction > 0 else math.pi)
+    mid = np.empty(xy.shape[0])
+    mid[0] = yaw_start
+    mid[-1] = yaw_end
+    if xy.shape[0] > 2:
+        a, b = yaw[:-1], yaw[1:]
+        mid[1:-1] = a + 0.5 * np.angle(np.exp(1j * (b - a)))
+    return np.unwrap(mid)
+
+
+def smooth_segment(seg: PathSegment, checker: FootprintChecker | None, iterations: int,
+                   weight: float, max_curvature_1pm: float = math.inf) -> PathSegment:
+    """Fourth-difference smoothing: it evens out curvature jumps between primitives but leaves
+    constant-curvature arcs (and so the turning limit) alone, unlike Laplacian smoothing, which
+    tightens arcs. The ends are held (ramped weight); undone where it would collide."""
+    n = seg.poses.shape[0]
+    if n < 6 or iterations <= 0:
+        return seg
+    # the weight ramps up from zero over the first and last metre, so the end poses and their
+    # headings (cusps, the goal) stay as searched and no curvature kink appears next to them
+    rank = np.minimum(np.arange(n), np.arange(n)[::-1]).astype(np.float64)
+    ramp = np.clip((rank - 1.0) / SMOOTHING_RAMP_SAMPLES, 0.0, 1.0)[2:-2, None] * min(weight, 1.0 / 16.0)
+    tries = iterations
+    while tries > 0:
+        xy = seg.poses[:, :2].copy()
+        for _ in range(tries):
+            xy[2:-2] -= ramp * (xy[:-4] - 4.0 * xy[1:-3] + 6.0 * xy[2:-2] - 4.0 * xy[3:-1] + xy[4:])
+        yaw = _headings(xy, seg.direction, float(seg.poses[0, 2]), float(seg.poses[-1, 2]))
+        poses = np.column_stack([xy, yaw])
+        ds = np.hypot(np.diff(xy[:, 0]), np.diff(xy[:, 1]))
+        kappa = np.abs(np.diff(yaw)) / np.maximum(ds, 1e-9)
+        if float(np.max(kappa)) <= max(max_curvature_1pm * 1.02, float(np.max(_seg_curvature(seg))))\
+                and (checker is None or checker.all_free(poses)):
+            return PathSegment(poses, seg.direction)
+        tries //= 2
+    return seg
+
+
+def _seg_curvature(seg: PathSegment) -> FloatArray:
+    ds = np.hypot(np.diff(seg.poses[:, 0]), np.diff(seg.poses[:, 1]))
+    return np.asarray(np.abs(np.diff(np.unwrap(seg.poses[:, 2]))) / np.maximum(ds, 1e-9))
+
+
+def smooth_path(segments: Sequence[PathSegment], checker: FootprintChecker | None, iterations: int = 60,
+                weight: float = 0.05, max_curvature_1pm: float = math.inf) -> list[PathSegment]:
+    """Smooth every gear segment (see :func:`smooth_segment`); curvature kept within 2 % of the limit."""
+    return [smooth_segment(s, checker, iterations, weight, max_curvature_1pm) for s in segments]
+
+
+def _speed_profile(ds: FloatArray, curvature: FloatArray, v_max: float, speed: SpeedParams,
+                   initial_speed_mps: float) -> FloatArray:
+    n = curvature.size
+    limit = np.minimum(v_max, np.sqrt(speed.max_lateral_accel_mps2 / np.maximum(np.abs(curvature), 1e-6)))
+    v = limit.copy()
+    v[0] = min(initial_speed_mps, v_max)
+    v[-1] = 0.0
+    for i in range(1, n):
+        v[i] = min(v[i], math.sqrt(v[i - 1] ** 2 + 2.0 * speed.max_accel_mps2 * ds[i - 1]))
+    for i in range(n - 2, -1, -1):
+        v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2.0 * speed.max_decel_mps2 * ds[i]))
+    return v
+
+
+def segment_trajectory(seg: PathSegment, speed: SpeedParams, start_time_s: float = 0.0,
+                       initial_speed_mps: float = 0.0) -> Trajectory:
+    """One gear segment as a trajectory: trapezoidal speed, stopping at its end.
+
+    ``curvature_1pm`` is the steering curvature of the bicycle model (yaw rate = curvature x signed
+    speed), so a left-steered reverse arc has positive curvature, as in forward.
+    """
+    poses = seg.poses
+    ds = np.hypot(np.diff(poses[:, 0]), np.diff(poses[:, 1]))
+    dyaw = np.diff(np.unwrap(poses[:, 2]))
+    kappa_steps = np.where(ds > 1e-9, dyaw / np.maximum(ds, 1e-9), 0.0) * seg.direction
+    curvature = np.empty(poses.shape[0])
+    curvature[:-1] = kappa_steps
+    curvature[-1] = kappa_steps[-1] if kappa_steps.size else 0.0
+    v_max = speed.max_forward_speed_mps if seg.direction > 0 else speed.max_reverse_speed_mps
+    v = _speed_profile(ds, curvature, v_max, speed, initial_speed_mps)
+    avg = 0.5 * (v[:-1] + v[1:])
+    dt = np.where(avg > 1e-3, ds / np.maximum(avg, 1e-3), np.maximum(ds / 1e-1, 1e-3))
+    dt = np.maximum(dt, 1e-4)
+    t = np.concatenate([[0.0], np.cumsum(dt)])
+    a = np.empty_like(v)
+    a[:-1] = np.diff(v) / dt
+    a[-1] = a[-2] if a.size > 1 else 0.0
+    return Trajectory(t, poses[:, 0].copy(), poses[:, 1].copy(), poses[:, 2].copy(), v, a, curvature,
+                      gear=seg.gear, start_time_s=start_time_s)
+
+
+def segments_to_trajectories(segments: Sequence[PathSegment], speed: SpeedParams, start_time_s: float = 0.0,
+                             initial_speed_mps: float = 0.0,
+                             gear_change_dwell_s: float = GEAR_CHANGE_DWELL_S) -> list[Trajectory]:
+    """One trajectory per gear segment, chained in time with a dwell at every cusp."""
+    out: list[Trajectory] = []
+    t0 = start_time_s
+    for k, seg in enumerate(segments):
+        traj = segment_trajectory(seg, speed, t0, initial_speed_mps if k == 0 else 0.0)
+        out.append(traj)
+        t0 = traj.start_time_s + float(traj.t_s[-1]) + gear_change_dwell_s
+    return out
+
+
+def trajectories_direction_changes(trajectories: Sequence[Trajectory]) -> int:
+    """Number of gear changes between consecutive trajectory segments."""
+    return sum(1 for a, b in itertools.pairwise(trajectories) if a.gear != b.gear)
