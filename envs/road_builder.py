@@ -1,0 +1,239 @@
+"""RoadGraph -> highway-env ``RoadNetwork``: one lane per drivable graph edge, indexed by node names.
+
+Each LANE, VIRTUAL and UTURN edge becomes a :class:`GraphLane` (a highway-env ``AbstractLane``
+backed by the edge's polyline as numpy arrays) under the lane index ``(src name, dst name, k)``;
+``k`` separates parallel edges between the same nodes. ``RoadNetworkIndex`` maps edge <-> lane index
+both ways, so vehicles that follow a route of edges never need highway-env's global nearest-lane
+search. :class:`RoutePath` is a route's edges concatenated into one polyline with the station at
+which each edge starts, the shape NPCs and the ego's reference path are driven along.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from highway_env.road.lane import AbstractLane, LineType
+from highway_env.road.road import RoadNetwork
+
+from annieway_gym.types import FloatArray, Pose2D
+from annieway_gym.world.geometry import cumulative_length, wrap_angle
+from annieway_gym.world.road_graph import Annotation, EdgeKind, RoadGraph
+
+LaneIndex = tuple[str, str, int]
+NETWORK_KINDS = frozenset({EdgeKind.LANE, EdgeKind.VIRTUAL, EdgeKind.UTURN})
+
+
+class GraphLane(AbstractLane):
+    """A fixed-width lane along a graph edge's polyline (piecewise linear, arc-length parametrised).
+
+    highway-env's ``PolyLaneFixedWidth`` resamples through Python objects per metre; this keeps
+    numpy arrays so that building the NQE map and projecting onto a lane stay cheap.
+    """
+
+    def __init__(self, points: FloatArray, width: float, edge: int, line_types: tuple[LineType, LineType] | None = None,
+                 speed_limit: float = 20.0, priority: int = 0, forbidden: bool = False) -> None:
+        pts = np.asarray(points, dtype=np.float64)
+        if len(pts) < 2:
+            pts = np.vstack([pts[0], pts[0] + [1e-3, 0.0]])
+        self.points = pts
+        self.cum = cumulative_length(pts)
+        seg = np.diff(pts, axis=0)
+        self.seg_heading = np.arctan2(seg[:, 1], seg[:, 0])
+        self.length = float(self.cum[-1])
+        self.width = float(width)
+        self.edge = edge
+        self.line_types = line_types or (LineType.NONE, LineType.NONE)
+        self.speed_limit = speed_limit
+        self.priority = priority
+        self.forbidden = forbidden
+
+    def _segment(self, longitudinal: float) -> int:
+        return int(np.clip(np.searchsorted(self.cum, longitudinal, side="right") - 1, 0, len(self.cum) - 2))
+
+    def position(self, longitudinal: float, lateral: float) -> np.ndarray:
+        i = self._segment(longitudinal)
+        h = self.seg_heading[i]
+        c, s = math.cos(h), math.sin(h)
+        d = longitudinal - self.cum[i]
+        return np.array([self.points[i, 0] + c * d - s * lateral, self.points[i, 1] + s * d + c * lateral])
+
+    def heading_at(self, longitudinal: float) -> float:
+        return float(self.seg_heading[self._segment(longitudinal)])
+
+    def width_at(self, longitudinal: float) -> float:
+        return self.width
+
+    def local_coordinates(self, position: np.ndarray) -> tuple[float, float]:
+        p = np.asarray(position, dtype=np.float64)
+        a = self.points[:-1]
+        seg = self.points[1:] - a
+        l2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12)
+        rel = p - a
+        t = np.einsum("ij,ij->i", rel, seg) / l2
+        tc = np.clip(t, 0.0, 1.0)
+        d2 = np.sum((rel - seg * tc[:, None]) ** 2, axis=1)
+        i = int(np.argmin(d2))
+        ln = math.sqrt(l2[i])
+        lon = float(self.cum[i] + t[i] * ln) if i in (0, len(l2) - 1) else float(self.cum[i] + tc[i] * ln)
+        lat = float((seg[i, 0] * rel[i, 1] - seg[i, 1] * rel[i, 0]) / ln)
+        return lon, lat
+
+    @classmethod
+    def from_config(cls, config: dict) -> GraphLane:
+        return cls(np.asarray(config["points"]), config["width"], config["edge"])
+
+    def to_config(self) -> dict:
+        return {"class_path": f"{type(self).__module__}.{type(self).__name__}",
+                "config": {"points": self.points.tolist(), "width": self.width, "edge": self.edge}}
+
+
+@dataclass
+class RoadNetworkIndex:
+    """The network built from a graph, plus edge <-> lane-index lookups."""
+
+    network: RoadNetwork
+    lane_of_edge: dict[int, LaneIndex]
+    edge_of_lane: dict[LaneIndex, int]
+    lanes: dict[int, GraphLane]
+
+
+_BOUNDARY_LINE = {"double_yellow": LineType.CONTINUOUS_LINE, "solid_yellow": LineType.CONTINUOUS_LINE,
+                  "solid_white": LineType.CONTINUOUS_LINE, "broken_white": LineType.STRIPED}
+
+
+def build_network(graph: RoadGraph) -> RoadNetworkIndex:
+    """One :class:`GraphLane` per drivable edge (see the module docstring)."""
+    net = RoadNetwork()
+    lane_of_edge: dict[int, LaneIndex] = {}
+    edge_of_lane: dict[LaneIndex, int] = {}
+    lanes: dict[int, GraphLane] = {}
+    for edge in graph.edges:
+        if edge.kind not in NETWORK_KINDS:
+            continue
+        src, dst = graph.nodes[edge.src].name, graph.nodes[edge.dst].name
+        k = len(net.graph.get(src, {}).get(dst, []))
+        if edge.kind is EdgeKind.LANE:
+            types = (_BOUNDARY_LINE.get(edge.left_boundary or "", LineType.NONE),
+                     _BOUNDARY_LINE.get(edge.right_boundary or "", LineType.NONE))
+        else:
+            types = (LineType.NONE, LineType.NONE)
+        lane = GraphLane(edge.polyline, edge.width_m, edge.index, types, speed_limit=edge.max_speed_mps or 20.0,
+                         priority=1 if edge.annotations & Annotation.PRIORITY_LANE else 0)
+        net.add_lane(src, dst, lane)
+        lane_of_edge[edge.index] = (src, dst, k)
+        edge_of_lane[(src, dst, k)] = edge.index
+        lanes[edge.index] = lane
+    return RoadNetworkIndex(net, lane_of_edge, edge_of_lane, lanes)
+
+
+class RoutePath:
+    """A sequence of consecutive edges as one polyline; ``edge_start_m[k]`` is where edge k begins."""
+
+    def __init__(self, graph: RoadGraph, edges: Sequence[int], start_station_m: float = 0.0) -> None:
+        if not edges:
+            raise ValueError("a route path needs at least one edge")
+        self.edges = list(edges)
+        parts, starts = [], []
+        total = 0.0
+        for k, e in enumerate(self.edges):
+            line = graph.edges[e].polyline
+            starts.append(total)
+            parts.append(line if k == 0 else line[1:])
+            total += float(cumulative_length(line)[-1]) if len(line) > 1 else 0.0
+        pts = np.vstack(parts)
+        keep = np.concatenate([[True], np.hypot(*np.diff(pts, axis=0).T) > 1e-6])
+        self.points = pts[keep]
+        self.cum = cumulative_length(self.points)
+        seg = np.diff(self.points, axis=0) if len(self.points) > 1 else np.array([[1.0, 0.0]])
+        self.seg_heading = np.arctan2(seg[:, 1], seg[:, 0])
+        self.length_m = float(self.cum[-1])
+        self.edge_start_m = np.array(starts)
+        self.edge_starts: list[float] = starts
+        self.start_of: dict[int, float] = {}
+        for e, s in zip(self.edges, starts, strict=True):
+            self.start_of.setdefault(e, s)
+        self.start_station_m = start_station_m
+
+    def edge_at(self, station_m: float) -> tuple[int, int, float]:
+        """(position in the route, edge, station on that edge) at a path station."""
+        k = int(np.clip(np.searchsorted(self.edge_start_m, station_m, side="right") - 1, 0, len(self.edges) - 1))
+        return k, self.edges[k], station_m - float(self.edge_start_m[k])
+
+    def pose_at(self, station_m: float) -> tuple[float, float, float]:
+        s = min(max(station_m, 0.0), self.length_m)
+        i = int(np.clip(np.searchsorted(self.cum, s, side="right") - 1, 0, len(self.seg_heading) - 1))
+        h = float(self.seg_heading[i])
+        d = s - float(self.cum[i])
+        return float(self.points[i, 0] + math.cos(h) * d), float(self.points[i, 1] + math.sin(h) * d), h
+
+    def project(self, x_m: float, y_m: float, hint_m: float | None = None, window_m: float = 30.0
+                ) -> tuple[float, float]:
+        """(station, signed lateral offset) of a point; searched around ``hint_m`` when given."""
+        pts, cum = self.points, self.cum
+        if hint_m is not None and len(pts) > 2:
+            lo = max(int(np.searchsorted(cum, hint_m - window_m)) - 1, 0)
+            hi = min(int(np.searchsorted(cum, hint_m + window_m)) + 1, len(pts) - 1)
+        else:
+            lo, hi = 0, len(pts) - 1
+        if hi <= lo:
+            return 0.0, 0.0
+        a = pts[lo:hi]
+        seg = pts[lo + 1:hi + 1] - a
+        l2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12)
+        rel = np.array([x_m, y_m]) - a
+        t = np.clip(np.einsum("ij,ij->i", rel, seg) / l2, 0.0, 1.0)
+        d2 = np.sum((rel - seg * t[:, None]) ** 2, axis=1)
+        i = int(np.argmin(d2))
+        ln = math.sqrt(l2[i])
+        lat = float((seg[i, 0] * rel[i, 1] - seg[i, 1] * rel[i, 0]) / ln)
+        return float(cum[lo + i] + t[i] * ln), lat
+
+
+class LaneTracker:
+    """The ego's current edge, found locally: the current edge, its successors and neighbours first,
+    the graph's KD-tree only when the ego is far from all of them (a zone, a U-turn, a reset)."""
+
+    def __init__(self, graph: RoadGraph, lanes: dict[int, GraphLane]) -> None:
+        self.graph = graph
+        self.lanes = lanes
+        self.edge: int | None = None
+        self.station_m = 0.0
+        self.lateral_m = 0.0
+
+    def _candidates(self, edge: int) -> list[int]:
+        g = self.graph
+        e = g.edges[edge]
+        out = [edge]
+        out += [o for o in g.out_edges[e.dst] if o in self.lanes]
+        for n in (e.left_neighbour, e.right_neighbour, *e.oncoming):
+            if n is not None and n in self.lanes:
+                out.append(n)
+        out += [o for o in g.out_edges[e.src] if o in self.lanes]
+        return out
+
+    def update(self, x_m: float, y_m: float, yaw_rad: float) -> int | None:
+        """Re-locate the ego; returns the edge (``None`` off every lane, e.g. inside a zone)."""
+        best: tuple[float, int, float, float] | None = None
+        if self.edge is not None:
+            for cand in self._candidates(self.edge):
+                lane = self.lanes[cand]
+                lon, lat = lane.local_coordinates(np.array([x_m, y_m]))
+                overrun = max(-lon, lon - lane.length, 0.0)
+                err = abs(wrap_angle(yaw_rad - lane.heading_at(min(max(lon, 0.0), lane.length))))
+                score = abs(lat) + overrun + 2.0 * err + (0.0 if cand == self.edge else 0.05)
+                if best is None or score < best[0]:
+                    best = (score, cand, lon, lat)
+            if best is not None and best[0] > 0.75 * self.lanes[best[1]].width + 1.0:
+                best = None
+        if best is None:
+            matches = [m for m in self.graph.nearest_edges(Pose2D(x_m, y_m, yaw_rad), 8.0) if m.edge in self.lanes]
+            if not matches:
+                self.edge = None
+                return None
+            m = matches[0]
+            best = (m.score, m.edge, m.station_m, m.offset_m)
+        self.edge, self.station_m, self.lateral_m = best[1], best[2], best[3]
+        return self.edge
