@@ -74,7 +74,8 @@ def _peer_targets(chart: Chart, history_suffix: str) -> dict[str, list[tuple[str
     out: dict[str, list[tuple[str, str, str]]] = {name: [] for name in chart.states}
     for t in chart.transitions:
         tgt = t.target
-        if chart.info[chart.by_name[tgt]].history and chart.by_name[tgt] not in chart.info[chart.by_name[t.source]].path:
+        tcls = chart.by_name[tgt]
+        if chart.info[tcls].history and tcls not in chart.info[chart.by_name[t.source]].path:
             tgt += history_suffix
         if t.source == chart.root.__name__:  # the peers' roots cannot react: give it to each top state
             for top in chart.info[chart.root].children[0]:
@@ -115,7 +116,8 @@ class PythonStatemachine:
             return d
 
         states = {c.__name__: state_def(c) for c in info[chart.root].children[0]}
-        cls = create_machine_class_from_definition("SkeletonPSM", states, catch_errors_as_events=False)
+        definition: Any = states
+        cls = create_machine_class_from_definition("SkeletonPSM", definition, catch_errors_as_events=False)
         self.world = PeerWorld()
         self.sm = cls(model=self.world)
         self._hist = [f"{i.name}H" for i in info.values() if i.history]
@@ -124,7 +126,7 @@ class PythonStatemachine:
         self.sm.send(name)
 
     def leaf(self) -> str:
-        return [s.id for s in self.sm.configuration if not s.states][0]
+        return next(s.id for s in self.sm.configuration if not s.states)
 
     def clear_history(self) -> None:
         for h in self._hist:
@@ -304,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     scale = 0.05 if args.quick else 1.0
     repeat = 3 if args.quick else 7
-    makers = [Ours, PythonStatemachine, Sismic]
+    makers: list[Any] = [Ours, PythonStatemachine, Sismic]
     check_conformance([m() for m in makers])
     print(f"conformance: {len(SCENARIO)} steps, same leaves and entry/exit counts in all engines")
     print(f"python {platform.python_version()} on {platform.machine()}; chart: {len(CHART.states)} states, "

@@ -203,7 +203,7 @@ class State:
         node: State | None = self._hsm_parent
         while node is not None:
             if type(node) is cls:
-                return node  # type: ignore[return-value]
+                return node
             node = node._hsm_parent
         raise LookupError(f"{cls.__name__} does not enclose {type(self).__name__}")
 
@@ -618,7 +618,7 @@ class Machine:
                     if rx is None:
                         continue
                     try:
-                        res = rx.fn(inst, event)  # type: ignore[union-attr]
+                        res = rx.fn(inst, event)
                     except Exception as exc:
                         self._fail(inst, "reaction", exc, event)
                         break
@@ -626,7 +626,7 @@ class Machine:
                         break
                     if res is FORWARD:
                         continue
-                    self._result(inst, rx, res, event)  # type: ignore[arg-type]
+                    self._result(inst, rx, res, event)
                     break
                 else:
                     self.unhandled[evt.__name__] += 1
@@ -652,7 +652,7 @@ class Machine:
         """The active instance of ``cls`` (Boost's ``state_cast``); LookupError if inactive."""
         for s in self._walk():
             if type(s) is cls:
-                return s  # type: ignore[return-value]
+                return s
         raise LookupError(f"{cls.__name__} is not active")
 
     def history_of(self, state: type[State] | str) -> tuple[str, ...] | None:
@@ -835,7 +835,8 @@ class Machine:
             try:
                 inst.on_exit()
             except Exception as exc:
-                rec = ErrorRecord(self.now_s, ev_name, cls.__name__, "exit", exc, "".join(traceback.format_exception(exc)))
+                rec = ErrorRecord(self.now_s, ev_name, cls.__name__, "exit", exc,
+                                  "".join(traceback.format_exception(exc)))
                 if errors_ok:
                     self.errors.append(rec)
                 elif failure is None:
@@ -940,7 +941,7 @@ class Machine:
 
     def _walk(self) -> Iterator[State]:
         """Active instances, pre-order (outer first, regions in order)."""
-        stack = [self._root] if self._root is not None else []
+        stack: list[State | None] = [self._root]
         while stack:
             node = stack.pop()
             if node is None:

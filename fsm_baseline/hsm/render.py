@@ -1,7 +1,8 @@
 """Diagrams of a chart drawn from its code: the declared states and ``@reacts(targets=...)`` edges.
 
 Three formats (mermaid ``stateDiagram-v2``, PlantUML, Graphviz dot), for the whole chart or the
-subtree under one composite (the paper's Figs. 4-9). A composite's diagram shows the transitions
+subtree under one composite (the paper's Figs. 4-9). The root's own reactions are drawn from each
+top-level state (the root is never exited). A composite's diagram shows the transitions
 that start inside it; targets outside it appear as dashed stubs. ``depth`` collapses deeper
 composites into single boxes (their edges are lifted to the box). A transition into a composite
 with deep history is drawn to its ``H*`` pseudo-state, because that is how the engine enters it.
@@ -13,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from fsm_baseline.hsm.engine import Chart, State
+from fsm_baseline.hsm.engine import Chart, DeclaredTransition, State
 
 __all__ = ["DOC_ROOTS", "FORMATS", "render", "render_docs_page", "to_dot", "to_mermaid", "to_plantuml"]
 
@@ -66,8 +67,8 @@ def _view(chart: Chart, root: str | None, depth: int | None) -> _View:
                 for c in region:
                     visit(c)
 
-    for t in view.tops:
-        visit(t)
+    for top in view.tops:
+        visit(top)
 
     def rep(cls: type[State]) -> type[State] | None:
         for anc in chart.info[cls].path:
@@ -75,10 +76,24 @@ def _view(chart: Chart, root: str | None, depth: int | None) -> _View:
                 return anc
         return cls if cls in view.visible else None
 
+    _add_edges(view, rep)
+    return view
+
+
+def _add_edges(view: _View, rep: Callable[[type[State]], type[State] | None]) -> None:
+    """The declared transitions as this view shows them: lifted to collapsed boxes, deduplicated."""
+    chart = view.chart
     seen: set[tuple[str, str, str]] = set()
     events_seen: set[tuple[str, str, str]] = set()
+    flat: list[tuple[DeclaredTransition, type[State]]] = []
     for t in chart.transitions:
-        src_cls, tgt_cls = chart.by_name[t.source], chart.by_name[t.target]
+        src_cls = chart.by_name[t.source]
+        if src_cls is chart.root:  # the root never exits: its reactions apply from every top state
+            flat.extend((t, top) for region in chart.info[src_cls].children for top in region)
+        else:
+            flat.append((t, src_cls))
+    for t, src_cls in flat:
+        tgt_cls = chart.by_name[t.target]
         src = rep(src_cls)
         if src is None:
             continue  # starts outside this diagram
@@ -100,7 +115,6 @@ def _view(chart: Chart, root: str | None, depth: int | None) -> _View:
         events_seen.add((src.__name__, tgt_name, t.event))
         to_hist = tgt is tgt_cls and tgt is not None and view.has_history(tgt)
         view.edges.append(_Edge(src.__name__, tgt_name, label, to_hist))
-    return view
 
 
 # -- mermaid ---------------------------------------------------------------------------------------------
@@ -230,24 +244,27 @@ def to_dot(chart: Chart, root: str | None = None, depth: int | None = None) -> s
     for t in view.tops:
         block(t, "    ")
     out.extend(f'    {name} [style="rounded,dashed"];' for name in view.externals)
-    for e in view.edges:
-        attrs = [f"label={_q(e.label)}"]
-        src_cls = chart.by_name[e.source]
-        src = e.source
-        if src_cls in view.expanded:
-            src = anchor(e.source)
-            attrs.append(f"ltail={_q('cluster_' + e.source)}")
-        tgt_cls = chart.by_name[e.target]
-        if e.to_history:
-            tgt = f"{e.target}__H"
-        elif tgt_cls in view.expanded:
-            tgt = anchor(e.target)
-            attrs.append(f"lhead={_q('cluster_' + e.target)}")
-        else:
-            tgt = e.target
-        out.append(f"    {src} -> {tgt} [{', '.join(attrs)}];")
+    out.extend(_dot_edge(view, e) for e in view.edges)
     out.append("}")
     return "\n".join(out) + "\n"
+
+
+def _dot_edge(view: _View, e: _Edge) -> str:
+    """One edge; an end at a cluster goes to its initial point, clipped at the cluster (lhead/ltail)."""
+    chart = view.chart
+    attrs = [f"label={_q(e.label)}"]
+    src = e.source
+    if chart.by_name[e.source] in view.expanded:
+        src = f"{e.source}__init"
+        attrs.append(f"ltail={_q('cluster_' + e.source)}")
+    if e.to_history:
+        tgt = f"{e.target}__H"
+    elif chart.by_name[e.target] in view.expanded:
+        tgt = f"{e.target}__init"
+        attrs.append(f"lhead={_q('cluster_' + e.target)}")
+    else:
+        tgt = e.target
+    return f"    {src} -> {tgt} [{', '.join(attrs)}];"
 
 
 FORMATS: dict[str, Callable[[Chart, str | None, int | None], str]] = {
