@@ -88,9 +88,10 @@ class ZoneMap:
         return self.with_obstacles(cars)
 
     def neighbour_spots(self, spot_id: str) -> list[str]:
-        """Spots whose rectangles touch or nearly touch (within 1 m) the given one."""
-        target = self.spot(spot_id).polygon
-        return [sid for sid, s in self.spots.items() if sid != spot_id and s.polygon.distance(target) < 1.0]
+        """Spots beside the given one: their rectangles are less than half a spot width away."""
+        target = self.spot(spot_id)
+        gap = 0.5 * target.width_m
+        return [sid for sid, s in self.spots.items() if sid != spot_id and s.polygon.distance(target.polygon) < gap]
 
 
 def _xy(frame: LocalFrame, wp: Waypoint) -> tuple[float, float]:

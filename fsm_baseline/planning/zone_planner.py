@@ -219,6 +219,7 @@ class ZonePlanner:
         self._best_remaining_m = math.inf
         self._progress_index = 0
         self._plan = self.plan(start, goal, obstacles, start_gear, start_time_s=now_s)
+        self._best_remaining_m = self._remaining_m()
         if not self._plan.found:
             self._last_failed_s = now_s
             return self._progress(PlannerStatus.NO_PATH, self._plan.reason, start)
@@ -268,6 +269,7 @@ class ZonePlanner:
             return self._progress(PlannerStatus.NO_PATH, f"{reason}; {new.reason}", pose)
         self._plan = new
         self._progress_index = 0
+        self._best_remaining_m = self._remaining_m()  # progress is measured along the new path
         return self._progress(PlannerStatus.REPLANNED, reason, pose)
 
     def _advance(self, pose: Pose2D) -> None:

@@ -1,0 +1,50 @@
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from shapely.geometry import box
+
+from fsm_baseline.planning.costmap import build_grid
+from fsm_baseline.planning.footprint import FootprintChecker, footprint_polygon
+from fsm_baseline.planning.params import CollisionParams, VehicleParams
+
+VEHICLE = VehicleParams()
+
+
+def _checker(obstacles: list) -> FootprintChecker:
+    grid = build_grid(box(0, 0, 30, 20), obstacles, 0.1)
+    return FootprintChecker(grid, VEHICLE, CollisionParams())
+
+
+def test_free_pose_in_open_space_and_collision_with_obstacle() -> None:
+    checker = _checker([box(14, 9, 16, 11)])
+    poses = np.array([[5.0, 5.0, 0.0], [13.0, 10.0, 0.0], [15.0, 10.0, 1.0], [29.5, 10.0, 0.0]])
+    assert checker.free(poses).tolist() == [True, False, False, False]
+
+
+def test_front_overhang_and_rear_overhang_are_checked() -> None:
+    checker = _checker([box(20.0, 9.5, 20.3, 10.5)])
+    # rear axle 16.0: front bumper at 19.8 (free); at 16.4 the bumper reaches 20.2 (collides)
+    assert checker.free(np.array([[15.7, 10.0, 0.0]])).all()
+    assert not checker.free(np.array([[16.4, 10.0, 0.0]])).any()
+    # reversing towards it: rear bumper = rear axle - 1.0
+    assert not checker.free(np.array([[21.1, 10.0, 0.0]])).any()
+
+
+def test_never_free_when_exact_footprint_intersects() -> None:
+    """Random poses around random boxes: a pose declared free is free for the exact polygon."""
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        obstacles = [box(x, y, x + w, y + h) for x, y, w, h in
+                     zip(rng.uniform(3, 25, 6), rng.uniform(3, 15, 6), rng.uniform(0.2, 3, 6), rng.uniform(0.2, 3, 6),
+                         strict=True)]
+        checker = _checker(obstacles)
+        poses = np.column_stack([rng.uniform(0, 30, 400), rng.uniform(0, 20, 400), rng.uniform(-math.pi, math.pi, 400)])
+        free = checker.free(poses)
+        area = box(0, 0, 30, 20)
+        exact = np.array([area.contains(fp) and not any(fp.intersects(o) for o in obstacles)
+                          for fp in (footprint_polygon(tuple(p), VEHICLE) for p in poses)])
+        assert not np.any(free & ~exact)
+        # and the checker is not uselessly conservative: most exactly-free poses are accepted
+        assert free.sum() >= 0.6 * exact.sum()

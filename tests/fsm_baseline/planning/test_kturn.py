@@ -1,0 +1,63 @@
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from shapely.geometry import box
+
+from annieway_gym.types import Gear, Pose2D
+from fsm_baseline.planning.footprint import footprint_polygon
+from fsm_baseline.planning.kturn import b_shaped_space, kturn_params, plan_kturn
+
+
+def _road(total_width_m: float) -> tuple[np.ndarray, np.ndarray, float]:
+    lane = total_width_m / 2
+    return np.array([[-40, -lane / 2], [40, -lane / 2]]), np.array([[40, lane / 2], [-40, lane / 2]]), lane
+
+
+def _check(plan, space, obstacles=()) -> None:  # type: ignore[no-untyped-def]
+    v = kturn_params().vehicle
+    for p in plan.poses:
+        fp = footprint_polygon(tuple(p), v)
+        assert space.contains(fp)
+        assert not any(fp.intersects(o) for o in obstacles)
+
+
+def test_three_point_turn_on_a_wide_road() -> None:
+    cur, onc, lane = _road(10.0)
+    start = Pose2D(0, -lane / 2, 0.0)
+    plan = plan_kturn(start, cur, onc, lane)
+    assert plan.found, plan.reason
+    assert plan.direction_changes == 2
+    assert [t.gear for t in plan.trajectories] == [Gear.DRIVE, Gear.REVERSE, Gear.DRIVE]
+    end = plan.poses[-1]
+    assert abs(math.remainder(end[2] - math.pi, 2 * math.pi)) < math.radians(6)
+    assert abs(end[1] - lane / 2) < 0.5
+    _check(plan, b_shaped_space(cur, lane, onc, lane, start))
+
+
+def test_kturn_on_a_7m_road_needs_more_points() -> None:
+    cur, onc, lane = _road(7.0)
+    start = Pose2D(0, -lane / 2, 0.0)
+    plan = plan_kturn(start, cur, onc, lane)
+    assert plan.found, plan.reason
+    assert plan.direction_changes >= 2
+    _check(plan, b_shaped_space(cur, lane, onc, lane, start))
+
+
+def test_kturn_with_non_parallel_lanes_and_an_obstacle() -> None:
+    cur = np.array([[-40, -2.5], [40, -2.5]])
+    onc = np.array([[40, 3.5], [-40, 1.5]])  # converging slightly
+    start = Pose2D(0, -2.5, 0.0)
+    obstacles = [box(-9.0, 1.0, -7.0, 3.0)]
+    plan = plan_kturn(start, cur, onc, 5.0, obstacles=obstacles)
+    assert plan.found, plan.reason
+    assert plan.direction_changes >= 2
+    _check(plan, b_shaped_space(cur, 5.0, onc, 5.0, start), obstacles)
+
+
+def test_kturn_blocked_reports_no_path() -> None:
+    cur, onc, lane = _road(10.0)
+    plan = plan_kturn(Pose2D(0, -lane / 2, 0.0), cur, onc, lane, obstacles=[box(-30, 0.2, 30, 5)])
+    assert not plan.found
+    assert plan.reason
