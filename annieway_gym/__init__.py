@@ -10,3 +10,7 @@ __version__ = "0.1.0"
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
 DARPA_DIR = DATA_DIR / "darpa"
+
+from annieway_gym.registration import register_envs  # noqa: E402
+
+register_envs()

@@ -30,6 +30,7 @@ KEEP_LANE, FASTER, SLOWER, LANE_LEFT, LANE_RIGHT, STOP, GO = range(7)
 MAX_LATERAL_ACCEL_MPS2 = 2.5
 MAX_TRAJECTORY_CURVATURE_1PM = 1.0
 MAX_TRAJECTORY_SPEED_MPS = 40.0
+CONTROL_PERIOD_S = 0.1  # the controller runs at 10 Hz, as on the vehicle; commands are held between
 
 
 class AnnieActionType(ActionType):
@@ -62,6 +63,17 @@ class AnnieActionType(ActionType):
     def planned_trajectory(self) -> Trajectory | None:
         return None
 
+    def _controlled(self, controller: TrajectoryController, ego: EgoVehicle, trajectory: Trajectory | None,
+                    time_s: float) -> ControlCommand:
+        """The controller's command, recomputed every ``CONTROL_PERIOD_S`` and held in between."""
+        last = getattr(self, "_last_command", None)
+        if last is not None and time_s < getattr(self, "_next_control_s", 0.0) - 1e-9:
+            return last  # type: ignore[no-any-return]
+        command = controller.command(ego.state(), trajectory, time_s)
+        self._last_command: ControlCommand | None = command
+        self._next_control_s = time_s + CONTROL_PERIOD_S
+        return command
+
     def get_available_actions(self) -> list[int]:
         raise NotImplementedError
 
@@ -69,7 +81,7 @@ class AnnieActionType(ActionType):
 def _controller(env: AnnieAbstractEnv) -> TrajectoryController:
     sim_hz = float(env.config["simulation_frequency"])
     policy_hz = float(env.config["policy_frequency"])
-    return TrajectoryController(ControllerParams(control_period_s=1.0 / sim_hz,
+    return TrajectoryController(ControllerParams(control_period_s=max(1.0 / sim_hz, CONTROL_PERIOD_S),
                                                  max_trajectory_age_s=max(1.0, 1.5 / policy_hz)))
 
 
@@ -89,6 +101,7 @@ class TrajectoryAction(AnnieActionType):
     def reset(self) -> None:
         self.controller = _controller(self.env)
         self.trajectory = None
+        self._last_command = None
 
     def validate(self, action: Any) -> Trajectory:
         if not isinstance(action, Trajectory):
@@ -109,9 +122,10 @@ class TrajectoryAction(AnnieActionType):
 
     def act(self, action: Any) -> None:
         self.trajectory = action
+        self._last_command = None
 
     def command(self, ego: EgoVehicle, time_s: float) -> ControlCommand:
-        return self.controller.command(ego.state(), self.trajectory, time_s)
+        return self._controlled(self.controller, ego, self.trajectory, time_s)
 
     def planned_trajectory(self) -> Trajectory | None:
         return self.trajectory
@@ -229,6 +243,7 @@ class MetaAction(AnnieActionType):
         self.path = None
         self.controller = _controller(self.env)
         self.trajectory = None
+        self._last_command = None
 
     def validate(self, action: Any) -> int:
         arr = np.asarray(action)
@@ -279,13 +294,15 @@ class MetaAction(AnnieActionType):
         target_speed = 0.0 if self.stopped else self.target_speeds[self.speed_index]
         ego = env.vehicle
         if self.path is None:
+            self._last_command = None
             self.trajectory = Trajectory.standstill(ego.pose, start_time_s=env.sim_time_s)
             return
+        self._last_command = None
         self.trajectory = path_trajectory(self.path, ego, target_speed, env.sim_time_s,
                                           horizon_s=max(6.0, 2.0 / float(env.config["policy_frequency"])))
 
     def command(self, ego: EgoVehicle, time_s: float) -> ControlCommand:
-        return self.controller.command(ego.state(), self.trajectory, time_s)
+        return self._controlled(self.controller, ego, self.trajectory, time_s)
 
     def planned_trajectory(self) -> Trajectory | None:
         return self.trajectory

@@ -63,6 +63,7 @@ class AnnieAbstractEnv(AbstractEnv):
             "checkpoint_radius_m": 3.0,
             "reward_weights": dict(DEFAULT_REWARD_WEIGHTS),
             "scenario": None,
+            "judge": True,
             "screen_width": 600,
             "screen_height": 600,
             "scaling": 4.0,
@@ -223,6 +224,8 @@ class AnnieAbstractEnv(AbstractEnv):
         self._last_world: WorldSnapshot | None = None
 
     def _make_judge(self) -> Any:
+        if not self.config["judge"]:
+            return None
         try:
             module = importlib.import_module("envs.judge")
         except ImportError:

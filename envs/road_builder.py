@@ -10,6 +10,7 @@ which each edge starts, the shape NPCs and the ego's reference path are driven a
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -40,8 +41,13 @@ class GraphLane(AbstractLane):
             pts = np.vstack([pts[0], pts[0] + [1e-3, 0.0]])
         self.points = pts
         self.cum = cumulative_length(pts)
+        self.cum_list: list[float] = self.cum.tolist()
         seg = np.diff(pts, axis=0)
+        self._a = pts[:-1]
+        self._seg = seg
+        self._l2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12)
         self.seg_heading = np.arctan2(seg[:, 1], seg[:, 0])
+        self.heading_list: list[float] = self.seg_heading.tolist()
         self.length = float(self.cum[-1])
         self.width = float(width)
         self.edge = edge
@@ -51,7 +57,8 @@ class GraphLane(AbstractLane):
         self.forbidden = forbidden
 
     def _segment(self, longitudinal: float) -> int:
-        return int(np.clip(np.searchsorted(self.cum, longitudinal, side="right") - 1, 0, len(self.cum) - 2))
+        i = bisect.bisect_right(self.cum_list, longitudinal) - 1
+        return 0 if i < 0 else min(i, len(self.cum_list) - 2)
 
     def position(self, longitudinal: float, lateral: float) -> np.ndarray:
         i = self._segment(longitudinal)
@@ -61,23 +68,22 @@ class GraphLane(AbstractLane):
         return np.array([self.points[i, 0] + c * d - s * lateral, self.points[i, 1] + s * d + c * lateral])
 
     def heading_at(self, longitudinal: float) -> float:
-        return float(self.seg_heading[self._segment(longitudinal)])
+        return self.heading_list[self._segment(longitudinal)]
 
     def width_at(self, longitudinal: float) -> float:
         return self.width
 
     def local_coordinates(self, position: np.ndarray) -> tuple[float, float]:
         p = np.asarray(position, dtype=np.float64)
-        a = self.points[:-1]
-        seg = self.points[1:] - a
-        l2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12)
-        rel = p - a
-        t = np.einsum("ij,ij->i", rel, seg) / l2
-        tc = np.clip(t, 0.0, 1.0)
-        d2 = np.sum((rel - seg * tc[:, None]) ** 2, axis=1)
-        i = int(np.argmin(d2))
+        seg, l2 = self._seg, self._l2
+        rel = p - self._a
+        t = (rel[:, 0] * seg[:, 0] + rel[:, 1] * seg[:, 1]) / l2
+        tc = np.minimum(np.maximum(t, 0.0), 1.0)
+        ex, ey = rel[:, 0] - seg[:, 0] * tc, rel[:, 1] - seg[:, 1] * tc
+        i = int(np.argmin(ex * ex + ey * ey))
         ln = math.sqrt(l2[i])
-        lon = float(self.cum[i] + t[i] * ln) if i in (0, len(l2) - 1) else float(self.cum[i] + tc[i] * ln)
+        ti = float(t[i]) if i in (0, len(l2) - 1) else float(tc[i])
+        lon = self.cum_list[i] + ti * ln
         lat = float((seg[i, 0] * rel[i, 1] - seg[i, 1] * rel[i, 0]) / ln)
         return lon, lat
 
@@ -218,6 +224,12 @@ class LaneTracker:
         """Re-locate the ego; returns the edge (``None`` off every lane, e.g. inside a zone)."""
         best: tuple[float, int, float, float] | None = None
         if self.edge is not None:
+            lane = self.lanes[self.edge]
+            lon, lat = lane.local_coordinates(np.array([x_m, y_m]))
+            if 0.0 <= lon <= lane.length and abs(lat) < 0.5 * lane.width and \
+                    abs(wrap_angle(yaw_rad - lane.heading_at(lon))) < 0.5:
+                self.station_m, self.lateral_m = lon, lat
+                return self.edge
             for cand in self._candidates(self.edge):
                 lane = self.lanes[cand]
                 lon, lat = lane.local_coordinates(np.array([x_m, y_m]))

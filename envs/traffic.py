@@ -38,6 +38,7 @@ EGO_ID = 0
 MAX_DECEL_MPS2 = 9.0  # physical braking limit
 LOOKAHEAD_M = 80.0
 TURN_THRESHOLD_RAD = math.radians(30.0)
+_COS_40 = math.cos(math.radians(40.0))
 
 
 @dataclass(frozen=True, slots=True)
@@ -315,6 +316,10 @@ class TrafficManager:
         self._T = np.array([q.time_headway_s for q in p])
         self._s0 = np.array([q.min_gap_m for q in p])
         self._delta = np.array([q.delta for q in p])
+        self._reach2 = (self._width[:, None] + self._width[None, :]) / 2 + 0.3
+        self._len2 = (self._length[:, None] + self._length[None, :]) / 2
+        self._diag = np.hypot(self._length, self._width)
+        self._diag2 = (self._diag[:, None] + self._diag[None, :]) / 2
         self._dirty = False
 
     def _positions(self) -> None:
@@ -324,8 +329,8 @@ class TrafficManager:
             self.xy = np.zeros((0, 2))
             self.heading = np.zeros(0)
             return
-        g = self._off + np.clip(self.s, 0.0, self._len)
-        idx = np.clip(np.searchsorted(self._bank_cum, g, side="right") - 1, self._lo, self._hi)
+        g = self._off + np.minimum(np.maximum(self.s, 0.0), self._len)
+        idx = np.minimum(np.maximum(np.searchsorted(self._bank_cum, g, side="right") - 1, self._lo), self._hi)
         h = self._bank_head[idx]
         d = g - self._bank_cum[idx]
         self.xy = self._bank_pts[idx] + np.column_stack([np.cos(h), np.sin(h)]) * d[:, None]
@@ -339,9 +344,8 @@ class TrafficManager:
         if n == 0:
             self._update_ego_registry(ego)
             return []
-        if self._dirty:
-            self._rebuild_bank()
-        self._positions()
+        if self._dirty or len(self.xy) != n:
+            self._positions()
         self._update_ego_registry(ego)
         edge_k = [bisect.bisect_right(veh.path.edge_starts, float(self.s[i])) - 1
                   if len(veh.path.edges) > 1 else 0 for i, veh in enumerate(self.vehicles)]
@@ -397,7 +401,7 @@ class TrafficManager:
         # hold at a stop line once (almost) stopped there, so IDM's asymptote does not creep
         hold = (stop_gap < 1.5) & (self.v < 0.5)
         acc = np.where(hold, -self.v / dt_s, acc)
-        acc = np.clip(acc, -MAX_DECEL_MPS2, None)
+        acc = np.maximum(acc, -MAX_DECEL_MPS2)
         v_new = self.v + acc * dt_s
         stopped = v_new < 0.0
         ds = np.where(stopped, np.divide(self.v * self.v, 2.0 * np.maximum(-acc, 1e-9)), 0.5 * (self.v + v_new) * dt_s)
@@ -447,12 +451,13 @@ class TrafficManager:
         if n > 1:
             dx = xy[None, :, 0] - xy[:, None, 0]
             dy = xy[None, :, 1] - xy[:, None, 1]
+            self._npc_pair_collisions(dx, dy)
             lon = dx * c[:, None] + dy * s[:, None]
             lat = -dx * s[:, None] + dy * c[:, None]
-            dh = np.abs((h[None, :] - h[:, None] + math.pi) % (2 * math.pi) - math.pi)
-            reach = (self._width[:, None] + self._width[None, :]) / 2 + 0.3
-            g = lon - (self._length[:, None] + self._length[None, :]) / 2
-            hit = (lon > 0) & (lon < 40.0) & (np.abs(lat) < reach) & (dh < math.radians(40.0))
+            same_way = c[:, None] * c[None, :] + s[:, None] * s[None, :] > _COS_40
+            reach = self._reach2
+            g = lon - self._len2
+            hit = (lon > 0) & (lon < 40.0) & (np.abs(lat) < reach) & same_way
             g = np.where(hit, g, 1e6)
             j = np.argmin(g, axis=1)
             gj = g[np.arange(n), j]
@@ -463,7 +468,7 @@ class TrafficManager:
     def _idm(self, gap: np.ndarray, lead_v: np.ndarray, v0: np.ndarray, stop_gap: np.ndarray) -> np.ndarray:
         v = self.v
         a, b, T, s0, delta = self._a, self._b, self._T, self._s0, self._delta
-        free = a * (1.0 - np.power(np.clip(v / np.maximum(v0, 0.01), 0.0, 10.0), delta))
+        free = a * (1.0 - np.power(np.minimum(v / np.maximum(v0, 0.01), 10.0), delta))
         free = np.where(v0 <= 0.01, -b * np.minimum(v, 1.0) * 2.0, free)
         root = 2.0 * np.sqrt(a * b)
         s_star = s0 + np.maximum(0.0, v * T + v * (v - lead_v) / root)
@@ -612,8 +617,9 @@ class TrafficManager:
     def _collisions(self, ego: EgoView | None) -> list[int]:
         n = len(self.vehicles)
         xy, h = self.xy, self.heading
-        diag = np.hypot(self._length, self._width)
+        diag = self._diag
         hits: list[int] = []
+        n = len(h)
         if ego is not None and n:
             d = np.hypot(xy[:, 0] - ego.x_m, xy[:, 1] - ego.y_m)
             near = np.nonzero(d < (diag + math.hypot(ego.length_m, ego.width_m)) / 2)[0]
@@ -622,16 +628,20 @@ class TrafficManager:
                 for i in near.tolist():
                     if boxes_overlap(eb, _box(xy[i, 0], xy[i, 1], h[i], self._length[i], self._width[i])):
                         hits.append(self.vehicles[i].vehicle_id)
-        if n > 1:
-            d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
-            close = np.argwhere(np.triu(d < (diag[:, None] + diag[None, :]) / 2, 1))
-            for a, b in close.tolist():
-                if boxes_overlap(_box(xy[a, 0], xy[a, 1], h[a], self._length[a], self._width[a]),
-                                 _box(xy[b, 0], xy[b, 1], h[b], self._length[b], self._width[b])):
-                    pair = CollisionPair(self.time_s, self.vehicles[a].vehicle_id, self.vehicles[b].vehicle_id)
-                    if not any(p.a == pair.a and p.b == pair.b for p in self.npc_collisions[-20:]):
-                        self.npc_collisions.append(pair)
         return hits
+
+    def _npc_pair_collisions(self, dx: np.ndarray, dy: np.ndarray) -> None:
+        """Overlapping NPC pairs (from the frame's pairwise offsets), recorded for the tests and the info dict."""
+        close = np.nonzero(np.triu(dx * dx + dy * dy < self._diag2 * self._diag2, 1))
+        if not len(close[0]):
+            return
+        xy, h = self.xy, self.heading
+        for a, b in zip(close[0].tolist(), close[1].tolist(), strict=True):
+            if boxes_overlap(_box(xy[a, 0], xy[a, 1], h[a], self._length[a], self._width[a]),
+                             _box(xy[b, 0], xy[b, 1], h[b], self._length[b], self._width[b])):
+                pair = CollisionPair(self.time_s, self.vehicles[a].vehicle_id, self.vehicles[b].vehicle_id)
+                if not any(p.a == pair.a and p.b == pair.b for p in self.npc_collisions[-20:]):
+                    self.npc_collisions.append(pair)
 
     # --- views --------------------------------------------------------------------------------
     def sync(self) -> None:

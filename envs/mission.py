@@ -1,0 +1,129 @@
+"""``annieway/Mission-v0``: any RNDF + MDF, with traffic, stop-line intersections, blockades and pauses."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from annieway_gym import DARPA_DIR
+from annieway_gym.types import Mission, Pose2D
+from annieway_gym.world.mdf import read_mdf
+from annieway_gym.world.road_graph import EdgeKind, RoadGraph
+from envs.base import AnnieAbstractEnv
+from envs.scenario import PauseEgo, ResumeEgo
+
+DEFAULT_RNDF = DARPA_DIR / "nqe_rndf_2007-10-15.txt"
+DEFAULT_MDF = DARPA_DIR / "nqe_area_a_mdf.txt"
+NPC_ROUTE_M = 500.0
+
+
+class MissionEnv(AnnieAbstractEnv):
+    """Drive a DARPA mission: the MDF's checkpoints in order over the RNDF's road network.
+
+    ## Description
+    The map is read from ``rndf`` (default: the 2007 NQE RNDF) and the mission from ``mdf``
+    (default: NQE area A). ``vehicles_count`` NPCs drive random routes over the lanes and obey
+    stop lines and right of way; finished NPCs are replaced away from the ego.
+    ``blockades_count`` blockades are placed on lanes of the ego's route, and ``pauses``
+    (``[[t_pause_s, t_resume_s], ...]``) or scenario events pause the ego as DARPA's radio does.
+
+    ## Action Space
+    ``meta`` (default) ``Discrete(7)``, ``continuous`` ``Box(-1, 1, (2,))``, or ``trajectory``.
+
+    ## Observation Space
+    ``kinematics`` (default) or ``occupancy_grid``.
+
+    ## Rewards
+    Weighted terms of ``info["rewards"]``: progress, speed, collision, checkpoint, success, offroad.
+
+    ## Starting State
+    The ego stands on the first checkpoint of the mission (DARPA's start chute).
+
+    ## Episode End
+    Terminated on a collision, after the last checkpoint, or off road; truncated at ``duration``.
+
+    ## Arguments
+    ``rndf``, ``mdf`` (file paths), ``vehicles_count``, ``blockades_count``, ``pauses``, plus the
+    common keys.
+
+    ## Version History
+    * v0: initial version.
+    """
+
+    @classmethod
+    def default_config(cls) -> dict:
+        config = super().default_config()
+        config.update({"rndf": str(DEFAULT_RNDF), "mdf": str(DEFAULT_MDF), "vehicles_count": 10,
+                       "blockades_count": 0, "pauses": [], "duration": 600.0})
+        return config
+
+    def _check_scene_config(self) -> None:
+        c = self.config
+        for key in ("rndf", "mdf"):
+            path = Path(str(c[key]))
+            if not path.is_file():
+                raise ValueError(f"config key {key!r}: file {str(path)!r} does not exist")
+        for pair in c["pauses"]:
+            if not (isinstance(pair, list | tuple) and len(pair) == 2 and 0 <= pair[0] < pair[1]):
+                raise ValueError(f"config key 'pauses' needs [t_pause_s, t_resume_s] pairs, got {pair!r}")
+
+    def _map_identity(self) -> Any:
+        return (str(self.config["rndf"]), str(self.config["mdf"]))
+
+    def _make_map(self) -> RoadGraph:
+        graph = RoadGraph.from_files(self.config["rndf"], self.config["mdf"])
+        self._mission = read_mdf(self.config["mdf"], graph.rndf).to_mission()
+        self._drivable = [e.index for e in graph.edges if e.kind is EdgeKind.LANE and e.length_m > 5.0]
+        return graph
+
+    def _start(self) -> tuple[Pose2D, float, Mission]:
+        g = self.graph
+        node = g.nodes[g.checkpoint_node[self._mission.checkpoints[0]]]
+        return Pose2D(node.x_m, node.y_m, node.heading_rad), 0.0, self._mission
+
+    def _random_route(self, start_edge: int) -> list[int]:
+        g = self.graph
+        rng = self.np_random
+        edges, total = [start_edge], g.edges[start_edge].length_m
+        while total < NPC_ROUTE_M:
+            nxt = [o for o in g.out_edges[g.edges[edges[-1]].dst]
+                   if g.edges[o].kind in (EdgeKind.LANE, EdgeKind.VIRTUAL) and not g.edges[o].is_blocked]
+            if not nxt:
+                break
+            e = nxt[int(rng.integers(len(nxt)))]
+            edges.append(e)
+            total += g.edges[e].length_m
+        return edges
+
+    def _spawn_one(self, min_ego_distance_m: float) -> None:
+        rng = self.np_random
+        view = self.ego_view()
+        for _ in range(10):
+            e = self._drivable[int(rng.integers(len(self._drivable)))]
+            x, y = self.graph.edges[e].polyline[0]
+            if abs(x - view.x_m) + abs(y - view.y_m) < min_ego_distance_m:
+                continue
+            if self.traffic.spawn(self._random_route(e), rng, ego=view, clearance_m=15.0):
+                return
+
+    def _populate(self) -> None:
+        for _ in range(int(self.config["vehicles_count"])):
+            self._spawn_one(40.0)
+        for t0, t1 in self.config["pauses"]:
+            self._events.extend([PauseEgo(float(t0)), ResumeEgo(float(t1))])
+        self._events.sort(key=lambda ev: ev.time_s)
+        if self.route is not None and self.config["blockades_count"]:
+            lanes = [e for e in self.route.edges[5:] if self.graph.edges[e].kind is EdgeKind.LANE
+                     and self.graph.edges[e].length_m > 15.0]
+            rng = self.np_random
+            picks = rng.choice(len(lanes), size=min(int(self.config["blockades_count"]), len(lanes)), replace=False) \
+                if lanes else []
+            for k in sorted(int(p) for p in picks):
+                edge = lanes[k]
+                self.place_blockade(edge, self.graph.edges[edge].length_m / 2)
+                self.graph.mark_blocked(edge)
+
+    def _spawn(self, dt_s: float) -> None:
+        missing = int(self.config["vehicles_count"]) - len(self.traffic.vehicles)
+        if missing > 0 and self.np_random.random() < 2.0 * dt_s:
+            self._spawn_one(60.0)
