@@ -21,6 +21,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "experiments.commands.map",
     "experiments.commands.route",
     "experiments.commands.statechart",
+    "experiments.commands.envs",
 )
 
 
