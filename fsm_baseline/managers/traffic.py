@@ -1,0 +1,145 @@
+"""The moving traffic check (MTC, paper ref [9]): may the ego merge into or cross moving traffic?
+
+Each vehicle is predicted at constant speed along the lanes it may take (its edge and every
+successor within the horizon). Where a predicted path comes within ``conflict_radius_m`` of the
+ego's path, that is a conflict point. The ego may go when, at every conflict point, the other
+vehicle arrives at least ``merge_gap_s`` (DARPA: 10 s) after the ego has cleared it and no
+vehicle is within ``merge_spacing_m`` (DARPA: 8 m) of it now; the answer must hold for
+``hysteresis_s`` before it turns from "wait" to "go", so a flickering track does not start the car.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from annieway_gym.types import TrackedObject
+from annieway_gym.world.geometry import FloatArray, cumulative_length, resample_polyline
+from annieway_gym.world.road_graph import EdgeKind, RoadGraph
+
+
+@dataclass(frozen=True, slots=True)
+class Conflict:
+    object_id: int
+    ego_station_m: float  # where on the ego path
+    other_distance_m: float  # how far the other vehicle is from the point along its lane
+    other_arrival_s: float
+    ego_clear_s: float
+
+    @property
+    def gap_s(self) -> float:
+        return self.other_arrival_s - self.ego_clear_s
+
+
+@dataclass(frozen=True, slots=True)
+class MtcResult:
+    free: bool  # the raw check this cycle
+    go: bool  # after hysteresis
+    conflicts: tuple[Conflict, ...]
+    reason: str
+
+
+def predicted_paths(graph: RoadGraph, obj: TrackedObject, horizon_m: float, step_m: float = 2.0,
+                    max_branches: int = 8) -> list[FloatArray]:
+    """Polylines the object may follow from where it is, along its lane and all successors."""
+    matches = graph.nearest_edges(obj.pose, max_distance_m=4.0, heading_weight_m_per_rad=4.0)
+    if not matches or matches[0].heading_error_rad > math.radians(60):
+        d = np.array([math.cos(obj.pose.yaw_rad), math.sin(obj.pose.yaw_rad)])
+        p0 = np.array([obj.pose.x_m, obj.pose.y_m])
+        return [np.vstack([p0, p0 + d * max(horizon_m, step_m)])]  # off the map: its last motion
+    first = matches[0]
+    start = graph.edges[first.edge]
+    s0 = cumulative_length(start.polyline)
+    keep = s0 >= first.station_m
+    head = np.vstack([[obj.pose.x_m, obj.pose.y_m], start.polyline[keep]])
+    paths: list[FloatArray] = []
+    stack = [(head, start.dst, float(start.length_m - first.station_m))]
+    while stack and len(paths) < max_branches:
+        line, node, length = stack.pop()
+        successors = [e for e in graph.out_edges[node]
+                      if graph.edges[e].kind in (EdgeKind.LANE, EdgeKind.VIRTUAL)]
+        if length >= horizon_m or not successors:
+            paths.append(resample_polyline(line, step_m))
+            continue
+        for e in successors:
+            edge = graph.edges[e]
+            stack.append((np.vstack([line, edge.polyline[1:]]), edge.dst, length + edge.length_m))
+    for line, _, _ in stack:
+        paths.append(resample_polyline(line, step_m))
+    return paths
+
+
+def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: RoadGraph,
+                   objects: Sequence[TrackedObject], horizon_s: float, conflict_radius_m: float,
+                   exclude: set[int] | None = None) -> list[Conflict]:
+    """Conflict points between the ego path and every object's predicted paths.
+
+    ``ego_clear_time[i]`` is when the ego's rear will have passed path vertex ``i``.
+    """
+    out: list[Conflict] = []
+    ego_s = cumulative_length(ego_path)
+    for obj in objects:
+        if exclude and obj.object_id in exclude:
+            continue
+        speed = max(obj.speed_mps, 0.0)
+        reach = max(speed * horizon_s, 2.0 * conflict_radius_m)
+        for path in predicted_paths(graph, obj, reach):
+            d = np.hypot(ego_path[:, None, 0] - path[None, :, 0], ego_path[:, None, 1] - path[None, :, 1])
+            close = d < conflict_radius_m + 0.5 * obj.width_m
+            if not close.any():
+                continue
+            i, j = np.argwhere(close)[0]  # the first conflict along the ego path
+            other_s = cumulative_length(path)[j]
+            dist = max(float(other_s) - 0.5 * obj.length_m, 0.0)
+            arrival = dist / speed if speed > 0.1 else (0.0 if dist <= conflict_radius_m else math.inf)
+            out.append(Conflict(obj.object_id, float(ego_s[i]), dist, arrival, float(ego_clear_time[i])))
+    return out
+
+
+def ego_clear_times(path_stations_m: FloatArray, v0_mps: float, accel_mps2: float, cruise_mps: float,
+                    ego_length_m: float) -> FloatArray:
+    """When the ego's rear passes each station, accelerating from ``v0`` to ``cruise`` (seconds)."""
+    s = path_stations_m + ego_length_m
+    t_acc = max(cruise_mps - v0_mps, 0.0) / accel_mps2
+    s_acc = v0_mps * t_acc + 0.5 * accel_mps2 * t_acc * t_acc
+    during = (-v0_mps + np.sqrt(np.maximum(v0_mps * v0_mps + 2.0 * accel_mps2 * s, 0.0))) / accel_mps2
+    after = t_acc + (s - s_acc) / max(cruise_mps, 0.1)
+    return np.where(s <= s_acc, during, after)
+
+
+class MovingTrafficCheck:
+    """Gap acceptance with hysteresis over the conflict points (see the module docstring)."""
+
+    def __init__(self, merge_gap_s: float = 10.0, merge_spacing_m: float = 8.0, hysteresis_s: float = 1.0,
+                 horizon_s: float = 15.0, conflict_radius_m: float = 4.0) -> None:
+        self.merge_gap_s = merge_gap_s
+        self.merge_spacing_m = merge_spacing_m
+        self.hysteresis_s = hysteresis_s
+        self.horizon_s = horizon_s
+        self.conflict_radius_m = conflict_radius_m
+        self._free_since: float | None = None
+
+    def reset(self) -> None:
+        self._free_since = None
+
+    def check(self, time_s: float, graph: RoadGraph, ego_path: FloatArray, ego_clear_time: FloatArray,
+              objects: Sequence[TrackedObject], exclude: set[int] | None = None) -> MtcResult:
+        conflicts = conflicts_with(ego_path, ego_clear_time, graph, objects, self.horizon_s,
+                                   self.conflict_radius_m, exclude)
+        blocking = [c for c in conflicts
+                    if c.other_distance_m < self.merge_spacing_m or c.gap_s < self.merge_gap_s]
+        free = not blocking
+        if free:
+            self._free_since = time_s if self._free_since is None else self._free_since
+        else:
+            self._free_since = None
+        go = free and time_s - (self._free_since or time_s) >= self.hysteresis_s - 1e-9
+        if blocking:
+            c = min(blocking, key=lambda c: c.gap_s)
+            reason = f"vehicle {c.object_id} reaches the conflict {c.other_arrival_s:.1f} s out (gap {c.gap_s:.1f} s)"
+        else:
+            reason = "clear" if go else "clear, holding for hysteresis"
+        return MtcResult(free, go, tuple(conflicts), reason)

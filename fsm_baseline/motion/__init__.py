@@ -1,0 +1,1 @@
+"""Lane-driving motion: speed profiles and paths turned into trajectories."""

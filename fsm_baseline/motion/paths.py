@@ -1,0 +1,109 @@
+"""Paths for lane driving and their conversion to the ``Trajectory`` the controller tracks.
+
+A path is an (N, 2) polyline in map metres; a trajectory samples a speed profile along it.
+Lane changes and overtakes are ramps between two lane polylines: the lateral blend weight
+follows a smoothstep over the change length, so heading and curvature stay continuous.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from annieway_gym.types import Gear, Trajectory, TurnSignal
+from annieway_gym.world.geometry import FloatArray, cumulative_length, resample_polyline
+from fsm_baseline.motion.profile import Profile
+from fsm_baseline.scene.objects import project_points
+from fsm_baseline.scene.route_tracker import RouteAhead
+
+
+def path_curvature(points: FloatArray) -> FloatArray:
+    """Signed curvature at each vertex of a polyline (1/m), from the heading change per metre."""
+    if len(points) < 3:
+        return np.zeros(len(points))
+    d = np.diff(points, axis=0)
+    heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    ds = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-6)
+    k_seg = np.diff(heading) / (0.5 * (ds[1:] + ds[:-1]))
+    k = np.concatenate([[k_seg[0]], k_seg, [k_seg[-1]]])
+    if len(k) >= 5:  # light smoothing: waypoint splines have small kinks at their knots
+        k = np.convolve(np.pad(k, 2, mode="edge"), np.ones(5) / 5.0, mode="valid")
+    return k
+
+
+def sample_path(points: FloatArray, stations: FloatArray, s_query: FloatArray
+                ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """x, y, yaw at arc lengths ``s_query`` (clamped to the path)."""
+    s_q = np.clip(s_query, 0.0, stations[-1] if len(stations) else 0.0)
+    x = np.interp(s_q, stations, points[:, 0])
+    y = np.interp(s_q, stations, points[:, 1])
+    if len(points) < 2:
+        return x, y, np.zeros_like(x)
+    d = np.diff(points, axis=0)
+    seg_heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    mids = 0.5 * (stations[1:] + stations[:-1])
+    yaw = np.interp(s_q, mids, seg_heading) if len(mids) > 1 else np.full_like(s_q, seg_heading[0])
+    return x, y, yaw
+
+
+def trajectory_along(points: FloatArray, start_station_m: float, profile: Profile, start_time_s: float,
+                     gear: Gear = Gear.DRIVE, turn_signal: TurnSignal = TurnSignal.NONE) -> Trajectory:
+    """Sample ``profile`` (stations relative to ``start_station_m``) along a path."""
+    stations = cumulative_length(points)
+    s = start_station_m + profile.s_m
+    x, y, yaw = sample_path(points, stations, s)
+    k = np.interp(np.clip(s, 0, stations[-1]), stations, path_curvature(points))
+    if gear is Gear.REVERSE:
+        yaw = yaw + math.pi  # the car faces against its direction of travel
+        k = -k
+    return Trajectory(t_s=profile.t_s.copy(), x_m=x, y_m=y, yaw_rad=np.remainder(yaw + math.pi, math.tau) - math.pi,
+                      v_mps=np.maximum(profile.v_mps, 0.0), a_mps2=profile.a_mps2.copy(), curvature_1pm=k,
+                      gear=gear, turn_signal=turn_signal, start_time_s=start_time_s)
+
+
+def smoothstep(x: FloatArray) -> FloatArray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * x * (x * (6.0 * x - 15.0) + 10.0)
+
+
+def lane_change_path(ahead: RouteAhead, target_line: FloatArray, start_m: float, length_m: float,
+                     step_m: float = 1.0, back_line: FloatArray | None = None, back_start_m: float | None = None,
+                     back_length_m: float | None = None) -> FloatArray:
+    """A ramp from the route ahead onto ``target_line`` (and optionally back again).
+
+    ``start_m`` is the change point, measured along the route ahead from its first vertex;
+    ``length_m`` is the ramp length. With ``back_line``/``back_start_m`` the path changes back
+    to ``back_line`` (the original lane) after driving on the target lane: an overtake.
+    """
+    base = resample_polyline(ahead.polyline, step_m)
+    s = cumulative_length(base)
+    target_pts = _project_onto(target_line, base)
+    w = smoothstep((s - start_m) / max(length_m, 1e-3))
+    if back_start_m is not None:
+        back = _project_onto(back_line if back_line is not None else ahead.polyline, base)
+        w_back = smoothstep((s - back_start_m) / max(back_length_m or length_m, 1e-3))
+        lateral = (1 - w)[:, None] * base + w[:, None] * target_pts
+        return (1 - w_back)[:, None] * lateral + w_back[:, None] * back
+    path = (1 - w)[:, None] * base + w[:, None] * target_pts
+    end = start_m + length_m
+    if s[-1] < end + 20.0:  # the route ahead ends before the ramp does: continue along the target lane
+        tail = _continue_along(target_line, path[-1], end + 20.0 - s[-1], step_m)
+        if len(tail):
+            path = np.vstack([path, tail])
+    return path
+
+
+def _project_onto(line: FloatArray, points: FloatArray) -> FloatArray:
+    view = RouteAhead(0, line, cumulative_length(line), np.zeros(len(line), dtype=int), 0.0)
+    station, _, _ = project_points(view, points)
+    st = cumulative_length(line)
+    return np.column_stack([np.interp(station, st, line[:, 0]), np.interp(station, st, line[:, 1])])
+
+
+def _continue_along(line: FloatArray, start: FloatArray, length_m: float, step_m: float) -> FloatArray:
+    view = RouteAhead(0, line, cumulative_length(line), np.zeros(len(line), dtype=int), 0.0)
+    station, _, _ = project_points(view, start[None, :])
+    st = cumulative_length(line)
+    s = np.arange(float(station[0]) + step_m, min(float(station[0]) + length_m, float(st[-1])), step_m)
+    return np.column_stack([np.interp(s, st, line[:, 0]), np.interp(s, st, line[:, 1])])

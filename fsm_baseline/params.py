@@ -1,0 +1,148 @@
+"""Every parameter of the AnnieWAY planner, typed, documented, with units in the names.
+
+Defaults follow Team AnnieWAY's published constants where they exist (trigger distances, wait
+and recovery timeouts, the blockade standstill time) and the DARPA Urban Challenge rules where
+they set a number (stop within 1 m, 10 s merge gap, 8 m spacing, 15-40 m following). Presets
+are data: YAML files in ``fsm_baseline/presets/`` that override any subset of the fields.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+PRESET_DIR = Path(__file__).resolve().parent / "presets"
+
+
+class ParamsError(ValueError):
+    """A preset file or override that does not fit :class:`PlannerParams`."""
+
+
+@dataclass(frozen=True, slots=True)
+class PlannerParams:
+    """The planner's parameters. Field docstrings are the comments beside each field."""
+
+    # cycle
+    cycle_hz: float = 10.0  # EvProcess frequency (the paper's fixed cycle)
+    trajectory_horizon_s: float = 6.0  # length of each emitted trajectory
+    trajectory_dt_s: float = 0.2  # sample spacing of emitted trajectories
+
+    # vehicle
+    ego_length_m: float = 4.8
+    ego_width_m: float = 1.8
+
+    # speed and comfort
+    max_accel_mps2: float = 1.5
+    comfort_decel_mps2: float = 2.0
+    max_decel_mps2: float = 3.5  # braking limit of the actuator (VW PQ platform limit)
+    error_decel_mps2: float = 2.5  # controlled stop in Error and Pause
+    default_speed_mps: float = 8.9  # 20 mph where the mission gives no limit
+    speed_limit_margin_mps: float = 0.2  # stay this far below the limit
+    curve_lateral_accel_mps2: float = 2.0  # speed through curves: v = sqrt(a_lat / curvature)
+    turn_speed_mps: float = 4.5  # through intersection turns
+    zone_speed_mps: float = 2.5  # in zones and parking lots
+    zone_approach_speed_mps: float = 4.0
+
+    # car following (IDM-style desired gap: standstill + time gap * speed)
+    standstill_gap_m: float = 7.5  # DARPA: stop 5-10 m behind a stopped vehicle
+    time_gap_s: float = 1.5  # 15 mph lead -> 17.5 m gap, inside DARPA's 15-40 m
+    lead_search_distance_m: float = 80.0
+    lead_lateral_margin_m: float = 0.3  # objects this much inside the lane edge count as in the lane
+
+    # trigger distances (AnnieWAY)
+    stopline_trigger_m: float = 50.0
+    intersection_trigger_m: float = 55.0
+    lane_change_trigger_m: float = 15.0
+    kturn_trigger_m: float = 20.0
+    goal_trigger_m: float = 50.0
+    zone_trigger_m: float = 30.0
+
+    # stopping
+    stop_line_tolerance_m: float = 0.5  # stopped when the front bumper is this close to the line
+    stopped_speed_mps: float = 0.15
+    min_wait_stopline_s: float = 0.5  # AnnieWAY MIN_WAIT_STOPLINE
+    drive_stop_wait_s: float = 1.0  # DriveStop: stop point outside an intersection
+
+    # intersections and merging (moving traffic check)
+    merge_gap_s: float = 10.0  # DARPA: pull into traffic with a gap of at least 10 s
+    merge_spacing_m: float = 8.0  # DARPA: merge with at least 8 m spacing
+    mtc_hysteresis_s: float = 1.0  # a free check must hold this long before driving
+    mtc_horizon_s: float = 15.0
+    mtc_conflict_radius_m: float = 4.0  # vehicles this close to a conflict point occupy it
+    stopline_register_radius_m: float = 4.0  # a vehicle this close to another stop line waits there
+    max_intersection_wait_s: float = 180.0  # AnnieWAY INTERSECTION_MAX_WAIT_TIME
+    congestion_timeout_s: float = 15.0  # AnnieWAY CONGESTION_TIMEOUT
+
+    # blockades and lane changes
+    blockade_standstill_s: float = 10.0  # AnnieWAY VEHICLE_STAND_TILL_BLOCKADE_TIME
+    blockade_distance_m: float = 25.0  # only obstacles this close ahead make a blockade
+    slow_lead_ratio: float = 0.6  # lead slower than this x desired speed triggers an overtake
+    slow_lead_duration_s: float = 5.0
+    lane_change_length_m: float = 20.0  # the ramp from one lane to the next
+    lane_change_safety_m: float = 8.0  # DARPA 8 m fore/aft separation
+    lane_change_check_horizon_s: float = 8.0
+    overtake_min_free_s: float = 12.0  # oncoming lane free for this long before overtaking on it
+    change_back_gap_m: float = 10.0  # pass the obstacle by this much before changing back
+    lane_change_abort_ttc_s: float = 3.0  # acute danger: an oncoming vehicle this close in time
+
+    # progress monitoring and recovery
+    recovery_progress_m: float = 0.5  # AnnieWAY RECOVERY_PROGRESS_INDICATOR
+    drive_progress_timeout_s: float = 25.0  # short: DriveOnLane assumes a clear passage
+    lane_change_progress_timeout_s: float = 40.0
+    intersection_progress_timeout_s: float = 60.0
+    zone_progress_timeout_s: float = 90.0
+    recover_attempts: int = 2  # specific recoveries before GlobalRecover
+    recover_distance_m: float = 20.0  # DriveRecover goal: this far further along the mission
+    global_recovery_timeout_s: float = 1200.0  # AnnieWAY GLOBAL_RECOVERY_TIMEOUT
+    off_track_distance_m: float = 6.0  # farther from the route: GetBackOnTrack
+
+    # zones
+    zone_parked_s: float = 5.0  # ZoneParked
+    checkpoint_reached_m: float = 1.5
+    goal_overrun_m: float = 1.0  # stop with the front bumper this far past the last checkpoint
+
+    # pause
+    pause_move_threshold_m: float = 2.0  # moved further while paused: history discarded
+    long_term_pause_s: float = 180.0  # AnnieWAY SWITCH_TO_LONGTERM_PAUSE
+
+    def replace(self, **changes: Any) -> PlannerParams:
+        return _from_mapping(changes, "override", base=self)
+
+
+def _from_mapping(data: dict[str, Any], source: str, base: PlannerParams | None = None) -> PlannerParams:
+    known = {f.name: f for f in fields(PlannerParams)}
+    base = base or PlannerParams()
+    values: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in known:
+            raise ParamsError(f"{source}: unknown planner parameter '{key}'")
+        default = getattr(base, key)
+        if isinstance(default, bool) or not isinstance(value, (int, float)) or isinstance(value, bool):
+            raise ParamsError(f"{source}: parameter '{key}' must be a number, got {value!r}")
+        if isinstance(default, int) and not isinstance(value, int):
+            raise ParamsError(f"{source}: parameter '{key}' must be a whole number, got {value!r}")
+        if value != value or value < 0:  # NaN or negative
+            raise ParamsError(f"{source}: parameter '{key}' must be >= 0, got {value!r}")
+        values[key] = type(default)(value)
+    return dataclasses.replace(base, **values)
+
+
+def load_preset(name_or_path: str | Path) -> PlannerParams:
+    """Parameters from a preset YAML (a name in ``fsm_baseline/presets`` or a path)."""
+    path = Path(name_or_path)
+    if not path.exists():
+        path = PRESET_DIR / f"{name_or_path}.yaml"
+    if not path.exists():
+        names = ", ".join(sorted(p.stem for p in PRESET_DIR.glob("*.yaml")))
+        raise ParamsError(f"preset '{name_or_path}' not found (presets: {names})")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ParamsError(f"{path}: not valid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise ParamsError(f"{path}: a preset is a mapping of parameter names to numbers")
+    return _from_mapping(data, str(path))

@@ -1,0 +1,161 @@
+"""The planner facade: ``reset(EpisodeInit)``, then ``step(WorldSnapshot) -> Trajectory`` every cycle.
+
+One cycle (paper Fig. 2): update the world model (locate the ego on its route, project the
+objects), dispatch ``EvProcess`` to the state machine, take the trajectory the active states
+emitted, pass it through the low-level collision check. Operator signals in the snapshot become
+``EvPause``/``EvRun``. Input the planner cannot use (a NaN pose, no map) and any exception in a
+state send the machine to ``Error``, which stops the car with a bounded deceleration; ``step``
+itself never raises and never returns a trajectory with NaN in it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from annieway_gym.routing import MissionPlanner, RouteError
+from annieway_gym.types import EpisodeInit, OperatorSignal, Trajectory, TurnSignal, WorldSnapshot
+from fsm_baseline.context import PlannerContext, controlled_stop
+from fsm_baseline.hsm.engine import Chart, Machine, TransitionRecord
+from fsm_baseline.hsm.events import EvError, EvMissionLoaded, EvPause, EvProcess, EvRun
+from fsm_baseline.params import PlannerParams
+from fsm_baseline.scene.scene import build_scene
+
+MAX_DISPATCH_PER_CYCLE = 4  # transient states (DriveStart, Reroute) hand over within the cycle
+
+TrajectoryFilter = Callable[[Trajectory, WorldSnapshot, PlannerContext], Trajectory]
+
+
+@dataclass
+class CycleInfo:
+    """What one cycle did: for evaluations and logs."""
+
+    time_s: float
+    active: tuple[str, ...]
+    transitions: tuple[TransitionRecord, ...]
+    status: str
+    error: str | None = None
+    collision_check: str = ""
+
+
+@dataclass
+class AnnieWayPlanner:
+    """The AnnieWAY behaviour planner (see the module docstring)."""
+
+    params: PlannerParams = field(default_factory=PlannerParams)
+    chart: Chart | None = None
+    autostart: bool = True  # send the run signal at the first cycle (simulation); vehicles wait for RUN
+    collision_check: TrajectoryFilter | None = None
+
+    def __post_init__(self) -> None:
+        if self.chart is None:
+            from fsm_baseline.chart import build_chart
+
+            self.chart = build_chart()
+        self.context = PlannerContext(self.params)
+        self.machine = Machine(self.chart, self.context)
+        self.cycle = 0
+        self.last = CycleInfo(0.0, (), (), "")
+        self._started = False
+
+    # -- episode -------------------------------------------------------------------------------
+    def reset(self, init: EpisodeInit) -> None:
+        """Load the map and mission and route from the start pose. Problems end in Error, not raise."""
+        self.context = PlannerContext(self.params)
+        assert self.chart is not None
+        self.machine = Machine(self.chart, self.context)
+        self.machine.initiate(0.0)
+        self.cycle = 0
+        self._started = False
+        ctx = self.context
+        ctx.graph = init.road_graph
+        ctx.mission = init.mission
+        try:
+            if init.road_graph is None:
+                raise RouteError("no road graph in the episode")
+            init.road_graph.apply_speed_limits(init.mission)
+            ctx.mission_planner = MissionPlanner(init.road_graph)
+            ctx.set_route(ctx.mission_planner.plan(init.mission, init.start_pose))
+        except (RouteError, ValueError, AttributeError) as exc:
+            ctx.error_message = f"mission cannot be planned: {exc}"
+            self.machine.process_event(EvError(0.0, ctx.error_message))
+            return
+        self.machine.process_event(EvMissionLoaded(0.0, init.mission))
+
+    # -- cycle -----------------------------------------------------------------------------------
+    def step(self, snapshot: WorldSnapshot) -> Trajectory:
+        """One planning cycle."""
+        ctx = self.context
+        snapshot = _drop_broken_tracks(snapshot, ctx)
+        ctx.snapshot = snapshot
+        ctx.time_s = snapshot.time_s if math.isfinite(snapshot.time_s) else ctx.time_s
+        ctx.output = None
+        records: list[TransitionRecord] = []
+        problem = _input_problem(snapshot, ctx)
+        if problem is not None and not self.machine.is_in("Error"):
+            ctx.error_message = problem
+            records += self.machine.process_event(EvError(ctx.time_s, problem))
+        if snapshot.operator is OperatorSignal.PAUSE:
+            records += self.machine.process_event(EvPause(ctx.time_s))
+        elif snapshot.operator is OperatorSignal.RUN or (self.autostart and not self._started):
+            records += self.machine.process_event(EvRun(ctx.time_s))
+        self._started = True
+        ctx.scene = None
+        if problem is None and ctx.tracker is not None and ctx.graph is not None:
+            try:
+                ctx.scene = build_scene(snapshot, ctx.graph, ctx.tracker, ctx.params)
+                ctx.update_checkpoint_progress()
+            except Exception as exc:  # a world-model failure is a planner error, not a crash
+                ctx.error_message = f"scene analysis failed: {type(exc).__name__}: {exc}"
+                records += self.machine.process_event(EvError(ctx.time_s, ctx.error_message))
+        for _ in range(MAX_DISPATCH_PER_CYCLE):
+            cycle_records = self.machine.process_event(EvProcess(ctx.time_s, self.cycle, snapshot))
+            records += cycle_records
+            if ctx.output is not None or not cycle_records:
+                break
+        self.cycle += 1
+        out = ctx.output if ctx.output is not None else controlled_stop(
+            snapshot.ego, ctx.time_s, ctx.params.error_decel_mps2, ctx.params.trajectory_dt_s, TurnSignal.HAZARD)
+        check_note = ""
+        if self.collision_check is not None and not self.machine.is_in("Error"):
+            try:
+                out = self.collision_check(out, snapshot, ctx)
+            except Exception as exc:
+                check_note = f"collision check failed: {exc}"
+                out = controlled_stop(snapshot.ego, ctx.time_s, ctx.params.max_decel_mps2)
+        self.last = CycleInfo(ctx.time_s, self.machine.active_configuration(), tuple(records), ctx.status,
+                              ctx.error_message if self.machine.is_in("Error") else None, check_note)
+        return out
+
+    # -- introspection -------------------------------------------------------------------------------
+    @property
+    def active_states(self) -> tuple[str, ...]:
+        return self.machine.active_configuration()
+
+    @property
+    def active_leaf(self) -> str:
+        leaves = self.machine.active_leaves()
+        return leaves[-1] if leaves else ""
+
+
+def _input_problem(snapshot: WorldSnapshot, ctx: PlannerContext) -> str | None:
+    ego = snapshot.ego
+    if not math.isfinite(snapshot.time_s):
+        return "snapshot time is not finite"
+    if not ego.pose.is_finite() or not math.isfinite(ego.speed_mps):
+        return f"ego state is not finite (pose {ego.pose}, speed {ego.speed_mps})"
+    if ctx.graph is None:
+        return "no map loaded"
+    return None
+
+
+def _drop_broken_tracks(snapshot: WorldSnapshot, ctx: PlannerContext) -> WorldSnapshot:
+    """A track with a non-finite state is a perception glitch: ignore it (and say so), keep driving."""
+    broken = [o.object_id for o in snapshot.objects
+              if not o.pose.is_finite() or not math.isfinite(o.speed_mps) or not math.isfinite(o.length_m)]
+    if not broken:
+        return snapshot
+    ctx.say(f"ignoring tracks with non-finite state: {broken}")
+    return dataclasses.replace(snapshot, objects=tuple(o for o in snapshot.objects if o.object_id not in broken))

@@ -1,0 +1,2 @@
+# The defaults of PlannerParams (AnnieWAY constants, DARPA numbers). Override any field by name.
+{}

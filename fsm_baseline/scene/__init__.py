@@ -1,0 +1,1 @@
+"""Scene analysis: the ego on its route, the objects around it, the events ahead."""

@@ -1,0 +1,1 @@
+"""The planner's states, one module per behaviour group (paper §IV)."""

@@ -1,0 +1,347 @@
+"""``Intersection`` (paper Fig. 8, §IV-D): approach, queue, stop, precedence, merge, drive through.
+
+On entering, the state fixes the crossing ahead (the route's next connector edge, its entry and
+exit, the intersection object). ``IntersectionApproach`` branches near the entry on the type of
+entry: a stop line (``IntersectionStop`` -> ``IntersectionWait``: 4-way precedence, then the moving
+traffic check), a priority entry that is free (``IntersectionPrioDriveInside``) or one that must
+yield, e.g. a left turn across oncoming priority traffic (``IntersectionPrioStop`` -> ``PrioWait``).
+``IntersectionRecover`` repositions after no progress, then marks the connector blocked and replans.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from annieway_gym.types import Maneuver, TurnSignal
+from annieway_gym.world.geometry import cumulative_length, wrap_angle
+from annieway_gym.world.road_graph import Intersection as IntersectionInfo
+from fsm_baseline.hsm.engine import Result, reacts
+from fsm_baseline.hsm.events import EvProcess
+from fsm_baseline.managers.precedence import PrecedenceRegistry
+from fsm_baseline.managers.progress import ProgressMonitor
+from fsm_baseline.managers.traffic import MovingTrafficCheck, MtcResult, ego_clear_times
+from fsm_baseline.motion.profile import stopping_distance_m
+from fsm_baseline.scene.route_tracker import EventKind
+from fsm_baseline.scene.scene import Scene
+from fsm_baseline.states.top import Active, PlannerState
+
+BRANCH_DISTANCE_M = 12.0  # decide how to enter this far before the entry (or the stopping distance)
+
+
+@dataclass(frozen=True, slots=True)
+class Crossing:
+    """The ego's passage through one intersection, fixed when Intersection is entered."""
+
+    route_index: int  # index in the route of the connector edge
+    entry_node: int
+    exit_node: int
+    info: IntersectionInfo | None
+    has_stop: bool
+    maneuver: Maneuver | None
+
+    @property
+    def signal(self) -> TurnSignal:
+        if self.maneuver is Maneuver.TURN_LEFT:
+            return TurnSignal.LEFT
+        if self.maneuver is Maneuver.TURN_RIGHT:
+            return TurnSignal.RIGHT
+        return TurnSignal.NONE
+
+
+def entry_distance(scene: Scene, crossing: Crossing) -> float:
+    """Front bumper to the intersection entry along the route (negative once inside)."""
+    for e in scene.ahead.events:
+        if e.kind is EventKind.INTERSECTION and e.route_index == crossing.route_index:
+            return e.distance_m
+    return -math.inf if scene.progress.route_index > crossing.route_index else math.inf
+
+
+def passed(scene: Scene, crossing: Crossing) -> bool:
+    """The whole car is beyond the connector."""
+    return scene.progress.route_index > crossing.route_index and (
+        scene.progress.route_index > crossing.route_index + 1 or scene.progress.station_m > 0.5 * scene.ego.length_m)
+
+
+class Intersection(PlannerState):
+    parent = Active
+    initial = "IntersectionApproach"
+
+    def on_entry(self) -> None:
+        super().on_entry()
+        ctx = self.ctx
+        scene = ctx.require_scene()
+        graph = ctx.require_graph()
+        event = scene.next_event(EventKind.INTERSECTION)
+        if event is None:
+            raise RuntimeError("Intersection entered with no intersection ahead on the route")
+        edge = graph.edges[ctx.route.edges[event.route_index]] if ctx.route else None
+        assert edge is not None
+        info = graph.intersections[edge.intersection] if edge.intersection is not None else None
+        self.crossing = Crossing(event.route_index, edge.src, edge.dst, info, graph.nodes[edge.src].is_stop,
+                                 event.maneuver)
+        p = ctx.params
+        self.progress = ProgressMonitor(p.intersection_progress_timeout_s, p.recovery_progress_m)
+        self.mtc = MovingTrafficCheck(p.merge_gap_s, p.merge_spacing_m, p.mtc_hysteresis_s, p.mtc_horizon_s,
+                                      p.mtc_conflict_radius_m)
+        self.recover_attempts = 0
+        self.registry: PrecedenceRegistry | None = None
+
+    @reacts(EvProcess, targets=(("IntersectionRecover", "no progress"), ("Drive", "through the intersection")))
+    def on_process(self, ev: EvProcess) -> Result:
+        ctx = self.ctx
+        scene = ctx.require_scene()
+        if passed(scene, self.crossing):
+            return self.transit("Drive", reason="through the intersection")
+        self.progress.update(ctx.time_s, scene.progress.travelled_m)
+        if self.progress.stalled(ctx.time_s):
+            return self.transit("IntersectionRecover", reason="no progress at the intersection")
+        return self.forward()
+
+    # -- shared by the substates ------------------------------------------------------------------
+    def mtc_check(self) -> MtcResult:
+        """The moving traffic check along the ego's path through the connector and a little beyond."""
+        ctx = self.ctx
+        scene = ctx.require_scene()
+        p = ctx.params
+        d_entry = entry_distance(scene, self.crossing)
+        entry_station = scene.ego_front_m + (d_entry if math.isfinite(d_entry) else 0.0)
+        graph = ctx.require_graph()
+        connector = graph.edges[ctx.route.edges[self.crossing.route_index]] if ctx.route else None
+        length = connector.length_m if connector is not None else 20.0
+        s = scene.ahead.stations
+        keep = (s >= entry_station - 2.0) & (s <= entry_station + length + 15.0)
+        path = scene.ahead.polyline[keep]
+        if len(path) < 2:
+            path = scene.ahead.polyline[-2:]
+        stations = cumulative_length(path) + max(d_entry, 0.0) if math.isfinite(d_entry) else cumulative_length(path)
+        clear = ego_clear_times(stations, abs(scene.speed_mps), 0.7 * p.max_accel_mps2, p.turn_speed_mps,
+                                scene.ego.length_m)
+        exclude = same_lane_vehicles(ctx, scene)
+        return self.mtc.check(ctx.time_s, graph, path, clear, ctx.snapshot.objects if ctx.snapshot else (),
+                              exclude)
+
+
+def same_lane_vehicles(ctx: object, scene: Scene) -> set[int]:
+    """Vehicles ahead of or behind the ego in its own lane, moving its way: not cross traffic."""
+    out = set()
+    for o in scene.objects:
+        aligned = abs(wrap_angle(o.heading_error_rad)) < math.radians(35)
+        if o.in_lane and aligned and (o.gap_m > 0 or o.gap_m < -scene.ego.length_m):
+            out.add(o.obj.object_id)
+    snap = getattr(ctx, "snapshot", None)
+    if snap is not None:
+        ego = scene.ego.pose
+        c, s = math.cos(ego.yaw_rad), math.sin(ego.yaw_rad)
+        for obj in snap.objects:  # directly behind on the approach lane
+            dx, dy = obj.pose.x_m - ego.x_m, obj.pose.y_m - ego.y_m
+            along, across = dx * c + dy * s, -dx * s + dy * c
+            if along < 0 and abs(across) < 0.5 * scene.lane_width_m and \
+                    abs(wrap_angle(obj.pose.yaw_rad - ego.yaw_rad)) < math.radians(35):
+                out.add(obj.object_id)
+    return out
+
+
+class _InIntersection(PlannerState):
+    """Behaviour shared by the Intersection substates (each declares ``parent = Intersection``)."""
+
+    @property
+    def inter(self) -> Intersection:
+        return self.outer(Intersection)
+
+    def drive_to_entry(self, stop: bool, stop_offset_m: float = 0.0) -> float:
+        ctx = self.ctx
+        scene = ctx.require_scene()
+        d = entry_distance(scene, self.inter.crossing)
+        stop_at = max(d - stop_offset_m, 0.0) if stop and math.isfinite(d) else None
+        ctx.output = ctx.drive(speed_cap_mps=None if d > 30.0 else max(ctx.params.turn_speed_mps, 0.5 * d),
+                               stop_at_m=stop_at, turn_signal=self.inter.crossing.signal)
+        return d
+
+    def drive_through(self) -> None:
+        ctx = self.ctx
+        ctx.output = ctx.drive(speed_cap_mps=self._through_speed(), turn_signal=self.inter.crossing.signal)
+
+    def _through_speed(self) -> float:
+        m = self.inter.crossing.maneuver
+        p = self.ctx.params
+        return p.turn_speed_mps if m in (Maneuver.TURN_LEFT, Maneuver.TURN_RIGHT) else 2.0 * p.turn_speed_mps
+
+    def stopped_at(self, d_m: float) -> bool:
+        p = self.ctx.params
+        return abs(self.ctx.require_scene().speed_mps) < p.stopped_speed_mps and d_m <= 1.0
+
+
+class IntersectionApproach(_InIntersection):
+    parent = Intersection
+
+    @reacts(EvProcess, targets=(("IntersectionQueue", "vehicle in front"), ("IntersectionStop", "yield road"),
+                                ("IntersectionPrioDriveInside", "priority road, free"),
+                                ("IntersectionPrioStop", "priority road, must yield")))
+    def on_process(self, ev: EvProcess) -> Result:
+        ctx = self.ctx
+        scene = ctx.require_scene()
+        crossing = self.inter.crossing
+        d = entry_distance(scene, crossing)
+        lead = scene.lead
+        if lead is not None and math.isfinite(d) and 0 < lead.gap_m < d:
+            return self.transit("IntersectionQueue", reason=f"vehicle {lead.obj.object_id} in front")
+        branch = max(BRANCH_DISTANCE_M, 1.5 * stopping_distance_m(abs(scene.speed_mps), ctx.params.comfort_decel_mps2))
+        if d <= branch:
+            if crossing.has_stop:
+                return self.transit("IntersectionStop", reason="stop line at the entry")
+            mtc = self.inter.mtc_check()
+            if mtc.free:
+                return self.transit("IntersectionPrioDriveInside", reason="priority entry, traffic clear")
+            return self.transit("IntersectionPrioStop", reason=f"priority entry, yield: {mtc.reason}")
+        self.drive_to_entry(stop=crossing.has_stop)
+        return self.forward()
+
+
+class IntersectionQueue(_InIntersection):
+    parent = Intersection
+
+    @reacts(EvProcess, targets=(("IntersectionApproach", "queue moved on"),))
+    def on_process(self, ev: EvProcess) -> Result:
+        scene = self.ctx.require_scene()
+        d = entry_distance(scene, self.inter.crossing)
+        lead = scene.lead
+        if lead is None or not (0 < lead.gap_m < d) or d <= BRANCH_DISTANCE_M:
+            return self.transit("IntersectionApproach", reason="no vehicle in front before the entry")
+        self.drive_to_entry(stop=self.inter.crossing.has_stop)
+        return self.forward()
+
+
+class IntersectionStop(_InIntersection):
+    """Yield road: stop with the front bumper at the line."""
+    parent = Intersection
+
+
+    @reacts(EvProcess, targets=(("IntersectionWait", "stopped at the line"),))
+    def on_process(self, ev: EvProcess) -> Result:
+        d = self.drive_to_entry(stop=True)
+        if self.stopped_at(d):
+            return self.transit("IntersectionWait", reason=f"stopped {max(d, 0.0):.2f} m before the line")
+        return self.forward()
+
+
+class IntersectionWait(_InIntersection):
+    """Register the vehicles at the other stop lines (they go first), then the moving traffic check."""
+    parent = Intersection
+
+
+    def on_entry(self) -> None:
+        super().on_entry()
+        ctx = self.ctx
+        inter = self.inter
+        info = inter.crossing.info
+        self.registry = None
+        if info is not None:
+            p = ctx.params
+            self.registry = PrecedenceRegistry(ctx.require_graph(), info, inter.crossing.entry_node,
+                                               p.stopline_register_radius_m)
+            self.registry.register(ctx.snapshot.objects if ctx.snapshot else ())
+            if self.registry.waiting:
+                ctx.say(f"precedence: waiting for {sorted(self.registry.waiting)}")
+        inter.mtc.reset()
+
+    @reacts(EvProcess, targets=(("IntersectionDriveInside", "our turn and traffic clear"),))
+    def on_process(self, ev: EvProcess) -> Result:
+        ctx = self.ctx
+        p = ctx.params
+        inter = self.inter
+        inter.progress.reset(ctx.time_s, inter.progress.best)  # waiting for precedence is progress
+        self.drive_to_entry(stop=True)
+        objects = ctx.snapshot.objects if ctx.snapshot else ()
+        if self.registry is not None:
+            self.registry.update(objects)
+        waited = self.in_state_s()
+        if waited < p.min_wait_stopline_s:
+            return self.forward()
+        if self.registry is not None and not self.registry.ego_has_precedence and waited < p.max_intersection_wait_s:
+            return self.forward()
+        mtc = inter.mtc_check()
+        if mtc.go or (waited >= p.max_intersection_wait_s and mtc.free):
+            return self.transit("IntersectionDriveInside", reason=f"precedence ours, {mtc.reason}")
+        return self.forward()
+
+
+class IntersectionDriveInside(_InIntersection):
+    parent = Intersection
+
+    @reacts(EvProcess, targets=())
+    def on_process(self, ev: EvProcess) -> Result:
+        self.drive_through()
+        return self.forward()
+
+
+class IntersectionPrioDriveInside(_InIntersection):
+    """Priority road: pass; stop if near the entry a new vehicle on a priority road conflicts."""
+    parent = Intersection
+
+
+    @reacts(EvProcess, targets=(("IntersectionPrioStop", "new conflicting vehicle"),))
+    def on_process(self, ev: EvProcess) -> Result:
+        scene = self.ctx.require_scene()
+        d = entry_distance(scene, self.inter.crossing)
+        must_yield = self.inter.crossing.maneuver is not Maneuver.STRAIGHT or self.inter.crossing.info is not None
+        if must_yield and d > stopping_distance_m(abs(scene.speed_mps), self.ctx.params.comfort_decel_mps2):
+            mtc = self.inter.mtc_check()
+            if not mtc.free:
+                return self.transit("IntersectionPrioStop", reason=mtc.reason)
+        self.drive_through()
+        return self.forward()
+
+
+class IntersectionPrioStop(_InIntersection):
+    """Stop at the line of sight before the conflict, then wait."""
+    parent = Intersection
+
+
+    @reacts(EvProcess, targets=(("IntersectionPrioWait", "stopped at the line of sight"),
+                                ("IntersectionPrioDriveInside", "traffic cleared while stopping")))
+    def on_process(self, ev: EvProcess) -> Result:
+        d = self.drive_to_entry(stop=True)
+        if self.stopped_at(d) or abs(self.ctx.require_scene().speed_mps) < self.ctx.params.stopped_speed_mps:
+            return self.transit("IntersectionPrioWait", reason="stopped before the priority road")
+        return self.forward()
+
+
+class IntersectionPrioWait(_InIntersection):
+    parent = Intersection
+
+    def on_entry(self) -> None:
+        super().on_entry()
+        self.inter.mtc.reset()
+
+    @reacts(EvProcess, targets=(("IntersectionPrioDriveInside", "gap in the priority traffic"),))
+    def on_process(self, ev: EvProcess) -> Result:
+        ctx = self.ctx
+        inter = self.inter
+        inter.progress.reset(ctx.time_s, inter.progress.best)  # yielding is progress
+        self.drive_to_entry(stop=True)
+        mtc = inter.mtc_check()
+        if mtc.go:
+            return self.transit("IntersectionPrioDriveInside", reason=mtc.reason)
+        return self.forward()
+
+
+class IntersectionRecover(_InIntersection):
+    """No progress: try the entry again once; then mark the connector blocked and replan."""
+    parent = Intersection
+
+
+    @reacts(EvProcess, targets=(("IntersectionApproach", "retry"), ("Replan", "intersection blocked")))
+    def on_process(self, ev: EvProcess) -> Result:
+        ctx = self.ctx
+        inter = self.inter
+        inter.recover_attempts += 1
+        if inter.recover_attempts <= 1:
+            inter.progress.reset(ctx.time_s, inter.progress.best)
+            return self.transit("IntersectionApproach", reason="repositioning: approach again")
+        if ctx.route is not None:
+            ctx.extras["blocked_edge"] = ctx.route.edges[inter.crossing.route_index]
+        ctx.recover_failures += 1
+        ctx.extras["replan_reason"] = "intersection blocked"
+        return self.transit("Replan", reason="intersection blocked: replanning")
+
