@@ -166,15 +166,22 @@ class HybridAStar:
         if goal.along_tolerance_m > 0.0:
             radius = self.vehicle.turning_radius_m
             rs_h = _LineGoalHeuristic(goal, radius)  # type: ignore[assignment]
+        first_dir = goal.start_direction if goal.start_direction is not None else None
+        store = _Store(start, float(start_direction or 0))
+        # the direct Reeds-Shepp curve first: in open zones it is the answer, and it saves the
+        # holonomic heuristic's Dijkstra
+        if rs_h(start.x_m, start.y_m, start.yaw_rad) <= p.analytic_expansion_max_length_m:
+            tail = self._analytic(start.x_m, start.y_m, start.yaw_rad, store.dirs[0], goal, first_dir is not None,
+                                  first_dir)
+            if tail is not None:
+                return self._result(0, store, tail[2], 0, tail)
         hol: HolonomicHeuristic | None = None
         if p.heuristic_mode is HeuristicMode.NONHOLONOMIC_AND_HOLONOMIC:
             hol = HolonomicHeuristic(self.checker.grid, (gx, gy), p.holonomic_resolution_m,
                                      reference_clearance_m=0.5 * self.vehicle.width_m)
             if not math.isfinite(hol(start.x_m, start.y_m)):
                 return SearchResult(False, "no path (goal not reachable around the obstacles)")
-        first_dir = goal.start_direction if goal.start_direction is not None else None
 
-        store = _Store(start, float(start_direction or 0))
         xs, ys, yaws, dirs, gs, evaluated = store.xs, store.ys, store.yaws, store.dirs, store.gs, store.evaluated
         closed: set[tuple[int, int, int, int]] = set()
         best_g: dict[tuple[int, int, int, int], float] = {}

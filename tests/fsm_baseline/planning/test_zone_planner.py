@@ -11,6 +11,7 @@ from shapely.geometry import Polygon, box
 from annieway_gym.types import Gear, Pose2D, StaticObstacle
 from fsm_baseline.planning.costmap import PlanningInputError
 from fsm_baseline.planning.heuristics import HolonomicHeuristic
+from fsm_baseline.planning.hybrid_astar import HybridAStar, SearchGoal
 from fsm_baseline.planning.params import ZonePlannerParams
 from fsm_baseline.planning.reeds_shepp import reeds_shepp_length
 from fsm_baseline.planning.zone_map import ZoneMap, port_pose
@@ -89,16 +90,14 @@ def test_heuristics_never_exceed_true_cost(params: ZonePlannerParams) -> None:
     for _ in range(10):
         s = Pose2D(float(rng.uniform(3, 12)), float(rng.uniform(4, 20)), float(rng.uniform(-math.pi, math.pi)))
         g = Pose2D(float(rng.uniform(22, 37)), float(rng.uniform(4, 20)), float(rng.uniform(-math.pi, math.pi)))
-        from fsm_baseline.planning.hybrid_astar import HybridAStar, SearchGoal
-
         search = HybridAStar(planner.base_checker, params.vehicle, params.search)
         result = search.search(s, SearchGoal(g), timeout_s=1.0)
         if not result.found:
             continue
         hol = HolonomicHeuristic(planner.base_grid, (g.x_m, g.y_m), params.search.holonomic_resolution_m,
                                  0.5 * params.vehicle.width_m)
-        h = max(reeds_shepp_length((s.x_m, s.y_m, s.yaw_rad), (g.x_m, g.y_m, g.yaw_rad), params.vehicle.turning_radius_m),
-                hol(s.x_m, s.y_m))
+        radius = params.vehicle.turning_radius_m
+        h = max(reeds_shepp_length((s.x_m, s.y_m, s.yaw_rad), (g.x_m, g.y_m, g.yaw_rad), radius), hol(s.x_m, s.y_m))
         assert h <= result.cost + 1e-6
         assert h <= result.length_m + 1e-6
         # the grid heuristic alone must not exceed the path length either

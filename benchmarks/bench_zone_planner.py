@@ -1,0 +1,190 @@
+"""Zone planner benchmark: park in every spot of the DARPA zones, leave, drive to an exit; vs OMPL.
+
+Problems: every spot of the DARPA sample RNDF zone 14, the NQE zone 44 and the NQE practice
+parking zone 3, with cars parked in the neighbouring spots. For each spot: zone entry -> spot
+(forward in), spot -> exit (leaving in reverse). Ours is the hybrid A* zone planner; the peers are
+OMPL's RRT-Connect (time to first solution) and RRT* (path length after its full time budget) in
+OMPL's Reeds-Shepp state space, with *our* footprint checker as their state validity checker
+(motions checked every ``sample_spacing_m``), on the same problems, measured in the same run.
+Also: a K-turn on a 2-lane road of 7 m total width.
+
+Run: ``.venv/bin/python benchmarks/bench_zone_planner.py [--budget-s 2.0] [--quick]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import statistics
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from annieway_gym import DARPA_DIR
+from annieway_gym.types import Pose2D
+from annieway_gym.world.rndf import read_rndf
+from fsm_baseline.planning.footprint import FootprintChecker
+from fsm_baseline.planning.kturn import plan_kturn
+from fsm_baseline.planning.params import ZonePlannerParams
+from fsm_baseline.planning.reeds_shepp import reeds_shepp_length
+from fsm_baseline.planning.zone_map import build_zone_map, port_pose
+from fsm_baseline.planning.zone_planner import ZoneGoal, ZonePlanner
+
+ZONES = (("darpa_sample_rndf_rev1.5_gz.txt", 14), ("nqe_rndf_2007-10-15.txt", 44),
+         ("nqe_practice_area1_parking_rndf.txt", 3))
+
+
+@dataclass
+class Problem:
+    name: str
+    planner: ZonePlanner
+    start: Pose2D
+    goal: ZoneGoal
+
+
+@dataclass
+class Outcome:
+    found: bool
+    time_s: float
+    length_m: float
+
+
+def problems(params: ZonePlannerParams) -> list[Problem]:
+    out: list[Problem] = []
+    v = params.vehicle
+    for fname, zone_id in ZONES:
+        zone = build_zone_map(read_rndf(DARPA_DIR / fname, strict=False), zone_id)
+        for sid in sorted(zone.spots):
+            z = zone.with_parked_cars(zone.neighbour_spots(sid), v)
+            planner = ZonePlanner.from_zone_map(z, params)
+            entry = port_pose(z.entries[0], planner.base_checker, v, entering=True)
+            exit_pose = port_pose(z.exits[0], planner.base_checker, v, entering=False)
+            assert entry is not None and exit_pose is not None
+            parked = z.spot(sid).parked_pose(v)
+            out.append(Problem(f"{sid} park", planner, entry, ZoneGoal.park(z.spot(sid), v)))
+            out.append(Problem(f"{sid} leave", planner, parked, ZoneGoal.leave_spot(exit_pose)))
+    return out
+
+
+def run_ours(p: Problem) -> Outcome:
+    plan = p.planner.plan(p.start, p.goal)
+    return Outcome(plan.found, plan.planning_time_s, plan.length_m)
+
+
+def run_ompl(p: Problem, planner_name: str, budget_s: float, seed: int) -> Outcome:
+    from ompl import base as ob
+    from ompl import geometric as og
+    from ompl import util as ou
+
+    ou.setLogLevel(ou.LogLevel.LOG_NONE)
+    ou.RNG.setSeed(seed)
+    checker: FootprintChecker = p.planner.base_checker
+    params = p.planner.params
+    space = ob.ReedsSheppStateSpace(params.vehicle.turning_radius_m)
+    minx, miny, maxx, maxy = checker.grid.drivable.bounds
+    bounds = ob.RealVectorBounds(2)
+    bounds.setLow(0, minx)
+    bounds.setHigh(0, maxx)
+    bounds.setLow(1, miny)
+    bounds.setHigh(1, maxy)
+    space.setBounds(bounds)
+    ss = og.SimpleSetup(space)
+    buf = np.zeros((1, 3))
+
+    def valid(state: object) -> bool:
+        buf[0, 0] = state.getX()  # type: ignore[attr-defined]
+        buf[0, 1] = state.getY()  # type: ignore[attr-defined]
+        buf[0, 2] = state.getYaw()  # type: ignore[attr-defined]
+        return bool(checker.free(buf)[0])
+
+    ss.setStateValidityChecker(valid)
+    si = ss.getSpaceInformation()
+    si.setStateValidityCheckingResolution(params.search.sample_spacing_m / space.getMaximumExtent())
+    start = space.allocState()
+    start.setX(p.start.x_m)
+    start.setY(p.start.y_m)
+    start.setYaw(p.start.yaw_rad)
+    goal = space.allocState()
+    goal.setX(p.goal.pose.x_m)
+    goal.setY(p.goal.pose.y_m)
+    goal.setYaw(p.goal.pose.yaw_rad)
+    ss.setStartAndGoalStates(start, goal, params.search.goal_position_tolerance_m)
+    planner = og.RRTConnect(si) if planner_name == "rrtconnect" else og.RRTstar(si)
+    ss.setPlanner(planner)
+    t0 = time.perf_counter()
+    ss.solve(budget_s)
+    elapsed = time.perf_counter() - t0
+    if not ss.haveExactSolutionPath():
+        return Outcome(False, elapsed, math.nan)
+    return Outcome(True, elapsed, float(ss.getSolutionPath().length()))
+
+
+def _pct(values: list[float], q: float) -> float:
+    return float(np.percentile(values, q)) if values else math.nan
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+    ap.add_argument("--budget-s", type=float, default=2.0, help="OMPL time budget per problem")
+    ap.add_argument("--quick", action="store_true", help="only the first 4 problems")
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args(argv)
+    params = ZonePlannerParams()
+    probs = problems(params)
+    if args.quick:
+        probs = probs[:4]
+    # warm up (imports, first numpy calls) so that no problem pays for them
+    run_ours(probs[0])
+    print(f"{'problem':<12} {'ours s':>8} {'ours m':>8} {'RRTC s':>8} {'RRTC m':>8} {'RRT* m':>8} {'RS lb m':>8}")
+    rows = []
+    for k, p in enumerate(probs):
+        ours = run_ours(p)
+        rrtc = run_ompl(p, "rrtconnect", args.budget_s, args.seed + k)
+        rrts = run_ompl(p, "rrtstar", args.budget_s, args.seed + k)
+        g = p.goal.pose
+        lb = reeds_shepp_length((p.start.x_m, p.start.y_m, p.start.yaw_rad), (g.x_m, g.y_m, g.yaw_rad),
+                                params.vehicle.turning_radius_m)
+        rows.append((p, ours, rrtc, rrts))
+        print(f"{p.name:<12} {ours.time_s:8.3f} {ours.length_m:8.1f} {rrtc.time_s:8.3f} {rrtc.length_m:8.1f} "
+              f"{rrts.length_m:8.1f} {lb:8.1f}", flush=True)
+    ours_ok = [r for r in rows if r[1].found]
+    times = [r[1].time_s for r in ours_ok]
+    print()
+    print(f"ours: success {len(ours_ok)}/{len(rows)} ({100.0 * len(ours_ok) / len(rows):.0f}%), "
+          f"median {statistics.median(times):.3f} s, p95 {_pct(times, 95):.3f} s, "
+          f"median length {statistics.median([r[1].length_m for r in ours_ok]):.1f} m")
+    ompl_solved = [r for r in rows if r[2].found or r[3].found]
+    missed = [r[0].name for r in ompl_solved if not r[1].found]
+    print(f"OMPL solved {len(ompl_solved)}/{len(rows)}; ours missed {len(missed)} of those {missed if missed else ''}")
+    both_c = [r for r in rows if r[1].found and r[2].found]
+    if both_c:
+        speed = [r[2].time_s / r[1].time_s for r in both_c]
+        print(f"time to first solution, RRT-Connect / ours: median {statistics.median(speed):.1f}x, "
+              f"min {min(speed):.1f}x, geometric mean {math.exp(statistics.mean(map(math.log, speed))):.1f}x "
+              f"(target >= 5x on every problem: {sum(s >= 5 for s in speed)}/{len(speed)} met)")
+    both_s = [r for r in rows if r[1].found and r[3].found]
+    if both_s:
+        ratio = [r[1].length_m / r[3].length_m for r in both_s]
+        print(f"path length, ours / RRT* after {args.budget_s:.1f} s: median {statistics.median(ratio):.3f}, "
+              f"max {max(ratio):.3f} (target <= 1.0: {sum(x <= 1.0 for x in ratio)}/{len(ratio)} met)")
+    # K-turn
+    lane = 3.5
+    cur = np.array([[-40, -lane / 2], [40, -lane / 2]])
+    onc = np.array([[40, lane / 2], [-40, lane / 2]])
+    t0 = time.perf_counter()
+    kt = plan_kturn(Pose2D(0.0, -lane / 2, 0.0), cur, onc, lane)
+    print(f"K-turn, 2-lane road 7.0 m wide: found={kt.found} direction_changes={kt.direction_changes} "
+          f"length={kt.length_m:.1f} m time={time.perf_counter() - t0:.2f} s")
+    sys.stdout.flush()
+    os._exit(0)  # skip nanobind's leak report at interpreter exit
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
