@@ -367,8 +367,9 @@ class AnnieAbstractEnv(AbstractEnv):
         src, _, dst = name.partition("->")
         try:
             return self.graph.edge_between(src.strip(), dst.strip()).index
-        except KeyError as exc:
-            raise ValueError(f"{self.scenario.source}: {what}: {exc.args[0]}") from None
+        except KeyError:
+            raise ValueError(f"{self.scenario.source}: {what} {name!r} is not an edge of the map "
+                             f"{self.graph.rndf.name!r}") from None
 
     def _apply_event(self, ev: Any) -> None:
         if isinstance(ev, PauseEgo):

@@ -399,7 +399,7 @@ class TrafficManager:
         acc = self._idm(gap, lead_v, v0, stop_gap)
         acc = np.minimum(acc, np.maximum(speed_cap_accel, -MAX_DECEL_MPS2))
         # hold at a stop line once (almost) stopped there, so IDM's asymptote does not creep
-        hold = (stop_gap < 1.5) & (self.v < 0.5)
+        hold = (stop_gap < 1.0) & (self.v < 0.5)
         acc = np.where(hold, -self.v / dt_s, acc)
         acc = np.maximum(acc, -MAX_DECEL_MPS2)
         v_new = self.v + acc * dt_s
@@ -520,7 +520,7 @@ class TrafficManager:
             return None
         v = float(self.v[i])
         if cr.stop:
-            if cr.state == APPROACH and v < 0.1 and to_line < 1.5:
+            if cr.state == APPROACH and v < 0.1 and to_line < 1.0:
                 cr.state = WAITING
                 cr.arrival_s = self.time_s
                 st.waiting[vid] = self.time_s
