@@ -88,7 +88,8 @@ def main() -> int:
     print(f"annieway/Mission-v0 NQE  {mission:8.1f} sim-s/wall-s  ({m_n:.1f} vehicles, reset {m_reset:.0f} ms)")
     for env_id in ("annieway/Intersection-v0", "annieway/LaneChange-v0", "annieway/Zone-v0", "annieway/Mission-v0"):
         print(f"reset {env_id:26s} {reset_ms(env_id, {}):7.1f} ms")
-    print(f"make_vec(Intersection-v0, 8, sync): {vec_rate('annieway/Intersection-v0', args.seconds):.0f} policy steps/s")
+    vec = vec_rate("annieway/Intersection-v0", args.seconds)
+    print(f"make_vec(Intersection-v0, 8, sync): {vec:.0f} policy steps/s")
     return 0
 
 

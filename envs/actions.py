@@ -66,9 +66,9 @@ class AnnieActionType(ActionType):
     def _controlled(self, controller: TrajectoryController, ego: EgoVehicle, trajectory: Trajectory | None,
                     time_s: float) -> ControlCommand:
         """The controller's command, recomputed every ``CONTROL_PERIOD_S`` and held in between."""
-        last = getattr(self, "_last_command", None)
+        last: ControlCommand | None = getattr(self, "_last_command", None)
         if last is not None and time_s < getattr(self, "_next_control_s", 0.0) - 1e-9:
-            return last  # type: ignore[no-any-return]
+            return last
         command = controller.command(ego.state(), trajectory, time_s)
         self._last_command: ControlCommand | None = command
         self._next_control_s = time_s + CONTROL_PERIOD_S
@@ -105,7 +105,8 @@ class TrajectoryAction(AnnieActionType):
 
     def validate(self, action: Any) -> Trajectory:
         if not isinstance(action, Trajectory):
-            raise ValueError(f"the trajectory action expects an annieway_gym.types.Trajectory, got {type(action).__name__}")
+            raise ValueError("the trajectory action expects an annieway_gym.types.Trajectory, "
+                             f"got {type(action).__name__}")
         ego = self.env.vehicle.pose
         d = math.hypot(float(action.x_m[0]) - ego.x_m, float(action.y_m[0]) - ego.y_m)
         if d > 50.0:
@@ -317,7 +318,7 @@ def path_trajectory(path: RoutePath, ego: EgoVehicle, target_speed_mps: float, s
     v0 = max(float(ego.plant.speed_mps), 0.0)
     length = max(v0, target_speed_mps) * horizon_s + 10.0
     end = min(s0 + length, path.length_m)
-    n = max(int(math.ceil((end - s0) / step_m)), 1) + 1
+    n = max(math.ceil((end - s0) / step_m), 1) + 1
     st = np.linspace(s0, max(end, s0 + 1e-3), n)
     cum, pts, hd = path.cum, path.points, path.seg_heading
     idx = np.clip(np.searchsorted(cum, st, side="right") - 1, 0, len(hd) - 1)

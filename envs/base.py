@@ -19,7 +19,7 @@ import importlib
 import inspect
 import math
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from highway_env.envs.common.abstract import AbstractEnv
@@ -44,7 +44,7 @@ DEFAULT_REWARD_WEIGHTS = {"progress": 1.0, "speed": 0.0, "collision": -5.0, "che
 class AnnieAbstractEnv(AbstractEnv):
     """Shared machinery; see the module docstring. Not registered itself."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     # --- config -------------------------------------------------------------------------------
     @classmethod
@@ -78,7 +78,8 @@ class AnnieAbstractEnv(AbstractEnv):
 
     def __init__(self, config: dict | None = None, render_mode: str | None = None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode {render_mode!r} is not supported (use one of {self.metadata['render_modes']})")
+            raise ValueError(f"render_mode {render_mode!r} is not supported "
+                             f"(use one of {self.metadata['render_modes']})")
         self._graph: RoadGraph | None = None
         self._map_key: Any = None
         self.sim_time_s = 0.0
@@ -417,9 +418,9 @@ class AnnieAbstractEnv(AbstractEnv):
         edges = [edge]
         node = g.edges[edge].dst
         for cid in self.mission.checkpoints[self.checkpoint_index:]:
-            target = g.checkpoint_node.get(cid)
-            if target is None:
+            if cid not in g.checkpoint_node:
                 break
+            target = g.checkpoint_node[cid]
             leg = self.planner.shortest_path(node, target)
             if leg is None:
                 break
@@ -462,8 +463,8 @@ class AnnieAbstractEnv(AbstractEnv):
             cps = []
             for cid in self.mission.checkpoints:
                 node = g.checkpoint_node.get(cid)
-                k = next((k for k, e in enumerate(path.edges) if g.edges[e].dst == node), None)
-                cps.append(math.inf if k is None else float(path.edge_start_m[k]) + g.edges[path.edges[k]].length_m)
+                at = next((j for j, e in enumerate(path.edges) if g.edges[e].dst == node), None)
+                cps.append(math.inf if at is None else float(path.edge_start_m[at]) + g.edges[path.edges[at]].length_m)
             marks = {"stops": np.array(stops), "inters": np.array(inters), "cps": cps, "path": path}
             self._path_cache[id(path)] = marks
         return marks
@@ -565,7 +566,7 @@ class AnnieAbstractEnv(AbstractEnv):
         from envs.rendering import AnnieViewer
 
         if self.viewer is None:
-            self.viewer = AnnieViewer(self)
+            self.viewer: Any = AnnieViewer(self)
         self.traffic.sync()
         self.enable_auto_render = True
         self.viewer.display()

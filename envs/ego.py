@@ -25,7 +25,7 @@ class EgoVehicle(Vehicle):
 
     def __init__(self, road: Road, index: RoadNetworkIndex, tracker: LaneTracker, pose: Pose2D,
                  speed_mps: float = 0.0, gear: Gear = Gear.DRIVE) -> None:
-        super().__init__(None, [pose.x_m, pose.y_m], pose.yaw_rad, speed_mps)  # type: ignore[arg-type]
+        super().__init__(None, [pose.x_m, pose.y_m], pose.yaw_rad, speed_mps)  # no road: no global lane search
         self.road = road
         self.LENGTH = HIGHWAY_ENV_LENGTH_M
         self.WIDTH = EGO_WIDTH_M

@@ -38,7 +38,7 @@ class _LaneSpec:
 class _ZoneSpec:
     perimeter: list[XY]
     exits: list[tuple[int, str]]
-    spots: list[tuple[XY, XY, float, int | None]]  # wp1, wp2, width_m, checkpoint id
+    spots: Sequence[tuple[XY, XY, float, int | None]]  # wp1, wp2, width_m, checkpoint id
 
 
 class RndfWriter:

@@ -93,7 +93,7 @@ class OccupancyGridObservation(AnnieObservation):
         self.grid_step_m = float(grid_step_m)
         if self.grid_step_m <= 0 or self.grid_size_m < self.grid_step_m:
             raise ValueError("observation.grid_size_m must be >= grid_step_m > 0")
-        self.cells = int(round(self.grid_size_m / self.grid_step_m))
+        self.cells = round(self.grid_size_m / self.grid_step_m)
 
     def space(self) -> spaces.Box:
         return spaces.Box(-1.0, 1.0, shape=(3, self.cells, self.cells), dtype=np.float32)

@@ -50,7 +50,7 @@ class AnnieViewer(EnvViewer):
         return bool(np.any(np.all((pts >= lo) & (pts <= hi), axis=1))) or bool(
             np.all(pts.min(axis=0) <= hi) and np.all(pts.max(axis=0) >= lo) and len(pts) > 1)
 
-    def display(self) -> None:
+    def display(self) -> None:  # noqa: C901  (one layer after the other)
         if not self.enabled:
             return
         env = self.annie_env
@@ -79,11 +79,13 @@ class AnnieViewer(EnvViewer):
             if g.nodes[e.dst].is_stop:
                 a = e.polyline[-1] + n[-1] * e.width_m / 2
                 b = e.polyline[-1] - n[-1] * e.width_m / 2
-                pygame.draw.line(surf, STOP, *self._px(np.array([a, b])), max(surf.pix(0.5), 2))
+                p, q = self._px(np.array([a, b]))
+                pygame.draw.line(surf, STOP, p, q, max(surf.pix(0.5), 2))
         for zone in g.zones.values():
             for wp1, wp2 in zone.spots.values():
                 a, b = g.nodes[wp1], g.nodes[wp2]
-                pygame.draw.line(surf, MARKING, *self._px(np.array([[a.x_m, a.y_m], [b.x_m, b.y_m]])), 1)
+                p, q = self._px(np.array([[a.x_m, a.y_m], [b.x_m, b.y_m]]))
+                pygame.draw.line(surf, MARKING, p, q, 1)
         path = env.reference_path
         if path is not None and len(path.points) > 1:
             pygame.draw.lines(surf, ROUTE, False, self._px(path.points), 2)

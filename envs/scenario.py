@@ -83,7 +83,7 @@ class Scenario:
     source: str = "<scenario>"
 
 
-def _event(raw: Any, where: str) -> Event:
+def _event(raw: Any, where: str) -> Event:  # noqa: C901  (one check per rule, each with its message)
     if not isinstance(raw, Mapping):
         raise ScenarioError(f"{where}: an event must be a mapping, got {type(raw).__name__}")
     kind = raw.get("type")
@@ -120,7 +120,8 @@ def _event(raw: Any, where: str) -> Event:
             raise ScenarioError(f"{where}: stall_vehicle needs an integer 'vehicle_id'")
     if cls is PlaceBlockade and args.get("length_m", 1.5) <= 0:
         raise ScenarioError(f"{where}: length_m must be > 0")
-    return cls(**args)  # type: ignore[no-any-return]
+    event: Event = cls(**args)
+    return event
 
 
 def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:

@@ -76,7 +76,7 @@ class TrafficVehicle(Vehicle):
         self.LENGTH = length_m
         self.WIDTH = width_m
         x, y, h = path.pose_at(0.0)
-        super().__init__(None, [x, y], h, 0.0)  # type: ignore[arg-type]  # no road: skip the lane search
+        super().__init__(None, [x, y], h, 0.0)  # no road here: that skips highway-env's lane search
         self.road = road
         self.vehicle_id = vehicle_id
         self.path = path
@@ -310,12 +310,12 @@ class TrafficManager:
         self._len = np.array([veh.path.length_m for veh in self.vehicles])
         self._length = np.array([veh.LENGTH for veh in self.vehicles])
         self._width = np.array([veh.WIDTH for veh in self.vehicles])
-        p = [veh.idm for veh in self.vehicles]
-        self._a = np.array([q.max_accel_mps2 for q in p])
-        self._b = np.array([q.comfort_decel_mps2 for q in p])
-        self._T = np.array([q.time_headway_s for q in p])
-        self._s0 = np.array([q.min_gap_m for q in p])
-        self._delta = np.array([q.delta for q in p])
+        idms = [veh.idm for veh in self.vehicles]
+        self._a = np.array([q.max_accel_mps2 for q in idms])
+        self._b = np.array([q.comfort_decel_mps2 for q in idms])
+        self._T = np.array([q.time_headway_s for q in idms])
+        self._s0 = np.array([q.min_gap_m for q in idms])
+        self._delta = np.array([q.delta for q in idms])
         self._reach2 = (self._width[:, None] + self._width[None, :]) / 2 + 0.3
         self._len2 = (self._length[:, None] + self._length[None, :]) / 2
         self._diag = np.hypot(self._length, self._width)
@@ -545,7 +545,8 @@ class TrafficManager:
         st.reserved[vid] = cr.edge
         st.entered.append((self.time_s, vid))
 
-    def _may_go(self, i: int, veh: TrafficVehicle, cr: Crossing, lead_rear_m: float, ego: EgoView | None) -> bool:
+    def _may_go(self, i: int, veh: TrafficVehicle, cr: Crossing, lead_rear_m: float,  # noqa: C901
+                ego: EgoView | None) -> bool:
         g = self.graph
         st = self.states[cr.intersection]
         inter = g.intersections[cr.intersection]

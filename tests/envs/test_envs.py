@@ -91,7 +91,7 @@ def test_unknown_config_key_names_it() -> None:
 
 def test_missing_rndf_names_the_file(tmp_path) -> None:
     missing = tmp_path / "nope.rndf"
-    with pytest.raises(ValueError, match="nope.rndf"):
+    with pytest.raises(ValueError, match=r"nope\.rndf"):
         make("annieway/Mission-v0", rndf=str(missing))
 
 

@@ -34,7 +34,7 @@ def test_missing_scenario_file() -> None:
 
 
 def test_unknown_edge_in_event_is_named() -> None:
-    with pytest.raises(ValueError, match="9.9.9"):
+    with pytest.raises(ValueError, match=r"9\.9\.9"):
         make("annieway/LaneChange-v0", scenario=[{"type": "blockade", "time_s": 0.0, "edge": "9.9.9->9.9.8"}])
 
 
