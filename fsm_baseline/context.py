@@ -18,6 +18,7 @@ from fsm_baseline.managers.blockade import BlockadeManager
 from fsm_baseline.motion.paths import path_curvature, trajectory_along
 from fsm_baseline.motion.profile import ProfileLimits, SpeedPlan, curve_speed_limits, integrate_profile
 from fsm_baseline.params import PlannerParams
+from fsm_baseline.scene.objects import ObjectOnRoute
 from fsm_baseline.scene.route_tracker import EventKind, RouteTracker
 from fsm_baseline.scene.scene import Scene
 
@@ -108,10 +109,12 @@ class PlannerContext:
     # -- motion ------------------------------------------------------------------------------
     def drive(self, speed_cap_mps: float | None = None, stop_at_m: float | None = None, follow_lead: bool = True,
               turn_signal: TurnSignal = TurnSignal.NONE, path: np.ndarray | None = None,
-              path_station_m: float | None = None) -> Trajectory:
+              path_station_m: float | None = None, lead: ObjectOnRoute | str | None = "scene") -> Trajectory:
         """Follow the route ahead (or ``path``): limit, curves, lead vehicle, optional stop point.
 
         ``stop_at_m`` is the distance from the ego's front bumper to the point it must stop at.
+        ``lead`` is the vehicle to follow: the scene's lead on the route by default, or one found
+        on ``path`` by the caller (None: nobody ahead).
         """
         scene = self.require_scene()
         p = self.params
@@ -123,8 +126,9 @@ class PlannerContext:
             beyond = goal.distance_m + p.goal_overrun_m
             stop_at_m = beyond if stop_at_m is None else min(stop_at_m, beyond)
         lead_gap = lead_speed = None
-        if follow_lead and scene.lead is not None and scene.lead.gap_m < p.lead_search_distance_m:
-            lead = scene.lead
+        leader = scene.lead if isinstance(lead, str) else lead
+        if follow_lead and leader is not None and leader.gap_m < p.lead_search_distance_m:
+            lead = leader
             lead_speed = max(lead.along_speed_mps, 0.0)
             if lead_speed < 0.5:  # a standing lead is a stop point: keep the standstill gap
                 stop = max(lead.gap_m - p.standstill_gap_m, 0.0)

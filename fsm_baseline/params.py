@@ -74,6 +74,7 @@ class PlannerParams:
     mtc_horizon_s: float = 15.0
     mtc_conflict_radius_m: float = 4.0  # vehicles this close to a conflict point occupy it
     stopline_register_radius_m: float = 4.0  # a vehicle this close to another stop line waits there
+    intersection_through_m: float = 25.0  # a lane crossing an intersection straight on: its extent
     max_intersection_wait_s: float = 180.0  # AnnieWAY INTERSECTION_MAX_WAIT_TIME
     congestion_timeout_s: float = 15.0  # AnnieWAY CONGESTION_TIMEOUT
 

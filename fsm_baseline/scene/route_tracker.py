@@ -84,6 +84,8 @@ class RouteTracker:
         self.window_back = window_back
         self.window_ahead = window_ahead
         self._cum = np.concatenate([[0.0], np.cumsum([graph.edges[e].length_m for e in route.edges])])
+        # stop lines at intersection entries; a lane that runs straight on from one crosses the intersection
+        self.entry_intersection = {n: inter.index for inter in graph.intersections for n in inter.stop_entries}
 
     @property
     def length_m(self) -> float:
@@ -160,7 +162,7 @@ class RouteTracker:
             maneuver = route.maneuvers[i][1]
             start = dist
             dist += edge.length_m
-            if edge.kind is EdgeKind.VIRTUAL:
+            if edge.kind is EdgeKind.VIRTUAL or (edge.kind is EdgeKind.LANE and edge.src in self.entry_intersection):
                 events.append(RouteEvent(EventKind.INTERSECTION, start, i, edge.src, maneuver))
             elif edge.kind is EdgeKind.LANE_CHANGE:
                 events.append(RouteEvent(EventKind.LANE_CHANGE, start, i, edge.src, maneuver))

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 from annieway_gym.types import Maneuver, TurnSignal
 from annieway_gym.world.geometry import cumulative_length, wrap_angle
+from annieway_gym.world.road_graph import EdgeKind
 from annieway_gym.world.road_graph import Intersection as IntersectionInfo
 from fsm_baseline.hsm.engine import Result, reacts
 from fsm_baseline.hsm.events import EvProcess
@@ -39,7 +40,7 @@ class Crossing:
     info: IntersectionInfo | None
     has_stop: bool
     maneuver: Maneuver | None
-
+    through_m: float  # the intersection ends this far along the crossing edge
     @property
     def signal(self) -> TurnSignal:
         if self.maneuver is Maneuver.TURN_LEFT:
@@ -58,9 +59,11 @@ def entry_distance(scene: Scene, crossing: Crossing) -> float:
 
 
 def passed(scene: Scene, crossing: Crossing) -> bool:
-    """The whole car is beyond the connector."""
-    return scene.progress.route_index > crossing.route_index and (
-        scene.progress.route_index > crossing.route_index + 1 or scene.progress.station_m > 0.5 * scene.ego.length_m)
+    """The whole car is beyond the intersection (the connector, or the crossing part of a lane)."""
+    index, station, half = scene.progress.route_index, scene.progress.station_m, 0.5 * scene.ego.length_m
+    if index == crossing.route_index:
+        return station > crossing.through_m + half
+    return index > crossing.route_index and (index > crossing.route_index + 1 or station > half)
 
 
 class Intersection(PlannerState):
@@ -77,9 +80,13 @@ class Intersection(PlannerState):
             raise RuntimeError("Intersection entered with no intersection ahead on the route")
         edge = graph.edges[ctx.route.edges[event.route_index]] if ctx.route else None
         assert edge is not None
-        info = graph.intersections[edge.intersection] if edge.intersection is not None else None
+        index = edge.intersection if edge.kind is EdgeKind.VIRTUAL else ctx.tracker.entry_intersection.get(edge.src) \
+            if ctx.tracker is not None else None
+        info = graph.intersections[index] if index is not None else None
+        through = edge.length_m if edge.kind is EdgeKind.VIRTUAL else min(edge.length_m,
+                                                                          ctx.params.intersection_through_m)
         self.crossing = Crossing(event.route_index, edge.src, edge.dst, info, graph.nodes[edge.src].is_stop,
-                                 event.maneuver)
+                                 event.maneuver, through)
         p = ctx.params
         self.progress = ProgressMonitor(p.intersection_progress_timeout_s, p.recovery_progress_m)
         self.mtc = MovingTrafficCheck(p.merge_gap_s, p.merge_spacing_m, p.mtc_hysteresis_s, p.mtc_horizon_s,

@@ -1,27 +1,541 @@
-"""``LaneChange`` (paper Fig. 6). Work in progress in this revision."""
+"""``LaneChange`` (paper Fig. 6, §IV-B2): changes to the left or right lane, overtaking on the oncoming lane.
+
+Causes: the mission dictates a change (a lane-change edge on the route), the lane is blocked
+(a standing vehicle or a blockade), or the lead is much slower than desired. ``LaneChangePrepare``
+picks the lane (the mission's, else an adjacent lane that runs long enough, crosses no
+intersection during the change and is not blocked: left before right, the left oncoming lane
+last), computes the change point from the distance to the obstacle, the ramp and its end point
+(and for an overtake the change-back points), and checks every vehicle's predicted motion
+against the change area. It waits at the change point while a check fails, returns to ``Drive``
+when the cause disappears, and goes to ``Replan`` when no lane is applicable and the change is
+mandatory. The change itself follows one fixed path in map coordinates, so the ego's progress is
+its station on that path. Acute danger (a vehicle out of a sight shadow on the oncoming lane, a
+fast car closing in on the target lane) triggers ``LaneChangeAbort``, which plans a retreat to
+the original lane, and ``LaneChangeRecover``, which drives there and retries once the lane is free.
+"""
 
 from __future__ import annotations
 
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from annieway_gym.types import Maneuver, TurnSignal
+from annieway_gym.world.geometry import FloatArray, cumulative_length, resample_polyline
 from fsm_baseline.hsm.engine import Result, reacts
 from fsm_baseline.hsm.events import EvProcess
+from fsm_baseline.managers.lane_change import ChangeCheck, check_lane_change
+from fsm_baseline.managers.progress import ProgressMonitor
+from fsm_baseline.motion.paths import lane_change_path
+from fsm_baseline.scene.objects import ObjectOnRoute, lead_vehicle, objects_on_route, project_points
+from fsm_baseline.scene.route_tracker import EventKind, RouteAhead
+from fsm_baseline.scene.scene import Scene
 from fsm_baseline.states.drive import Drive
 from fsm_baseline.states.top import PlannerState
+
+
+class ChangeKind(enum.Enum):
+    LEFT = "left"
+    RIGHT = "right"
+    OPPOSITE = "opposite"  # overtake on the left oncoming lane and change back
+
+
+@dataclass(slots=True)
+class LaneChangePlan:
+    """One planned change: a fixed path in map metres and the stations where its phases begin."""
+
+    kind: ChangeKind
+    path: FloatArray  # the whole manoeuvre, from the ego's position at planning time
+    stations: FloatArray
+    start_m: float  # change point: the ramp begins (front bumper station on ``path``)
+    ramp_end_m: float  # on the target lane
+    back_start_m: float | None  # overtake: the ramp back begins
+    back_end_m: float | None
+    target_line: FloatArray  # the target lane's centre line, in our direction of travel
+    base_line: FloatArray  # the lane we leave, in our direction of travel
+    lane_width_m: float
+    obstacle_gap_m: float | None  # at planning time, from the front bumper
+
+    @property
+    def signal(self) -> TurnSignal:
+        return TurnSignal.RIGHT if self.kind is ChangeKind.RIGHT else TurnSignal.LEFT
+
+    def station_of(self, x_m: float, y_m: float) -> tuple[float, float]:
+        """(station, lateral distance) of a point on the plan's path."""
+        view = _view(self.path)
+        station, offset, _ = project_points(view, np.array([[x_m, y_m]]))
+        return float(station[0]), float(abs(offset[0]))
+
+
+def _view(line: FloatArray) -> RouteAhead:
+    return RouteAhead(0, line, cumulative_length(line), np.zeros(len(line), dtype=int), 0.0)
+
+
+def _station_on(line: FloatArray, x_m: float, y_m: float) -> tuple[float, float]:
+    station, offset, _ = project_points(_view(line), np.array([[x_m, y_m]]))
+    return float(station[0]), float(offset[0])
+
+
+def _lane_line(ctx_graph: object, lane_id: tuple[int, int], reverse: bool) -> FloatArray:
+    line = ctx_graph.lane_polyline(lane_id)  # type: ignore[attr-defined]
+    return line[::-1].copy() if reverse else line
 
 
 class LaneChange(PlannerState):
     parent = Drive
     initial = "LaneChangePrepare"
 
+    def on_entry(self) -> None:
+        super().on_entry()
+        ctx = self.ctx
+        p = ctx.params
+        self.cause = str(ctx.extras.pop("lane_change_cause", "mission"))
+        self.plan: LaneChangePlan | None = None
+        self.progress = ProgressMonitor(p.lane_change_progress_timeout_s, p.recovery_progress_m)
+        self.aborts = 0
 
-class LaneChangePrepare(PlannerState):
+    @reacts(EvProcess, targets=(("DriveRecover", "no progress"),))
+    def on_process(self, ev: EvProcess) -> Result:
+        ctx = self.ctx
+        scene = ctx.require_scene()
+        self.progress.update(ctx.time_s, scene.progress.travelled_m + self._plan_station())
+        if self.progress.stalled(ctx.time_s):
+            ctx.recover_failures += 1
+            return self.transit("DriveRecover", reason="no progress during the lane change")
+        return self.forward()
+
+    def _plan_station(self) -> float:
+        if self.plan is None:
+            return 0.0
+        ego = self.ctx.ego.pose
+        return self.plan.station_of(ego.x_m, ego.y_m)[0]
+
+    @property
+    def mandatory(self) -> bool:
+        return self.cause in ("mission", "blocked")
+
+
+class _InLaneChange(PlannerState):
+    """Behaviour shared by the LaneChange substates (each declares ``parent = LaneChange``)."""
+
+    @property
+    def lc(self) -> LaneChange:
+        return self.outer(LaneChange)
+
+    def front_station(self) -> float:
+        plan = self.lc.plan
+        assert plan is not None
+        ego = self.ctx.ego
+        c, s = math.cos(ego.pose.yaw_rad), math.sin(ego.pose.yaw_rad)
+        fx = ego.pose.x_m + 0.5 * ego.length_m * c
+        fy = ego.pose.y_m + 0.5 * ego.length_m * s
+        return plan.station_of(fx, fy)[0]
+
+    def follow_plan(self, stop_at_station_m: float | None = None, signal: TurnSignal | None = None) -> None:
+        """Drive along the plan's path (stations are front-bumper stations on it)."""
+        ctx = self.ctx
+        plan = self.lc.plan
+        assert plan is not None
+        ego = ctx.ego.pose
+        centre, _ = plan.station_of(ego.x_m, ego.y_m)
+        front = self.front_station()
+        stop_at = None if stop_at_station_m is None else max(stop_at_station_m - front, 0.0)
+        ctx.output = ctx.drive(stop_at_m=stop_at, path=plan.path, path_station_m=centre, lead=self.lead_on_path(),
+                               turn_signal=plan.signal if signal is None else signal)
+
+    def lead_on_path(self) -> ObjectOnRoute | None:
+        """The nearest vehicle on the plan's path ahead of the front bumper (not the route's lead)."""
+        plan = self.lc.plan
+        assert plan is not None
+        snap = self.ctx.snapshot
+        if snap is None or not snap.objects:
+            return None
+        objects = objects_on_route(_view(plan.path), snap.objects, plan.lane_width_m, self.front_station(),
+                                   self.ctx.params.lead_lateral_margin_m)
+        return lead_vehicle(objects)
+
+    def danger(self) -> ChangeCheck | None:
+        """Acute danger on the target lane right now (for the abort), or None."""
+        ctx = self.ctx
+        plan = self.lc.plan
+        assert plan is not None
+        p = ctx.params
+        ego = ctx.ego
+        snap = ctx.snapshot
+        objects = snap.objects if snap is not None else ()
+        front = self.front_station()
+        if plan.kind is ChangeKind.OPPOSITE:
+            back_end = plan.back_end_m if plan.back_end_m is not None else plan.ramp_end_m
+            remaining = max(back_end - front, 0.0)
+            leave = remaining / max(abs(ego.speed_mps), 2.0)
+            window = leave + p.lane_change_abort_ttc_s
+            check = check_lane_change(plan.target_line, plan.lane_width_m, objects, (ego.pose.x_m, ego.pose.y_m),
+                                      max(abs(ego.speed_mps), 2.0), ego.length_m, 0.0, window, window,
+                                      0.5 * p.lane_change_safety_m)
+        else:
+            check = check_lane_change(plan.target_line, plan.lane_width_m, objects, (ego.pose.x_m, ego.pose.y_m),
+                                      abs(ego.speed_mps), ego.length_m, 0.0, p.lane_change_abort_ttc_s,
+                                      p.lane_change_abort_ttc_s, 0.5 * p.lane_change_safety_m)
+        return None if check.clear else check
+
+
+class LaneChangePrepare(_InLaneChange):
     parent = LaneChange
 
-    @reacts(EvProcess, targets=("DriveOnLane",))
+    def on_entry(self) -> None:
+        super().on_entry()
+        self.check: ChangeCheck | None = None
+
+    @reacts(EvProcess, targets=(("ChangeToLeftLane", "at the change point, left lane clear"),
+                                ("ChangeToRightLane", "at the change point, right lane clear"),
+                                ("ChangeToLeftOppositeLane", "at the change point, oncoming lane clear"),
+                                ("DriveOnLane", "cause disappeared"), ("DriveOnLane", "no lane, optional"),
+                                ("Replan", "no lane, mandatory")))
     def on_process(self, ev: EvProcess) -> Result:
-        return self.transit("DriveOnLane")
+        ctx = self.ctx
+        scene = ctx.require_scene()
+        lc = self.lc
+        if lc.cause != "mission" and not self._cause_persists(scene):
+            return self.transit("DriveOnLane", reason="the cause of the lane change disappeared")
+        if lc.plan is None:
+            lc.plan = self._plan(scene)
+            if lc.plan is None:
+                if lc.mandatory:
+                    self._mark_blocked(scene)
+                    ctx.extras["replan_reason"] = "lane blocked, no lane to change to"
+                    return self.transit("Replan", reason="no applicable lane and the change is mandatory")
+                ctx.extras["lane_change_cooldown_until"] = ctx.time_s + 10.0
+                return self.transit("DriveOnLane", reason="no applicable lane")
+            ctx.say(f"lane change {lc.plan.kind.value} planned ({lc.cause})")
+        plan = lc.plan
+        front = self.front_station()
+        self.check = self._check(plan, front)
+        at_change_point = front >= plan.start_m - 1.0
+        if self.check.clear and at_change_point:
+            target = {ChangeKind.LEFT: "ChangeToLeftLane", ChangeKind.RIGHT: "ChangeToRightLane",
+                      ChangeKind.OPPOSITE: "ChangeToLeftOppositeLane"}[plan.kind]
+            return self.transit(target, reason=f"change point reached, {self.check.reason}")
+        # approach the change point; stop there while the check fails
+        self.follow_plan(stop_at_station_m=None if self.check.clear else plan.start_m,
+                         signal=plan.signal)
+        if not self.check.clear:
+            ctx.say(f"waiting at the change point: {self.check.reason}")
+        return self.forward()
+
+    # -- decisions -----------------------------------------------------------------------------
+    def _cause_persists(self, scene: Scene) -> bool:
+        ctx = self.ctx
+        p = ctx.params
+        lead = scene.lead
+        if self.lc.cause == "slow lead":
+            return lead is not None and lead.along_speed_mps < p.slow_lead_ratio * scene.speed_limit_mps \
+                and lead.gap_m < 50.0
+        if self.lc.cause == "blocked":
+            if any(o.in_lane and 0 <= o.gap_m <= p.blockade_distance_m + 10 for o in scene.obstacles):
+                return True
+            return lead is not None and abs(lead.along_speed_mps) < 1.0 and lead.gap_m <= p.blockade_distance_m + 10
+        return True
+
+    def _obstacle(self, scene: Scene) -> tuple[float, float] | None:
+        """(gap from the front bumper, length) of what we change lanes for."""
+        candidates = [(o.gap_m, 1.0) for o in scene.obstacles if o.in_lane and o.gap_m >= -1.0]
+        if scene.lead is not None:
+            candidates.append((scene.lead.gap_m, scene.lead.obj.length_m))
+        return min(candidates) if candidates else None
+
+    def _plan(self, scene: Scene) -> LaneChangePlan | None:
+        ctx = self.ctx
+        graph = ctx.require_graph()
+        p = ctx.params
+        edge = scene.edge
+        if edge.lane_id is None:
+            return None
+        ego = scene.ego
+        if self.lc.cause == "mission":
+            event = scene.next_event(EventKind.LANE_CHANGE)
+            if event is None or ctx.route is None:
+                return None
+            lc_edge = graph.edges[ctx.route.edges[event.route_index]]
+            target_lane = graph.nodes[lc_edge.dst].waypoint_id
+            kind = ChangeKind.LEFT if event.maneuver is Maneuver.LANE_CHANGE_LEFT else ChangeKind.RIGHT
+            base = graph.lane_polyline(edge.lane_id)
+            target = graph.lane_polyline((target_lane[0], target_lane[1]))
+            return self._make(kind, base, target, max(event.distance_m, 0.0), p.lane_change_length_m, None,
+                              edge.width_m)
+        obstacle = self._obstacle(scene)
+        if obstacle is None:
+            return None
+        gap, length = obstacle
+        base = scene.ahead.polyline
+        # the ramp ends a safety distance before the obstacle; standing close behind it, a shorter one now
+        ramp = float(np.clip(gap - p.lane_change_safety_m, 8.0, p.lane_change_length_m))
+        d_start = max(gap - p.lane_change_safety_m - ramp, 0.0)
+        next_intersection = scene.distance_to(EventKind.INTERSECTION)
+        options: list[tuple[ChangeKind, tuple[int, int], bool]] = []
+        left = graph.edges[edge.left_neighbour] if edge.left_neighbour is not None else None
+        right = graph.edges[edge.right_neighbour] if edge.right_neighbour is not None else None
+        if left is not None and edge.can_change_left and left.lane_id is not None and not left.is_blocked:
+            options.append((ChangeKind.LEFT, left.lane_id, False))
+        if right is not None and edge.can_change_right and right.lane_id is not None and not right.is_blocked:
+            options.append((ChangeKind.RIGHT, right.lane_id, False))
+        # overtaking on the oncoming lane across a yellow line only to pass a standing obstacle
+        yellow = edge.left_boundary in ("double_yellow", "solid_yellow")
+        if edge.oncoming and (self.lc.cause == "blocked" or not yellow):
+            onc = graph.edges[edge.oncoming[0]]
+            if onc.lane_id is not None and not onc.is_blocked:
+                options.append((ChangeKind.OPPOSITE, onc.lane_id, True))
+        for kind, lane_id, reverse in options:
+            target = _lane_line(graph, lane_id, reverse)
+            back: tuple[float, float] | None = None
+            end = d_start + ramp
+            if kind is ChangeKind.OPPOSITE:
+                # change back once the rear is change_back_gap past the obstacle; AnnieWAY's merging
+                # length (2 x change + 2 x vehicle + 2 x safety) bounds the manoeuvre from below
+                merging = 2 * p.lane_change_length_m + 2 * ego.length_m + 2 * p.lane_change_safety_m
+                d_back = max(gap + length + ego.length_m + p.change_back_gap_m, d_start + ramp + 2.0,
+                             d_start + merging - p.lane_change_length_m)
+                back = (d_back, p.lane_change_length_m)
+                end = d_back + p.lane_change_length_m
+            if next_intersection < end + 5.0:
+                continue  # the change would run into an intersection
+            plan = self._make(kind, base, target, d_start, ramp, back, edge.width_m, gap)
+            if plan is not None and self._long_enough(plan, target):
+                return plan
+        return None
+
+    def _make(self, kind: ChangeKind, base: FloatArray, target: FloatArray, d_start_m: float, ramp_m: float,
+              back: tuple[float, float] | None, lane_width_m: float, obstacle_gap_m: float | None = None
+              ) -> LaneChangePlan | None:
+        """The fixed path from the ego's position: ``d_start_m`` along ``base``, a ramp of ``ramp_m``
+        onto ``target`` and, for an overtake, a ramp back ``back = (distance from now, length)``.
+
+        Plan stations are front-bumper stations on the path (the centre follows the path, half a
+        car length behind).
+        """
+        if len(base) < 2 or len(target) < 2:
+            return None
+        ego = self.ctx.ego
+        c, _ = _station_on(base, ego.pose.x_m, ego.pose.y_m)
+        rest = base[cumulative_length(base) > c + 1.0]
+        if len(rest) < 1:
+            return None
+        view = _view(np.vstack([[ego.pose.x_m, ego.pose.y_m], rest]))
+        if back is None:
+            path = lane_change_path(view, target, d_start_m, ramp_m)
+        else:
+            path = lane_change_path(view, target, d_start_m, ramp_m, back_line=base, back_start_m=back[0],
+                                    back_length_m=back[1])
+        path = resample_polyline(path, 1.0)
+        half = 0.5 * ego.length_m
+        return LaneChangePlan(kind, path, cumulative_length(path), d_start_m + half, d_start_m + ramp_m + half,
+                              None if back is None else back[0] + half,
+                              None if back is None else back[0] + back[1] + half,
+                              target, base, lane_width_m, obstacle_gap_m)
+
+    def _long_enough(self, plan: LaneChangePlan, target: FloatArray) -> bool:
+        """The target lane runs alongside for the whole change (plus a margin)."""
+        end = plan.back_end_m if plan.back_end_m is not None else plan.ramp_end_m + 10.0
+        end = min(end, float(plan.stations[-1]))
+        i = int(np.searchsorted(plan.stations, end))
+        i = min(i, len(plan.path) - 1)
+        s, off = _station_on(target, float(plan.path[i, 0]), float(plan.path[i, 1]))
+        total = float(cumulative_length(target)[-1])
+        return s < total - 1.0 and abs(off) < 2.0 * plan.lane_width_m
+
+    def _check(self, plan: LaneChangePlan, front_m: float) -> ChangeCheck:
+        ctx = self.ctx
+        p = ctx.params
+        ego = ctx.ego
+        speed = max(abs(ego.speed_mps), 0.5 * p.turn_speed_mps)
+        enter = max(plan.start_m - front_m, 0.0) / speed
+        snap = ctx.snapshot
+        objects = snap.objects if snap is not None else ()
+        lead = ctx.require_scene().lead
+        blocker = {lead.obj.object_id} if lead is not None else set()  # what we pass is not traffic
+        if plan.kind is ChangeKind.OPPOSITE:
+            leave = max((plan.back_end_m or plan.ramp_end_m) - front_m, 0.0) / speed
+            return check_lane_change(plan.target_line, plan.lane_width_m, objects, (ego.pose.x_m, ego.pose.y_m),
+                                     speed, ego.length_m, enter, leave + p.overtake_min_free_s - 8.0,
+                                     max(p.lane_change_check_horizon_s, leave + 4.0), p.lane_change_safety_m,
+                                     ignore=blocker)
+        return check_lane_change(plan.target_line, plan.lane_width_m, objects, (ego.pose.x_m, ego.pose.y_m), speed,
+                                 ego.length_m, enter, None, p.lane_change_check_horizon_s, p.lane_change_safety_m,
+                                 ignore=blocker)
+
+    def _mark_blocked(self, scene: Scene) -> None:
+        ctx = self.ctx
+        if ctx.route is None:
+            return
+        obstacle = self._obstacle(scene)
+        station = scene.ego_front_m + (obstacle[0] if obstacle else 0.0)
+        i = int(np.clip(np.searchsorted(scene.ahead.stations, station), 0, len(scene.ahead.stations) - 1))
+        route_index = int(scene.ahead.vertex_route_index[i])
+        ctx.extras["blocked_edge"] = ctx.route.edges[route_index]
 
 
-for _name in ("ChangeToLeftLane", "ChangeToRightLane", "ChangeToLeftOppositeLane", "DriveOnOppositeLane",
-              "ChangeBackFromOppositeLane", "LaneChangeAbort", "LaneChangeRecover"):
-    globals()[_name] = type(_name, (PlannerState,), {"parent": LaneChange, "__module__": __name__,
-                                                     "__qualname__": _name})
+class _Changing(_InLaneChange):
+    """A change in progress: follow the path, watch for danger, finish at the ramp end."""
+
+    finish_target = "Drive"
+
+    def phase_end(self) -> float:
+        plan = self.lc.plan
+        assert plan is not None
+        return plan.ramp_end_m
+
+    def step(self) -> Result:
+        ctx = self.ctx
+        danger = self.danger()
+        if danger is not None:
+            ctx.extras["abort_reason"] = danger.reason
+            return self.transit("LaneChangeAbort", reason=f"acute danger: {danger.reason}")
+        if self.front_station() >= self.phase_end():
+            return self.finished()
+        self.follow_plan()
+        return self.forward()
+
+    def finished(self) -> Result:
+        return self.transit(self.finish_target, reason="on the new lane")
+
+    def reroute_from_here(self) -> None:
+        """After a change the mission planner did not ask for, route on from the new lane."""
+        ctx = self.ctx
+        if self.lc.cause == "mission" or ctx.mission_planner is None or ctx.mission is None:
+            return
+        try:
+            route = ctx.mission_planner.plan(ctx.mission, ctx.ego.pose, first_checkpoint=ctx.next_checkpoint)
+        except Exception as exc:  # no route from the new lane: Drive's off-track check will replan
+            ctx.say(f"no route from the new lane: {exc}")
+            return
+        ctx.set_route(route, first_checkpoint=ctx.next_checkpoint)
+
+
+class ChangeToLeftLane(_Changing):
+    parent = LaneChange
+
+    @reacts(EvProcess, targets=(("LaneChangeAbort", "acute danger"), ("Drive", "on the new lane")))
+    def on_process(self, ev: EvProcess) -> Result:
+        return self.step()
+
+    def finished(self) -> Result:
+        self.reroute_from_here()
+        return super().finished()
+
+
+class ChangeToRightLane(_Changing):
+    parent = LaneChange
+
+    @reacts(EvProcess, targets=(("LaneChangeAbort", "acute danger"), ("Drive", "on the new lane")))
+    def on_process(self, ev: EvProcess) -> Result:
+        return self.step()
+
+    def finished(self) -> Result:
+        self.reroute_from_here()
+        return super().finished()
+
+
+class ChangeToLeftOppositeLane(_Changing):
+    parent = LaneChange
+
+    @reacts(EvProcess, targets=(("LaneChangeAbort", "oncoming vehicle"),
+                                ("DriveOnOppositeLane", "on the oncoming lane")))
+    def on_process(self, ev: EvProcess) -> Result:
+        return self.step()
+
+    def finished(self) -> Result:
+        return self.transit("DriveOnOppositeLane", reason="on the oncoming lane")
+
+
+class DriveOnOppositeLane(_Changing):
+    parent = LaneChange
+
+    def phase_end(self) -> float:
+        plan = self.lc.plan
+        assert plan is not None and plan.back_start_m is not None
+        return plan.back_start_m
+
+    @reacts(EvProcess, targets=(("LaneChangeAbort", "oncoming vehicle"),
+                                ("ChangeBackFromOppositeLane", "passed the obstacle")))
+    def on_process(self, ev: EvProcess) -> Result:
+        return self.step()
+
+    def finished(self) -> Result:
+        return self.transit("ChangeBackFromOppositeLane", reason="passed the obstacle")
+
+
+class ChangeBackFromOppositeLane(_Changing):
+    parent = LaneChange
+
+    def phase_end(self) -> float:
+        plan = self.lc.plan
+        assert plan is not None and plan.back_end_m is not None
+        return plan.back_end_m
+
+    def danger(self) -> ChangeCheck | None:
+        return None  # changing back is the way out of danger
+
+    @reacts(EvProcess, targets=(("Drive", "back on the own lane"),))
+    def on_process(self, ev: EvProcess) -> Result:
+        return self.step()
+
+
+class LaneChangeAbort(_InLaneChange):
+    """Plan a safe abortion: a short ramp back to the lane we came from (the retreat point)."""
+
+    parent = LaneChange
+
+    @reacts(EvProcess, targets=(("LaneChangeRecover", "retreat planned"),))
+    def on_process(self, ev: EvProcess) -> Result:
+        ctx = self.ctx
+        lc = self.lc
+        plan = lc.plan
+        assert plan is not None
+        ego = ctx.ego
+        lc.aborts += 1
+        base = plan.base_line
+        s, off = _station_on(base, ego.pose.x_m, ego.pose.y_m)
+        length = float(np.clip(abs(ego.speed_mps) * 2.5, 8.0, 20.0))
+        # a ramp from where we are back onto the base lane, built like any change
+        here = np.array([[ego.pose.x_m, ego.pose.y_m]])
+        view = _view(np.vstack([here, base[cumulative_length(base) > s + 1.0]]))
+        shifted = _shift_line(view.polyline, off)
+        retreat = lane_change_path(_view(shifted), base, 0.0, length)
+        retreat = resample_polyline(retreat, 1.0)
+        half = 0.5 * ego.length_m
+        gap = plan.obstacle_gap_m
+        lc.plan = LaneChangePlan(ChangeKind.RIGHT if plan.kind is not ChangeKind.RIGHT else ChangeKind.LEFT, retreat,
+                                 cumulative_length(retreat), half, half + length, None, None, base, plan.base_line,
+                                 plan.lane_width_m, gap)
+        ctx.say(f"lane change aborted: {ctx.extras.pop('abort_reason', 'danger')}")
+        self.follow_plan()
+        return self.transit("LaneChangeRecover", reason="retreat to the original lane")
+
+
+class LaneChangeRecover(_InLaneChange):
+    """Execute the abortion to the retreat point, then retry when the lane is free."""
+
+    parent = LaneChange
+
+    @reacts(EvProcess, targets=(("LaneChangePrepare", "back on the lane, retry"),))
+    def on_process(self, ev: EvProcess) -> Result:
+        lc = self.lc
+        plan = lc.plan
+        assert plan is not None
+        front = self.front_station()
+        if front >= plan.ramp_end_m:
+            lc.plan = None  # plan afresh from the original lane
+            return self.transit("LaneChangePrepare", reason="at the retreat point: retry when the lane is free")
+        self.follow_plan()
+        return self.forward()
+
+
+def _shift_line(line: FloatArray, offset_m: float) -> FloatArray:
+    """The polyline moved sideways by ``offset_m`` (left positive)."""
+    if len(line) < 2:
+        return line
+    d = np.gradient(line, axis=0)
+    n = np.column_stack([-d[:, 1], d[:, 0]])
+    n /= np.maximum(np.hypot(n[:, 0], n[:, 1]), 1e-9)[:, None]
+    return line + offset_m * n
