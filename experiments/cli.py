@@ -22,6 +22,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "experiments.commands.route",
     "experiments.commands.statechart",
     "experiments.commands.envs",
+    "experiments.commands.plan_zone",
 )
 
 

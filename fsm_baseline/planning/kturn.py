@@ -36,7 +36,8 @@ from fsm_baseline.planning.zone_planner import ObstacleInput, ZonePlan, ZonePlan
 KTURN_SEARCH = SearchParams(xy_resolution_m=0.25, heading_bins=72, step_m=0.5, steering_samples=3,
                             sample_spacing_m=0.05, reverse_cost_factor=1.0, direction_change_cost_m=3.0,
                             obstacle_cost_factor=0.0, heuristic_mode=HeuristicMode.NONHOLONOMIC_ONLY,
-                            heuristic_weight=3.0, analytic_expansion_interval=3, timeout_s=5.0)
+                            heuristic_weight=3.0, analytic_expansion_interval=3, timeout_s=20.0,
+                            max_expansions=20_000)
 KTURN_COLLISION = CollisionParams(grid_resolution_m=0.05, footprint_heading_bins=720, safety_margin_m=0.02)
 MAX_KTURN_MOVES = 16
 

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -90,18 +91,18 @@ def test_heuristics_never_exceed_true_cost(params: ZonePlannerParams) -> None:
     for _ in range(10):
         s = Pose2D(float(rng.uniform(3, 12)), float(rng.uniform(4, 20)), float(rng.uniform(-math.pi, math.pi)))
         g = Pose2D(float(rng.uniform(22, 37)), float(rng.uniform(4, 20)), float(rng.uniform(-math.pi, math.pi)))
-        search = HybridAStar(planner.base_checker, params.vehicle, params.search)
-        result = search.search(s, SearchGoal(g), timeout_s=1.0)
+        budget = replace(params.search, max_expansions=3000, timeout_s=60.0)  # deterministic, not timed
+        result = HybridAStar(planner.base_checker, params.vehicle, budget).search(s, SearchGoal(g))
         if not result.found:
             continue
         hol = HolonomicHeuristic(planner.base_grid, (g.x_m, g.y_m), params.search.holonomic_resolution_m,
                                  0.5 * params.vehicle.width_m)
         radius = params.vehicle.turning_radius_m
         h = max(reeds_shepp_length((s.x_m, s.y_m, s.yaw_rad), (g.x_m, g.y_m, g.yaw_rad), radius), hol(s.x_m, s.y_m))
+        # the path is sampled every 0.1 m: its polyline length is short of the arc length by < 0.1 %
         assert h <= result.cost + 1e-6
-        assert h <= result.length_m + 1e-6
-        # the grid heuristic alone must not exceed the path length either
-        assert hol(s.x_m, s.y_m) <= result.length_m + 1e-6
+        assert h <= 1.001 * result.length_m
+        assert hol(s.x_m, s.y_m) <= 1.001 * result.length_m
         checked += 1
     assert checked >= 6
 
