@@ -23,6 +23,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "experiments.commands.statechart",
     "experiments.commands.envs",
     "experiments.commands.plan_zone",
+    "experiments.commands.evaluate",
 )
 
 
