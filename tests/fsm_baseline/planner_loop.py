@@ -1,0 +1,101 @@
+"""Closed loop for planner tests: the AnnieWAY planner, the kernel's controller, a kinematic bicycle.
+
+Objects and operator signals come from a callback of time, so a test states its scene as data
+and reads back the visited states and the ego's motion.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from annieway_gym.control import TrajectoryController
+from annieway_gym.types import (
+    EpisodeInit,
+    Mission,
+    OperatorSignal,
+    Pose2D,
+    StaticObstacle,
+    TrackedObject,
+    WorldSnapshot,
+)
+from annieway_gym.vehicle_model import KinematicBicycle
+from annieway_gym.world.road_graph import RoadGraph
+from fsm_baseline.planner import AnnieWayPlanner
+
+World = Callable[[float], tuple[Sequence[TrackedObject], Sequence[StaticObstacle], OperatorSignal | None]]
+
+
+def no_world(_t: float) -> tuple[Sequence[TrackedObject], Sequence[StaticObstacle], OperatorSignal | None]:
+    return (), (), None
+
+
+@dataclass
+class Run:
+    """What a closed-loop run produced, one entry per planner cycle."""
+
+    t_s: list[float] = field(default_factory=list)
+    leaf: list[str] = field(default_factory=list)
+    x_m: list[float] = field(default_factory=list)
+    y_m: list[float] = field(default_factory=list)
+    speed_mps: list[float] = field(default_factory=list)
+    planner: AnnieWayPlanner | None = None
+
+    def sequence(self) -> list[str]:
+        """Leaf states in the order visited, consecutive repeats collapsed."""
+        out: list[str] = []
+        for s in self.leaf:
+            if not out or out[-1] != s:
+                out.append(s)
+        return out
+
+    def first_time_in(self, state: str) -> float:
+        return next(t for t, s in zip(self.t_s, self.leaf, strict=True) if s == state)
+
+    def times_in(self, state: str) -> list[float]:
+        return [t for t, s in zip(self.t_s, self.leaf, strict=True) if s == state]
+
+
+def pose_on_lane(graph: RoadGraph, lane: tuple[int, int], station_m: float) -> Pose2D:
+    """A pose on a lane's centre line, heading along it."""
+    line = graph.lane_polyline(lane)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
+    x = float(np.interp(station_m, s, line[:, 0]))
+    y = float(np.interp(station_m, s, line[:, 1]))
+    x2 = float(np.interp(station_m + 0.5, s, line[:, 0]))
+    y2 = float(np.interp(station_m + 0.5, s, line[:, 1]))
+    return Pose2D(x, y, math.atan2(y2 - y, x2 - x))
+
+
+def lane_length(graph: RoadGraph, lane: tuple[int, int]) -> float:
+    line = graph.lane_polyline(lane)
+    return float(np.sum(np.hypot(*np.diff(line, axis=0).T)))
+
+
+def run(graph: RoadGraph, mission: Mission, start: Pose2D, world: World = no_world, duration_s: float = 60.0,
+        planner: AnnieWayPlanner | None = None, stop_when: Callable[[Run], bool] | None = None,
+        start_speed_mps: float = 0.0, cycle_s: float = 0.1) -> Run:
+    """Drive ``mission`` from ``start`` for up to ``duration_s`` (stops early in Goal or Error)."""
+    planner = planner or AnnieWayPlanner()
+    planner.reset(EpisodeInit(graph, mission, start))
+    car = KinematicBicycle(pose=start, speed_mps=start_speed_mps)
+    controller = TrajectoryController()
+    out = Run(planner=planner)
+    t = 0.0
+    while t < duration_s:
+        objects, obstacles, operator = world(t)
+        traj = planner.step(WorldSnapshot(t, car.ego_state(), tuple(objects), tuple(obstacles), operator))
+        out.t_s.append(t)
+        out.leaf.append(planner.active_leaf)
+        out.x_m.append(car.pose.x_m)
+        out.y_m.append(car.pose.y_m)
+        out.speed_mps.append(car.speed_mps)
+        if planner.active_leaf in ("Goal", "Error") or (stop_when is not None and stop_when(out)):
+            break
+        for _ in range(2):
+            car.step(controller.command(car.ego_state(), traj, t), cycle_s / 2)
+            t += cycle_s / 2
+    return out
