@@ -106,6 +106,23 @@ class PlannerParams:
     checkpoint_reached_m: float = 1.5
     goal_overrun_m: float = 1.0  # stop with the front bumper this far past the last checkpoint
 
+    # free-space manoeuvres (zone, K-turn, recoveries): the ego's kinematics as the planners see them
+    free_space_wheelbase_m: float = 5.0  # rear axle to front axle of the tracked bicycle (highway-env: 5 m)
+    free_space_ref_from_rear_axle_m: float = 2.5  # the pose reference point (car centre) ahead of the rear axle
+    free_space_turning_radius_m: float = 8.0  # rear axle at full lock (5 m / tan 0.6 rad = 7.3 m) plus margin
+    free_space_retry_s: float = 2.0  # wait before planning a failed free-space path again
+    free_space_attempts: int = 3  # failed plans in a row before the state counts a recovery failure
+    free_space_progress_timeout_s: float = 30.0  # no progress along a free-space path this long: failed
+    free_space_margin_m: float = 15.0  # the drivable window reaches this far around start and goal
+    free_space_segment_end_m: float = 0.6  # stopped this close to a segment's end: take the next gear segment
+    zone_entry_inset_m: float = 1.0  # ZoneApproach stops the front bumper this far past the perimeter entry
+    zone_port_reach_m: float = 20.0  # lane strips within this of a zone entry/exit join the zone's drivable area
+    zone_exit_clearance_m: float = 1.5  # exit goal: rear axle this far along the outbound lane
+    zone_goal_heading_tolerance_rad: float = 0.26  # 15 deg: a finished path this well aligned reached its goal
+    kturn_stop_before_m: float = 1.0  # DriveKTurn stops the front bumper this far before the U-turn point
+    reentry_ahead_m: float = 12.0  # GetBackOnTrack: reentry point at least this far along the next lane
+    global_recover_leg_m: float = 60.0  # GlobalRecover plans legs of at most this length towards the checkpoint
+
     # pause
     pause_move_threshold_m: float = 2.0  # moved further while paused: history discarded
     long_term_pause_s: float = 180.0  # AnnieWAY SWITCH_TO_LONGTERM_PAUSE

@@ -126,6 +126,10 @@ class RouteTracker:
         self.index = 0
         self._cum = np.concatenate([[0.0], np.cumsum([self.graph.edges[e].length_m for e in route.edges])])
 
+    def continue_from(self, route_index: int) -> None:
+        """Go on from route edge ``route_index`` (a zone, K-turn or recovery manoeuvre ended there)."""
+        self.index = max(0, min(int(route_index), len(self.route.edges) - 1))
+
     def ahead(self, progress: RouteProgress, horizon_m: float, front_offset_m: float = 0.0) -> RouteAhead:
         """The route from the current edge for ``horizon_m`` beyond the ego, with its events."""
         g, edges = self.graph, self.route.edges
