@@ -129,3 +129,15 @@ def test_json_safe() -> None:
     assert got == {"nan": None, "inf": None, "i": 3, "b": True, "arr": [1.0, None], "t": [1, 2], "s": ["a", "b"],
                    "p": "x"}
     json.dumps(got, allow_nan=False)
+
+
+@pytest.mark.slow
+def test_demo_evaluates_the_fsm_on_every_env(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["demo", "--out", str(tmp_path), "--episodes", "1"])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert "NQE area A" in out and "FSM policy on the annieway envs" in out
+    for env in ("Intersection-v0", "LaneChange-v0", "Zone-v0", "Mission-v0"):
+        assert f"annieway/{env}" in out
+        summary = json.loads((tmp_path / "eval" / env / "summary.json").read_text())
+        assert summary["policy"] == "fsm" and summary["episodes"] == 1 and summary["judge_missing"] == 0
