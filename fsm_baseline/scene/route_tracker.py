@@ -101,8 +101,6 @@ class RouteTracker:
         best: tuple[float, int, float, float] | None = None
         for i in range(lo, hi):
             edge = self.graph.edges[edges[i]]
-            if edge.kind in (EdgeKind.LANE_CHANGE,):
-                continue
             dist, station, heading, _ = project_on_polyline(edge.polyline, pose.x_m, pose.y_m)
             err = abs(wrap_angle(pose.yaw_rad - heading))
             # prefer the earliest good match ahead of the last index (routes revisit places)

@@ -9,6 +9,10 @@ on its route (else ``Replan``/``GetBackOnTrack``).
 
 from __future__ import annotations
 
+import math
+
+from annieway_gym.world.geometry import project_on_polyline, wrap_angle
+from fsm_baseline.context import PlannerContext
 from fsm_baseline.hsm.engine import Result, reacts
 from fsm_baseline.hsm.events import EvProcess
 from fsm_baseline.managers.progress import ProgressMonitor
@@ -30,6 +34,17 @@ def pending_stop(scene: Scene, handled: set[int]) -> RouteEvent | None:
                 and not stop_is_intersection(scene, e):
             return e
     return None
+
+
+def on_target_lane(ctx: PlannerContext, change: RouteEvent) -> bool:
+    """The mission's lane change is done already: the ego is on the lane the change edge leads to."""
+    graph = ctx.require_graph()
+    if ctx.route is None:
+        return False
+    dst = graph.nodes[graph.edges[ctx.route.edges[change.route_index]].dst].waypoint_id
+    ego = ctx.ego.pose
+    distance, _, heading, _ = project_on_polyline(graph.lane_polyline((dst[0], dst[1])), ego.x_m, ego.y_m)
+    return distance < 1.0 and abs(wrap_angle(ego.yaw_rad - heading)) < math.radians(30)
 
 
 class Drive(PlannerState):
@@ -100,7 +115,7 @@ class DriveOnLane(PlannerState):
         if stop is not None and stop.distance_m <= p.stopline_trigger_m:
             return self.transit("DriveStop", reason="stop point ahead")
         change = scene.next_event(EventKind.LANE_CHANGE)
-        if change is not None and change.distance_m <= p.lane_change_trigger_m:
+        if change is not None and change.distance_m <= p.lane_change_trigger_m and not on_target_lane(ctx, change):
             ctx.extras["lane_change_cause"] = "mission"
             return self.transit("LaneChange", reason="mission lane change")
         blockade = ctx.blockades.update(t, scene.objects, scene.obstacles)

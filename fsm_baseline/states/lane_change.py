@@ -29,7 +29,13 @@ from fsm_baseline.hsm.events import EvProcess
 from fsm_baseline.managers.lane_change import ChangeCheck, check_lane_change
 from fsm_baseline.managers.progress import ProgressMonitor
 from fsm_baseline.motion.paths import lane_change_path
-from fsm_baseline.scene.objects import ObjectOnRoute, lead_vehicle, objects_on_route, project_points
+from fsm_baseline.scene.objects import (
+    ObjectOnRoute,
+    lead_vehicle,
+    objects_on_route,
+    obstacles_on_route,
+    project_points,
+)
 from fsm_baseline.scene.route_tracker import EventKind, RouteAhead
 from fsm_baseline.scene.scene import Scene
 from fsm_baseline.states.drive import Drive
@@ -142,8 +148,24 @@ class _InLaneChange(PlannerState):
         centre, _ = plan.station_of(ego.x_m, ego.y_m)
         front = self.front_station()
         stop_at = None if stop_at_station_m is None else max(stop_at_station_m - front, 0.0)
-        ctx.output = ctx.drive(stop_at_m=stop_at, path=plan.path, path_station_m=centre, lead=self.lead_on_path(),
-                               turn_signal=plan.signal if signal is None else signal)
+        blocked = self.obstacle_on_path()
+        if blocked is not None:  # never drive into a static obstacle on the path (e.g. when retreating)
+            halt = max(blocked - ctx.params.pass_fore_gap_m, 0.0)
+            stop_at = halt if stop_at is None else min(stop_at, halt)
+        cap = ctx.params.overtake_speed_mps if plan.kind is ChangeKind.OPPOSITE else None
+        ctx.output = ctx.drive(speed_cap_mps=cap, stop_at_m=stop_at, path=plan.path, path_station_m=centre,
+                               lead=self.lead_on_path(), turn_signal=plan.signal if signal is None else signal)
+
+    def obstacle_on_path(self) -> float | None:
+        """Front-bumper gap to the nearest static obstacle reaching into the plan's path, or None."""
+        plan = self.lc.plan
+        assert plan is not None
+        snap = self.ctx.snapshot
+        if snap is None or not snap.static_obstacles:
+            return None
+        hits = obstacles_on_route(_view(plan.path), snap.static_obstacles, plan.lane_width_m, self.front_station())
+        gaps = [h.gap_m for h in hits if h.in_lane and h.gap_m > -1.0]
+        return min(gaps) if gaps else None
 
     def lead_on_path(self) -> ObjectOnRoute | None:
         """The nearest vehicle on the plan's path ahead of the front bumper (not the route's lead)."""
@@ -269,9 +291,9 @@ class LaneChangePrepare(_InLaneChange):
             return None
         gap, length = obstacle
         base = scene.ahead.polyline
-        # the ramp ends a safety distance before the obstacle; standing close behind it, a shorter one now
-        ramp = float(np.clip(gap - p.lane_change_safety_m, 8.0, p.lane_change_length_m))
-        d_start = max(gap - p.lane_change_safety_m - ramp, 0.0)
+        # the ramp ends pass_fore_gap_m before the obstacle; standing close behind it, a shorter one now
+        ramp = float(np.clip(gap - p.pass_fore_gap_m, 8.0, p.pass_ramp_length_m))
+        d_start = max(gap - p.pass_fore_gap_m - ramp, 0.0)
         next_intersection = scene.distance_to(EventKind.INTERSECTION)
         options: list[tuple[ChangeKind, tuple[int, int], bool]] = []
         left = graph.edges[edge.left_neighbour] if edge.left_neighbour is not None else None
@@ -291,13 +313,14 @@ class LaneChangePrepare(_InLaneChange):
             back: tuple[float, float] | None = None
             end = d_start + ramp
             if kind is ChangeKind.OPPOSITE:
-                # change back once the rear is change_back_gap past the obstacle; AnnieWAY's merging
-                # length (2 x change + 2 x vehicle + 2 x safety) bounds the manoeuvre from below
+                # change back once the rear is change_back_gap past the obstacle (DARPA: 8 m aft); the
+                # whole pass should stay within DARPA's 40 m
+                d_back = max(gap + length + ego.length_m + p.change_back_gap_m, d_start + ramp + 2.0)
+                back = (d_back, p.change_back_length_m)
+                end = d_back + p.change_back_length_m
+                # AnnieWAY's merging length: that much of the oncoming lane must be free
                 merging = 2 * p.lane_change_length_m + 2 * ego.length_m + 2 * p.lane_change_safety_m
-                d_back = max(gap + length + ego.length_m + p.change_back_gap_m, d_start + ramp + 2.0,
-                             d_start + merging - p.lane_change_length_m)
-                back = (d_back, p.lane_change_length_m)
-                end = d_back + p.lane_change_length_m
+                end = max(end, d_start + merging)
             if next_intersection < end + 5.0:
                 continue  # the change would run into an intersection
             plan = self._make(kind, base, target, d_start, ramp, back, edge.width_m, gap)
@@ -400,9 +423,13 @@ class _Changing(_InLaneChange):
         return self.transit(self.finish_target, reason="on the new lane")
 
     def reroute_from_here(self) -> None:
-        """After a change the mission planner did not ask for, route on from the new lane."""
+        """Adjust the mission graph after the change (paper §IV-B2): route on from the new lane.
+
+        Also after a change the mission asked for: the route's lane-change edge joins two sparse
+        waypoints, the change itself happened wherever the check allowed it.
+        """
         ctx = self.ctx
-        if self.lc.cause == "mission" or ctx.mission_planner is None or ctx.mission is None:
+        if ctx.mission_planner is None or ctx.mission is None:
             return
         try:
             route = ctx.mission_planner.plan(ctx.mission, ctx.ego.pose, first_checkpoint=ctx.next_checkpoint)
@@ -524,8 +551,10 @@ class LaneChangeRecover(_InLaneChange):
         plan = lc.plan
         assert plan is not None
         front = self.front_station()
-        if front >= plan.ramp_end_m:
-            lc.plan = None  # plan afresh from the original lane
+        ctx = self.ctx
+        held = abs(ctx.ego.speed_mps) < ctx.params.stopped_speed_mps and self.in_state_s() > 1.0
+        if front >= plan.ramp_end_m or (held and self.danger() is None):
+            lc.plan = None  # plan afresh from where we are
             return self.transit("LaneChangePrepare", reason="at the retreat point: retry when the lane is free")
         self.follow_plan()
         return self.forward()

@@ -55,6 +55,11 @@ class Run:
     def first_time_in(self, state: str) -> float:
         return next(t for t, s in zip(self.t_s, self.leaf, strict=True) if s == state)
 
+    def entered_at(self, state: str) -> float:
+        """When ``state`` was first entered (also transient states that never were a cycle's leaf)."""
+        assert self.planner is not None
+        return next(rec.time_s for rec in self.planner.machine.trace if state in rec.entered)
+
     def times_in(self, state: str) -> list[float]:
         return [t for t, s in zip(self.t_s, self.leaf, strict=True) if s == state]
 
