@@ -87,7 +87,11 @@ class PlannerParams:
     lane_change_safety_m: float = 8.0  # DARPA 8 m fore/aft separation
     lane_change_check_horizon_s: float = 8.0
     overtake_min_free_s: float = 12.0  # oncoming lane free for this long before overtaking on it
-    change_back_gap_m: float = 10.0  # pass the obstacle by this much before changing back
+    change_back_gap_m: float = 8.5  # the rear passes the obstacle by this much before changing back (DARPA 8 m)
+    change_back_length_m: float = 12.0  # the ramp back from the oncoming lane
+    pass_ramp_length_m: float = 12.0  # the ramp out when passing an obstacle (DARPA: the pass within 40 m)
+    pass_fore_gap_m: float = 5.0  # the ramp out ends this far before the obstacle
+    overtake_speed_mps: float = 4.0  # speed while passing on the oncoming lane
     lane_change_abort_ttc_s: float = 3.0  # acute danger: an oncoming vehicle this close in time
 
     # progress monitoring and recovery

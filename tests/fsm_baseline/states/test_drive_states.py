@@ -80,7 +80,8 @@ def test_stops_5_to_10_m_behind_a_standing_vehicle_then_changes_lanes(graph: Roa
 def test_static_blockade_is_passed_at_once(graph: RoadGraph) -> None:
     p = pose_on_lane(graph, (3, 1), 70.0)
     c, s = math.cos(p.yaw_rad), math.sin(p.yaw_rad)
-    box = tuple((p.x_m + dx * c - dy * s, p.y_m + dx * s + dy * c) for dx, dy in ((-1, -1.5), (1, -1.5), (1, 1.5), (-1, 1.5)))
+    corners = ((-1, -1.5), (1, -1.5), (1, 1.5), (-1, 1.5))
+    box = tuple((p.x_m + dx * c - dy * s, p.y_m + dx * s + dy * c) for dx, dy in corners)
     block = StaticObstacle(1, box)
 
     def world(t: float) -> tuple[Sequence[TrackedObject], Sequence[StaticObstacle], OperatorSignal | None]:

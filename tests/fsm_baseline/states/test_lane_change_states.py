@@ -123,7 +123,8 @@ def test_mission_lane_change_to_the_right_neighbour(graph: RoadGraph) -> None:
     before the blockade in 1.1; afterwards the car drives on 1.2's centre line."""
     p = pose_on_lane(graph, (1, 1), 130.0)
     c, s = math.cos(p.yaw_rad), math.sin(p.yaw_rad)
-    box = tuple((p.x_m + dx * c - dy * s, p.y_m + dx * s + dy * c) for dx, dy in ((-1, -1.4), (1, -1.4), (1, 1.4), (-1, 1.4)))
+    corners = ((-1, -1.4), (1, -1.4), (1, 1.4), (-1, 1.4))
+    box = tuple((p.x_m + dx * c - dy * s, p.y_m + dx * s + dy * c) for dx, dy in corners)
     block = StaticObstacle(2, box)
     target = graph.rndf.checkpoints  # any checkpoint reachable from lane 1.2's end
     mission = Mission((next(c for c, w in target.items() if w[:2] == (3, 1)),))
