@@ -16,6 +16,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import shapely
+import shapely.ops
 from shapely.geometry import LineString, Point
 
 from annieway_gym.routing import RouteError
@@ -145,6 +147,13 @@ class FreeSpaceManoeuvre(PlannerState):
             far = lane.interpolate(min(lane.length, s0 + min_ahead_m + 30.0))
             pts.append((float(far.x), float(far.y)))
         area = road_area(graph, pts, p.free_space_margin_m)
+        car = Point(rear.x_m, rear.y_m)
+        if not area.is_empty and not area.buffer(-0.5 * ctx.ego.width_m).contains(car):
+            # off the road (displaced, or beside it after a manoeuvre): the ground the car stands on and a
+            # corridor from there to the nearest road count as drivable, or it could never come back
+            nearest = shapely.ops.nearest_points(area, car)[0]
+            corridor = LineString([(car.x, car.y), (nearest.x, nearest.y)]).buffer(0.5 * ctx.ego.width_m + 1.5)
+            area = shapely.union_all([area, car.buffer(ctx.ego.length_m + 1.0), corridor]).buffer(1e-3).buffer(-1e-3)
         if area.is_empty:
             return ZonePlan(False, "no road around the car")
         self.navigator = FreeNavigator(area, planner_params(p, ctx.ego))
@@ -292,6 +301,7 @@ class GlobalRecover(FreeSpaceManoeuvre):
     def on_entry(self) -> None:
         super().on_entry()
         self.leg_goal: Pose2D | None = None
+        self.target_checkpoint = self.ctx.next_checkpoint
         self.ctx.say(f"global recovery towards checkpoint {self.ctx.next_checkpoint + 1}")
 
     @reacts(EvProcess, targets=(("Drive", "checkpoint reached"), ("Goal", "last checkpoint reached"),
@@ -301,6 +311,8 @@ class GlobalRecover(FreeSpaceManoeuvre):
         p = ctx.params
         if self.in_state_s() > p.global_recovery_timeout_s:
             return self.transit("Replan", reason="global recovery timed out")
+        if ctx.next_checkpoint > self.target_checkpoint:  # driven over it on the way (the scene saw it pass)
+            return self.finish_checkpoint()
         goal = self.checkpoint_goal()
         if goal is None:
             return self.transit("Goal", reason="no checkpoint left")
@@ -363,7 +375,7 @@ class GlobalRecover(FreeSpaceManoeuvre):
     def finish_checkpoint(self) -> Result:
         ctx = self.ctx
         assert ctx.mission is not None
-        done = ctx.next_checkpoint + 1
+        done = self.target_checkpoint + 1
         ctx.say(f"global recovery reached checkpoint {done}")
         ctx.recover_failures = 0
         if done >= len(ctx.mission.checkpoints):

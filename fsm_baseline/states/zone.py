@@ -22,7 +22,7 @@ import shapely
 from shapely.geometry import Point
 from shapely.geometry.base import BaseGeometry
 
-from annieway_gym.types import Gear, Pose2D, StaticObstacle, TrackedObject, Trajectory, TurnSignal
+from annieway_gym.types import Gear, Pose2D, StaticObstacle, TrackedObject, Trajectory
 from annieway_gym.world.road_graph import EdgeKind, NodeKind, RoadGraph
 from fsm_baseline.hsm.engine import Result, reacts
 from fsm_baseline.hsm.events import EvProcess
