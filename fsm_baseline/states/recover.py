@@ -182,7 +182,8 @@ class DriveKTurn(FreeSpaceManoeuvre):
         self.approaching = True
 
     @reacts(EvProcess, targets=(("DriveStart", "no U-turn ahead"), ("DriveStart", "K-turn done"),
-                                ("Replan", "K-turn impossible"), ("GlobalRecover", "K-turn impossible, recoveries failed")))
+                                ("Replan", "K-turn impossible"),
+                                ("GlobalRecover", "K-turn impossible, recoveries failed")))
     def on_process(self, ev: EvProcess) -> Result:
         ctx = self.ctx
         p = ctx.params

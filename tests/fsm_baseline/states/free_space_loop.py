@@ -7,6 +7,7 @@ moved (placed off its route) by the scene.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -62,7 +63,7 @@ class Trace:
 
     def gear_changes(self, start: int = 0, end: int | None = None) -> int:
         g = self.gear[start:end]
-        return sum(1 for a, b in zip(g, g[1:], strict=False) if a != b)
+        return sum(1 for a, b in itertools.pairwise(g) if a != b)
 
 
 def front_xy(pose: Pose2D, length_m: float = 5.0) -> tuple[float, float]:

@@ -99,7 +99,9 @@ def test_placed_off_the_route_gets_back_on_track(graph: RoadGraph) -> None:
     g = tr.indices("GetBackOnTrack")
     assert tr.planner is not None
     back = tr.pose[g[-1] + 1]
-    route_xy = np.vstack([graph.edges[e].polyline for e in tr.planner.context.route.edges])
+    route = tr.planner.context.route
+    assert route is not None
+    route_xy = np.vstack([graph.edges[e].polyline for e in route.edges])
     dist, _, _, _ = project_on_polyline(route_xy, back.x_m, back.y_m)
     assert dist < 1.5  # the follower hands over abreast of the reentry point
 

@@ -55,8 +55,8 @@ def check_parked(graph: RoadGraph, tr: Trace, spot: str) -> None:
 def test_parks_forward_waits_reverses_out_and_exits(graph: RoadGraph) -> None:
     tr = zone_run(graph, (14, 5))
     # 12.1.2 is a stop point just before the zone entry: DriveStop first
-    assert zone_sequence(tr)[:9] == ["DriveStop", "DriveOnLane", "ZoneApproach", "ZoneEntering", "ZoneParking", "ZoneParked",
-                                     "ZoneDriveToExit", "DriveStart", "DriveOnLane"]
+    assert zone_sequence(tr)[:9] == ["DriveStop", "DriveOnLane", "ZoneApproach", "ZoneEntering", "ZoneParking",
+                                     "ZoneParked", "ZoneDriveToExit", "DriveStart", "DriveOnLane"]
     check_parked(graph, tr, "14.3")
     assert 4.9 <= tr.time_in("ZoneParked") <= 5.5
     park = tr.indices("ZoneParking")
