@@ -119,6 +119,15 @@ class FootprintChecker:
     def all_free(self, poses: FloatArray) -> bool:
         return bool(np.all(self.free(poses)))
 
+    def path_free(self, poses: FloatArray, coarse_stride: int = 8) -> bool:
+        """Whether every pose of a densely sampled path is free: every ``coarse_stride``-th pose
+        first, so that a blocked candidate curve is rejected at an eighth of the cost, then the rest."""
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        if poses.shape[0] > 2 * coarse_stride:
+            if not bool(np.all(self.free(poses[coarse_stride // 2::coarse_stride]))):
+                return False
+        return bool(np.all(self.free(poses)))
+
     def _circles_clear(self, poses: FloatArray) -> BoolArray:
         c = np.cos(poses[:, 2])[:, None]
         s = np.sin(poses[:, 2])[:, None]

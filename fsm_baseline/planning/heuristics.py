@@ -114,3 +114,29 @@ def _grid_dijkstra(free: np.ndarray, source: tuple[int, int], res: float) -> Flo
     out = np.full(free.shape, np.inf)
     out.ravel()[idx] = dist
     return out
+
+
+class HeuristicCache:
+    """Holonomic heuristics by (grid, goal cell): a replan towards the same goal on the same map
+    (every cycle the path is blocked) reuses the Dijkstra instead of repeating it.
+
+    Grids are immutable; the cache holds a reference to each grid, so identity is a safe key.
+    """
+
+    def __init__(self, max_entries: int = 8) -> None:
+        self.max_entries = max_entries
+        self._entries: dict[tuple[int, int, int, float, float], tuple[ObstacleGrid, HolonomicHeuristic]] = {}
+
+    def get(self, grid: ObstacleGrid, goal_xy_m: tuple[float, float], resolution_m: float,
+            reference_clearance_m: float) -> HolonomicHeuristic:
+        minx, miny = grid.origin_xy_m
+        key = (id(grid), math.floor((goal_xy_m[0] - minx) / resolution_m),
+               math.floor((goal_xy_m[1] - miny) / resolution_m), resolution_m, reference_clearance_m)
+        hit = self._entries.get(key)
+        if hit is not None and hit[0] is grid:
+            return hit[1]
+        heuristic = HolonomicHeuristic(grid, goal_xy_m, resolution_m, reference_clearance_m)
+        if len(self._entries) >= self.max_entries:
+            self._entries.pop(next(iter(self._entries)))
+        self._entries[key] = (grid, heuristic)
+        return heuristic

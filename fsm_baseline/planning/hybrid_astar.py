@@ -26,11 +26,23 @@ from shapely.geometry import Point
 
 from annieway_gym.types import FloatArray, Pose2D
 from fsm_baseline.planning.footprint import FootprintChecker
-from fsm_baseline.planning.heuristics import HolonomicHeuristic, NonholonomicHeuristic
+from fsm_baseline.planning.heuristics import HeuristicCache, HolonomicHeuristic, NonholonomicHeuristic
 from fsm_baseline.planning.params import HeuristicMode, SearchParams, VehicleParams
-from fsm_baseline.planning.reeds_shepp import arc_poses, reeds_shepp_length, reeds_shepp_path, sample_path
+from fsm_baseline.planning.reeds_shepp import (
+    ReedsSheppPath,
+    arc_poses,
+    reeds_shepp_length,
+    reeds_shepp_paths,
+    sample_path,
+)
 
 Clock = Callable[[], float]
+Tail = tuple[FloatArray, FloatArray, float]
+
+# Lead-out / lead-in moves tried before the search: lengths in steps of STRAIGHT_STEP_M up to
+# the car length plus STRAIGHT_REACH_EXTRA_M (metres).
+STRAIGHT_STEP_M = 1.0
+STRAIGHT_REACH_EXTRA_M = 1.2
 
 
 @dataclass(frozen=True, slots=True)
@@ -118,11 +130,12 @@ class HybridAStar:
     """The search on one obstacle grid; build once per problem map, call :meth:`search` per goal."""
 
     def __init__(self, checker: FootprintChecker, vehicle: VehicleParams, params: SearchParams,
-                 clock: Clock = time.perf_counter) -> None:
+                 clock: Clock = time.perf_counter, heuristic_cache: HeuristicCache | None = None) -> None:
         self.checker = checker
         self.vehicle = vehicle
         self.params = params
         self.clock = clock
+        self.heuristic_cache = heuristic_cache
         self.primitives = _build_primitives(vehicle, params)
 
     # ------------------------------------------------------------------------------------------
@@ -171,14 +184,11 @@ class HybridAStar:
         # the direct Reeds-Shepp curve first: in open zones it is the answer, and it saves the
         # holonomic heuristic's Dijkstra
         if rs_h(start.x_m, start.y_m, start.yaw_rad) <= p.analytic_expansion_max_length_m:
-            tail = self._analytic(start.x_m, start.y_m, start.yaw_rad, store.dirs[0], goal, first_dir is not None,
-                                  first_dir)
+            tail = self._root_candidates(start, goal, store.dirs[0], first_dir)
             if tail is not None:
                 return self._result(0, store, tail[2], 0, tail)
-        hol: HolonomicHeuristic | None = None
-        if p.heuristic_mode is HeuristicMode.NONHOLONOMIC_AND_HOLONOMIC:
-            hol = HolonomicHeuristic(self.checker.grid, (gx, gy), p.holonomic_resolution_m,
-                                     reference_clearance_m=0.5 * self.vehicle.width_m)
+        hol = self._holonomic(gx, gy)
+        if hol is not None:
             if not math.isfinite(hol(start.x_m, start.y_m)):
                 return SearchResult(False, "no path (goal not reachable around the obstacles)")
 
@@ -218,6 +228,16 @@ class HybridAStar:
                         return self._result(node, store, gs[node] + tail[2], expansions, tail)
             self._expand(node, first_dir if node == 0 else None, hol, bin_width, closed, best_g, heap, store)
         return SearchResult(False, "no path (search space exhausted)", expansions=expansions)
+
+    def _holonomic(self, gx: float, gy: float) -> HolonomicHeuristic | None:
+        """The 2-D heuristic with obstacles towards (gx, gy), from the cache when one is given."""
+        p = self.params
+        if p.heuristic_mode is not HeuristicMode.NONHOLONOMIC_AND_HOLONOMIC:
+            return None
+        clearance = 0.5 * self.vehicle.width_m
+        if self.heuristic_cache is not None:
+            return self.heuristic_cache.get(self.checker.grid, (gx, gy), p.holonomic_resolution_m, clearance)
+        return HolonomicHeuristic(self.checker.grid, (gx, gy), p.holonomic_resolution_m, clearance)
 
     def _expand(self, node: int, first_dir: int | None, hol: HolonomicHeuristic | None, bin_width: float,
                 closed: set[tuple[int, int, int, int]], best_g: dict[tuple[int, int, int, int], float],
@@ -273,22 +293,115 @@ class HybridAStar:
         return goal.final_direction is None or d == goal.final_direction
 
     def _analytic(self, x: float, y: float, yaw: float, d: float, goal: SearchGoal, at_root: bool,
-                  first_dir: int | None) -> tuple[FloatArray, FloatArray, float] | None:
-        """The Reeds-Shepp curve to the goal if it is collision-free and obeys the gear rules."""
+                  first_dir: int | None) -> Tail | None:
+        """The shortest collision-free Reeds-Shepp word to the goal that obeys the gear rules.
+
+        All words are tried, shortest first: when the shortest one is blocked or starts the wrong
+        way (leaving a spot forwards into the kerb), a slightly longer one often is the answer.
+        """
+        start = (x, y, yaw)
+        for path in reeds_shepp_paths(start, goal.target_for(x, y), self.vehicle.turning_radius_m):
+            if not path.obeys(first_dir if at_root else None, goal.final_direction, self.params.step_m):
+                continue
+            poses, directions = sample_path(start, path, self.params.sample_spacing_m)
+            if self.checker.path_free(poses[1:]):
+                return poses[1:], directions[1:], self._cost(poses, directions[1:], _signed_lengths(path), d)
+        return None
+
+    def _root_candidates(self, start: Pose2D, goal: SearchGoal, d0: float, first_dir: int | None) -> Tail | None:
+        """What is tried from the start before the search: every Reeds-Shepp word, and with a gear
+        rule also the lead-out / lead-in combinations."""
+        if goal.along_tolerance_m <= 0.0 and (first_dir is not None or goal.final_direction is not None):
+            return self._straight_candidates(start, goal, d0, first_dir)
+        return self._analytic(start.x_m, start.y_m, start.yaw_rad, d0, goal, first_dir is not None, first_dir)
+
+    def _straight_candidates(self, start: Pose2D, goal: SearchGoal, d0: float, first_dir: int | None) -> Tail | None:
+        """The direct Reeds-Shepp curve, or straight out in the required first gear and/or straight
+        in in the required final gear, joined by the shortest free Reeds-Shepp word: how a driver
+        backs out of a parking spot or pulls into one. Tried before the search because it is the
+        answer in most parking lots and costs about a millisecond; the shortest free combination
+        (ordered by its obstacle-free lower bound, so most are never sampled) is returned."""
+        final_dir = goal.final_direction
         p = self.params
-        path = reeds_shepp_path((x, y, yaw), goal.target_for(x, y), self.vehicle.turning_radius_m)
-        if not path.segments:
+        radius = self.vehicle.turning_radius_m
+        reach = self.vehicle.length_m + STRAIGHT_REACH_EXTRA_M
+        step = STRAIGHT_STEP_M if first_dir is None or final_dir is None else 2.0 * STRAIGHT_STEP_M
+        gx, gy, gyaw = goal.target_for(start.x_m, start.y_m)
+        heads = self._lead(start.x_m, start.y_m, start.yaw_rad, first_dir, reach, step) if first_dir else []
+        tails = self._lead(gx, gy, gyaw, -final_dir, reach, step) if final_dir else []
+        heads = [(0.0, np.zeros((0, 3))), *heads]
+        tails = [(0.0, np.zeros((0, 3))), *tails]
+        start_xyyaw = np.array([start.x_m, start.y_m, start.yaw_rad])
+        goal_xyyaw = np.array([gx, gy, gyaw])
+        best: _Candidate | None = None
+
+        def attempt(i: int, j: int, best: _Candidate | None) -> _Candidate | None:
+            """The shortest free word between lead-out ``i`` and lead-in ``j``, if it beats ``best``."""
+            d1, head = heads[i]
+            d2, tail = tails[j]
+            a = head[-1] if d1 > 0 else start_xyyaw
+            b = tail[-1] if d2 > 0 else goal_xyyaw
+            for path in reeds_shepp_paths(tuple(a), tuple(b), radius):
+                total = d1 + d2 + path.length_m
+                if best is not None and total >= best[0] - 1e-9:
+                    return best
+                if not path.obeys(first_dir if d1 == 0 else None, final_dir if d2 == 0 else None, p.step_m):
+                    continue
+                poses, dirs = sample_path(tuple(a), path, p.sample_spacing_m)
+                if not self.checker.path_free(poses[1:]):
+                    continue
+                lengths = _signed_lengths(path)
+                parts, dir_parts = [poses[1:]], [dirs[1:]]
+                if d1 > 0:
+                    parts.insert(0, head)
+                    dir_parts.insert(0, np.full(head.shape[0], float(first_dir or 1)))
+                    lengths.insert(0, d1 * float(first_dir or 1))
+                if d2 > 0:
+                    # the lead-in was sampled backwards from the goal: reverse it, end at the goal
+                    back = np.vstack([tail[-2::-1], goal_xyyaw[None, :]])
+                    parts.append(back)
+                    dir_parts.append(np.full(back.shape[0], float(final_dir or 1)))
+                    lengths.append(d2 * float(final_dir or 1))
+                return (total, np.concatenate(parts), np.concatenate(dir_parts), lengths)
+            return best
+
+        best = attempt(0, 0, None)
+        lower = reeds_shepp_length(tuple(start_xyyaw), tuple(goal_xyyaw), radius)
+        if best is None or best[0] > lower + 1e-6:  # the direct curve is not the shortest possible
+            for _bound, i, j in _ordered_options(heads, tails, start_xyyaw, goal_xyyaw, radius, best):
+                if best is not None and _bound >= best[0] - 1e-9:
+                    break
+                best = attempt(i, j, best)
+        if best is None:
             return None
-        if goal.final_direction is not None and math.copysign(1, path.segments[-1][1]) != goal.final_direction:
-            return None
-        if at_root and first_dir is not None and math.copysign(1, path.segments[0][1]) != first_dir:
-            return None
-        poses, directions = sample_path((x, y, yaw), path, p.sample_spacing_m)
-        if not self.checker.all_free(poses[1:]):
-            return None
+        _total, poses, dirs, lengths = best
+        full = np.vstack([[start.x_m, start.y_m, start.yaw_rad], poses])
+        return poses, dirs, self._cost(full, dirs, lengths, d0)
+
+    def _lead(self, x: float, y: float, yaw: float, direction: int, reach_m: float,
+              step_m: float) -> list[tuple[float, FloatArray]]:
+        """Lead-in / lead-out moves from (x, y, yaw) in ``direction``: straight and at full lock
+        either way, cut where they collide; one (length, samples) per multiple of ``step_m``.
+        The arcs let the car swing its nose away from a parked neighbour while backing out."""
+        spacing = self.params.sample_spacing_m
+        s = direction * np.arange(spacing, reach_m + 1e-9, spacing)
+        per_step = max(1, round(step_m / spacing))
+        out: list[tuple[float, FloatArray]] = []
+        kmax = self.vehicle.max_curvature_1pm
+        for kappa in (0.0, kmax, -kmax):
+            line = arc_poses(x, y, yaw, kappa, s)
+            free = self.checker.free(line)
+            n = int(np.argmin(free)) if not np.all(free) else line.shape[0]
+            out.extend((k * spacing, line[:k]) for k in range(per_step, n + 1, per_step))
+        return out
+
+    def _cost(self, poses: FloatArray, directions: FloatArray, signed_lengths_m: list[float], d0: float) -> float:
+        """Search cost of a curve: exact piece lengths (gear-weighted), cusps, obstacle term along
+        ``poses`` (which include the curve's start)."""
+        p = self.params
         cost = 0.0
-        prev = d
-        for _kind, length in path.segments:
+        prev = d0
+        for length in signed_lengths_m:
             sign = 1.0 if length > 0 else -1.0
             cost += abs(length) * (1.0 if sign > 0 else p.reverse_cost_factor)
             if prev != 0.0 and sign != prev:
@@ -298,7 +411,7 @@ class HybridAStar:
         seg = np.hypot(np.diff(poses[:, 0]), np.diff(poses[:, 1]))
         cost += float(np.sum(p.obstacle_cost_factor * seg * np.clip(
             1.0 - clearance[1:] / p.obstacle_cost_distance_m, 0.0, 1.0)))
-        return poses[1:], directions[1:], cost
+        return cost
 
     @staticmethod
     def _result(node: int, store: _Store, cost: float, expansions: int,
@@ -362,6 +475,32 @@ class _Store:
         self.samples.append(samples)
         self.evaluated.append(False)
         return len(self.xs) - 1
+
+
+_Candidate = tuple[float, FloatArray, FloatArray, list[float]]  # length, poses, directions, pieces
+
+
+def _ordered_options(heads: list[tuple[float, FloatArray]], tails: list[tuple[float, FloatArray]],
+                     start: FloatArray, goal: FloatArray, radius_m: float,
+                     best: _Candidate | None) -> list[tuple[float, int, int]]:
+    """(lower bound of the total length, lead-out index, lead-in index), smallest bound first; the
+    direct pair (0, 0) and pairs whose straight-line bound cannot beat ``best`` are left out."""
+    options: list[tuple[float, int, int]] = []
+    for i, (d1, head) in enumerate(heads):
+        a = head[-1] if d1 > 0 else start
+        for j, (d2, tail) in enumerate(tails):
+            if i == 0 and j == 0:
+                continue
+            b = tail[-1] if d2 > 0 else goal
+            if best is not None and d1 + d2 + math.hypot(b[0] - a[0], b[1] - a[1]) >= best[0]:
+                continue
+            options.append((d1 + d2 + reeds_shepp_length(tuple(a), tuple(b), radius_m), i, j))
+    options.sort()
+    return options
+
+
+def _signed_lengths(path: ReedsSheppPath) -> list[float]:
+    return [length for _kind, length in path.segments]
 
 
 def _xyyaw(pose: Pose2D) -> FloatArray:

@@ -245,6 +245,21 @@ class ReedsSheppPath:
         signs = [1 if ln > 0 else -1 for _, ln in self.segments if abs(ln) > 1e-9]
         return sum(1 for a, b in itertools.pairwise(signs) if a != b)
 
+    def obeys(self, first_dir: int | None, final_dir: int | None, min_run_m: float = 0.0) -> bool:
+        """Whether the path starts in gear ``first_dir`` and ends in ``final_dir`` (None: either),
+        each for at least ``min_run_m``: a 1 cm reverse sliver must not count as backing out."""
+        for wanted, segs in ((first_dir, self.segments), (final_dir, self.segments[::-1])):
+            if wanted is None:
+                continue
+            run = 0.0
+            for _kind, ln in segs:
+                if math.copysign(1, ln) != wanted:
+                    break
+                run += abs(ln)
+            if run < min_run_m or run == 0.0:
+                return False
+        return True
+
 
 def reeds_shepp_path(start: Sequence[float], goal: Sequence[float], radius_m: float) -> ReedsSheppPath:
     """The shortest Reeds-Shepp path (segment lengths in metres)."""
@@ -255,6 +270,25 @@ def reeds_shepp_path(start: Sequence[float], goal: Sequence[float], radius_m: fl
     return ReedsSheppPath(segments=segs, radius_m=radius_m)
 
 
+def reeds_shepp_paths(start: Sequence[float], goal: Sequence[float], radius_m: float) -> list[ReedsSheppPath]:
+    """Every feasible Reeds-Shepp word from ``start`` to ``goal``, shortest first, duplicates dropped.
+
+    The shortest word may be blocked, or break a gear rule (reverse out of a spot, forward into
+    one), while the second or third is free and obeys it; trying them costs microseconds, a
+    search costs milliseconds.
+    """
+    x, y, phi = _to_unit_frame(start, goal, radius_m)
+    out: list[ReedsSheppPath] = []
+    seen: set[tuple[tuple[str, int], ...]] = set()
+    for _length, segs in sorted(_candidates(x, y, phi), key=lambda c: c[0]):
+        kept = tuple((k, ln * radius_m) for k, ln in segs if abs(ln) > 1e-9)
+        key = tuple((k, round(ln * 1e4)) for k, ln in kept)
+        if kept and key not in seen:
+            seen.add(key)
+            out.append(ReedsSheppPath(segments=kept, radius_m=radius_m))
+    return out
+
+
 def sample_path(start: Sequence[float], path: ReedsSheppPath, spacing_m: float) -> tuple[FloatArray, FloatArray]:
     """Poses along ``path`` every ``spacing_m`` or less (segment ends included).
 
@@ -262,18 +296,18 @@ def sample_path(start: Sequence[float], path: ReedsSheppPath, spacing_m: float) 
     arrive at pose i (``direction[0]`` is the gear of the first segment).
     """
     x, y, yaw = float(start[0]), float(start[1]), float(start[2])
-    rows: list[tuple[float, float, float]] = [(x, y, yaw)]
-    dirs: list[float] = []
+    parts: list[FloatArray] = [np.array([[x, y, yaw]])]
+    dir_parts: list[FloatArray] = []
     for kind, length in path.segments:
         kappa = 0.0 if kind == "S" else (1.0 / path.radius_m if kind == "L" else -1.0 / path.radius_m)
         n = max(1, math.ceil(abs(length) / spacing_m - 1e-9))
-        s = np.linspace(0.0, length, n + 1)[1:]
-        seg = arc_poses(x, y, yaw, kappa, s)
-        rows.extend(map(tuple, seg))
-        dirs.extend([1.0 if length > 0 else -1.0] * n)
-        x, y, yaw = (float(v) for v in seg[-1])
-    poses = np.asarray(rows, dtype=np.float64)
-    direction = np.asarray([dirs[0] if dirs else 1.0, *dirs], dtype=np.float64)
+        seg = arc_poses(x, y, yaw, kappa, np.linspace(0.0, length, n + 1)[1:])
+        parts.append(seg)
+        dir_parts.append(np.full(n, 1.0 if length > 0 else -1.0))
+        x, y, yaw = float(seg[-1, 0]), float(seg[-1, 1]), float(seg[-1, 2])
+    poses = np.concatenate(parts)
+    first = dir_parts[0][:1] if dir_parts else np.ones(1)
+    direction = np.concatenate([first, *dir_parts])
     return poses, direction
 
 

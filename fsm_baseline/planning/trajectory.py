@@ -22,6 +22,7 @@ from fsm_baseline.planning.params import SpeedParams
 MIN_SEGMENT_LENGTH_M = 0.01
 GEAR_CHANGE_DWELL_S = 1.0
 SMOOTHING_RAMP_SAMPLES = 10.0
+_FOURTH_DIFFERENCE = np.array([1.0, -4.0, 6.0, -4.0, 1.0])
 
 
 @dataclass(frozen=True)
@@ -88,11 +89,14 @@ def smooth_segment(seg: PathSegment, checker: FootprintChecker | None, iteration
     # headings (cusps, the goal) stay as searched and no curvature kink appears next to them
     rank = np.minimum(np.arange(n), np.arange(n)[::-1]).astype(np.float64)
     ramp = np.clip((rank - 1.0) / SMOOTHING_RAMP_SAMPLES, 0.0, 1.0)[2:-2, None] * min(weight, 1.0 / 16.0)
+    ramp_c = ramp[:, 0]
     tries = iterations
     while tries > 0:
-        xy = seg.poses[:, :2].copy()
+        # x + iy as one complex array: one C-level convolution per pass instead of ten slices
+        z = seg.poses[:, 0] + 1j * seg.poses[:, 1]
         for _ in range(tries):
-            xy[2:-2] -= ramp * (xy[:-4] - 4.0 * xy[1:-3] + 6.0 * xy[2:-2] - 4.0 * xy[3:-1] + xy[4:])
+            z[2:-2] -= ramp_c * np.convolve(z, _FOURTH_DIFFERENCE, mode="valid")
+        xy = np.column_stack([z.real, z.imag])
         yaw = _headings(xy, seg.direction, float(seg.poses[0, 2]), float(seg.poses[-1, 2]))
         poses = np.column_stack([xy, yaw])
         ds = np.hypot(np.diff(xy[:, 0]), np.diff(xy[:, 1]))
@@ -117,16 +121,25 @@ def smooth_path(segments: Sequence[PathSegment], checker: FootprintChecker | Non
 
 def _speed_profile(ds: FloatArray, curvature: FloatArray, v_max: float, speed: SpeedParams,
                    initial_speed_mps: float) -> FloatArray:
+    """Speed limit per pose under the lateral-acceleration, acceleration and deceleration limits.
+
+    The forward pass v_i^2 = min(lim_i^2, v_{i-1}^2 + 2 a ds) has the closed form
+    v_i^2 = min_{j <= i}(lim_j^2 + 2 a (s_i - s_j)), a running minimum (no Python loop); the
+    backward pass likewise.
+    """
     n = curvature.size
     limit = np.minimum(v_max, np.sqrt(speed.max_lateral_accel_mps2 / np.maximum(np.abs(curvature), 1e-6)))
-    v = limit.copy()
-    v[0] = min(initial_speed_mps, v_max)
-    v[-1] = 0.0
-    for i in range(1, n):
-        v[i] = min(v[i], math.sqrt(v[i - 1] ** 2 + 2.0 * speed.max_accel_mps2 * ds[i - 1]))
-    for i in range(n - 2, -1, -1):
-        v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2.0 * speed.max_decel_mps2 * ds[i]))
-    return v
+    v2 = limit * limit
+    v2[0] = min(initial_speed_mps, v_max) ** 2
+    v2[-1] = 0.0
+    if n < 2:
+        return np.sqrt(v2)
+    s = np.concatenate([[0.0], np.cumsum(ds)])
+    up = 2.0 * speed.max_accel_mps2 * s
+    v2 = np.minimum(v2, np.minimum.accumulate(v2 - up) + up)
+    down = 2.0 * speed.max_decel_mps2 * (s[-1] - s)
+    v2 = np.minimum(v2, (np.minimum.accumulate((v2 - down)[::-1]) + down[::-1])[::-1])
+    return np.asarray(np.sqrt(np.maximum(v2, 0.0)))
 
 
 def segment_trajectory(seg: PathSegment, speed: SpeedParams, start_time_s: float = 0.0,

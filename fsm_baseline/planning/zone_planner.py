@@ -24,8 +24,11 @@ from shapely.geometry.base import BaseGeometry
 from annieway_gym.types import FloatArray, Gear, Pose2D, StaticObstacle, TrackedObject, Trajectory
 from fsm_baseline.planning.costmap import ObstacleGrid, PlanningInputError, build_grid, obstacle_polygons
 from fsm_baseline.planning.footprint import FootprintChecker, footprint_polygon
+from fsm_baseline.planning.heuristics import HeuristicCache
 from fsm_baseline.planning.hybrid_astar import HybridAStar, SearchGoal, SearchResult
 from fsm_baseline.planning.params import VehicleParams, ZonePlannerParams
+from fsm_baseline.planning.reeds_shepp import reeds_shepp_length
+from fsm_baseline.planning.shortcut import shortcut_path
 from fsm_baseline.planning.trajectory import (
     PathSegment,
     segments_to_trajectories,
@@ -157,6 +160,7 @@ class ZonePlanner:
         self.base_grid = build_grid(drivable, static_obstacles, self.params.collision.grid_resolution_m)
         self.base_checker = FootprintChecker(self.base_grid, v, self.params.collision, sweep)
         self._grid_cache: tuple[bytes, ObstacleGrid] | None = None
+        self._heuristics = HeuristicCache()
         self._plan: ZonePlan | None = None
         self._goal: ZoneGoal | None = None
         self._progress_index = 0
@@ -189,14 +193,27 @@ class ZonePlanner:
             checker = self.checker_for(obstacles)
         except PlanningInputError as exc:
             return ZonePlan(False, f"bad obstacle: {exc}")
-        search = HybridAStar(checker, self.params.vehicle, self.params.search, self.clock)
+        search = HybridAStar(checker, self.params.vehicle, self.params.search, self.clock, self._heuristics)
         start_dir = None if start_gear is None else (1 if start_gear == Gear.DRIVE else -1)
         sgoal = SearchGoal(goal.pose, goal.final_direction, goal.start_direction, goal.label or goal.kind.value,
                            goal.along_tolerance_m)
         result = search.search(start, sgoal, start_direction=start_dir)
         if not result.found:
             return ZonePlan(False, result.reason, planning_time_s=self.clock() - t0, expansions=result.expansions)
-        return self.finish(result, checker, start_speed_mps, start_time_s, t0)
+        return self.finish(self.shorten(result, checker, sgoal), checker, start_speed_mps, start_time_s, t0)
+
+    def shorten(self, result: SearchResult, checker: FootprintChecker, goal: SearchGoal) -> SearchResult:
+        """Shortcut the path with Reeds-Shepp curves (gear rules kept), unless it already has the
+        obstacle-free shortest length, which nothing can beat."""
+        v = self.params.vehicle
+        a, b = result.poses[0], result.poses[-1]
+        if result.length_m <= reeds_shepp_length(a, b, v.turning_radius_m) + 0.1:
+            return result
+        poses, directions = shortcut_path(result.poses, result.directions, checker, v.turning_radius_m,
+                                          self.params.search.sample_spacing_m, goal.start_direction,
+                                          goal.final_direction, min_gear_run_m=self.params.search.step_m)
+        return SearchResult(True, result.reason, poses, directions, result.cost, result.expansions,
+                            result.planning_time_s, result.analytic)
 
     def finish(self, result: SearchResult, checker: FootprintChecker, start_speed_mps: float = 0.0,
                start_time_s: float = 0.0, t0: float | None = None) -> ZonePlan:

@@ -1,0 +1,75 @@
+"""The cheap candidates tried before the search (lead-out/lead-in + Reeds-Shepp) and the shortcut pass."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from annieway_gym.types import Gear
+from fsm_baseline.planning.params import ZonePlannerParams
+from fsm_baseline.planning.reeds_shepp import reeds_shepp_length, reeds_shepp_paths
+from fsm_baseline.planning.shortcut import shortcut_path
+from fsm_baseline.planning.zone_map import ZoneMap, port_pose
+from fsm_baseline.planning.zone_planner import ZoneGoal, ZonePlanner, footprints_along
+
+
+def test_all_words_sorted_and_first_is_shortest() -> None:
+    s, g = (0.0, 0.0, 0.3), (20.0, -7.0, 2.0)
+    paths = reeds_shepp_paths(s, g, 5.0)
+    lengths = [p.length_m for p in paths]
+    assert lengths == sorted(lengths)
+    assert lengths[0] == pytest.approx(reeds_shepp_length(s, g, 5.0))
+
+
+def test_obeys_needs_a_real_run_in_the_required_gear() -> None:
+    path = reeds_shepp_paths((0, 0, 0), (10, 0, 0), 5.0)[0]  # straight forward
+    assert path.obeys(1, 1, 0.8)
+    assert not path.obeys(-1, None, 0.0)
+
+
+@pytest.mark.parametrize("spot_id", ["14.1", "14.2", "14.3", "14.5"])
+def test_leave_backs_out_and_park_pulls_in_for_real(sample_zone: ZoneMap, params: ZonePlannerParams,
+                                                    spot_id: str) -> None:
+    zone = sample_zone.with_parked_cars(sample_zone.neighbour_spots(spot_id), params.vehicle)
+    planner = ZonePlanner.from_zone_map(zone, params)
+    spot = zone.spot(spot_id)
+    entry = port_pose(zone.entries[0], planner.base_checker, params.vehicle, entering=True)
+    exit_pose = port_pose(zone.exits[0], planner.base_checker, params.vehicle, entering=False)
+    assert entry is not None and exit_pose is not None
+    park = planner.plan(entry, ZoneGoal.park(spot, params.vehicle))
+    leave = planner.plan(spot.parked_pose(params.vehicle), ZoneGoal.leave_spot(exit_pose))
+    assert park.found and leave.found
+    first, last = leave.trajectories[0], park.trajectories[-1]
+    assert first.gear == Gear.REVERSE
+    assert last.gear == Gear.DRIVE
+    for traj in (first, last):
+        assert float(np.sum(np.hypot(np.diff(traj.x_m), np.diff(traj.y_m)))) >= params.search.step_m - 1e-6
+    for plan in (park, leave):
+        for fp in footprints_along(plan.poses, params.vehicle):
+            assert zone.perimeter.contains(fp)
+            assert not any(fp.intersects(o) for o in zone.obstacles)
+
+
+def test_shortcut_never_lengthens_and_keeps_the_ends(sample_zone: ZoneMap, params: ZonePlannerParams) -> None:
+    planner = ZonePlanner.from_zone_map(sample_zone, params)
+    # a wiggly but free path: forward along a zig-zag in the open part of the zone
+    entry = port_pose(sample_zone.entries[0], planner.base_checker, params.vehicle, entering=True)
+    assert entry is not None
+    s = np.arange(0.0, 12.0, 0.1)
+    yaw = entry.yaw_rad + 0.15 * np.sin(s)
+    x = entry.x_m + np.concatenate([[0.0], np.cumsum(0.1 * np.cos(yaw[:-1]))])
+    y = entry.y_m + np.concatenate([[0.0], np.cumsum(0.1 * np.sin(yaw[:-1]))])
+    poses = np.column_stack([x, y, yaw])
+    if not planner.base_checker.all_free(poses):
+        pytest.skip("zig-zag not free in this zone")
+    dirs = np.ones(poses.shape[0])
+    new, new_dirs = shortcut_path(poses, dirs, planner.base_checker, 5.0, 0.1, final_direction=1)
+    old_len = float(np.sum(np.hypot(np.diff(x), np.diff(y))))
+    new_len = float(np.sum(np.hypot(np.diff(new[:, 0]), np.diff(new[:, 1]))))
+    assert new_len <= old_len + 1e-9
+    assert np.allclose(new[0], poses[0]) and np.allclose(new[-1, :2], poses[-1, :2], atol=1e-6)
+    assert abs(math.remainder(new[-1, 2] - poses[-1, 2], 2 * math.pi)) < 1e-6
+    assert planner.base_checker.all_free(new)
+    assert set(np.unique(new_dirs)) <= {1.0}
