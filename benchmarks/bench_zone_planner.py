@@ -141,7 +141,8 @@ def main(argv: list[str] | None = None) -> int:
         probs = probs[:4]
     # warm up (imports, first numpy calls) so that no problem pays for them
     run_ours(probs[0])
-    print(f"{'problem':<12} {'ours s':>8} {'ours m':>8} {'RRTC s':>8} {'RRTC m':>8} {'RRT* m':>8} {'RS lb m':>8}")
+    print(f"{'problem':<12} {'ours s':>8} {'ours m':>8} {'RRTC s':>8} {'RRTC m':>8} {'RRT* m':>8} {'RS lb m':>8} "
+          f"{'RRTC/ours':>9} {'ours/RRT*':>9}")
     rows = []
     for k, p in enumerate(probs):
         ours = run_ours(p)
@@ -152,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
                                 params.vehicle.turning_radius_m)
         rows.append((p, ours, rrtc, rrts))
         print(f"{p.name:<12} {ours.time_s:8.3f} {ours.length_m:8.1f} {rrtc.time_s:8.3f} {rrtc.length_m:8.1f} "
-              f"{rrts.length_m:8.1f} {lb:8.1f}", flush=True)
+              f"{rrts.length_m:8.1f} {lb:8.1f} {rrtc.time_s / ours.time_s:8.1f}x {ours.length_m / rrts.length_m:9.3f}",
+              flush=True)
     ours_ok = [r for r in rows if r[1].found]
     times = [r[1].time_s for r in ours_ok]
     print()
@@ -167,12 +169,17 @@ def main(argv: list[str] | None = None) -> int:
         speed = [r[2].time_s / r[1].time_s for r in both_c]
         print(f"time to first solution, RRT-Connect / ours: median {statistics.median(speed):.1f}x, "
               f"min {min(speed):.1f}x, geometric mean {math.exp(statistics.mean(map(math.log, speed))):.1f}x "
-              f"(target >= 5x on every problem: {sum(s >= 5 for s in speed)}/{len(speed)} met)")
+              f"(target >= 5x on every problem: {sum(s >= 5 for s in speed)}/{len(speed)} met); "
+              f"aggregate (total RRT-Connect time / total ours): "
+              f"{sum(r[2].time_s for r in both_c) / sum(r[1].time_s for r in both_c):.1f}x")
     both_s = [r for r in rows if r[1].found and r[3].found]
     if both_s:
         ratio = [r[1].length_m / r[3].length_m for r in both_s]
         print(f"path length, ours / RRT* after {args.budget_s:.1f} s: median {statistics.median(ratio):.3f}, "
-              f"max {max(ratio):.3f} (target <= 1.0: {sum(x <= 1.0 for x in ratio)}/{len(ratio)} met)")
+              f"max {max(ratio):.3f} (target <= 1.0 on every problem: {sum(x <= 1.0 for x in ratio)}/{len(ratio)} met; "
+              f"not met: {[r[0].name for r, x in zip(both_s, ratio, strict=True) if x > 1.0]}); aggregate "
+              f"(total ours / total RRT*): "
+              f"{sum(r[1].length_m for r in both_s) / sum(r[3].length_m for r in both_s):.3f}")
     # K-turn
     lane = 3.5
     cur = np.array([[-40, -lane / 2], [40, -lane / 2]])
