@@ -205,7 +205,8 @@ class AnnieAbstractEnv(AbstractEnv):
             else None
         self._path_cache: dict[int, dict[str, Any]] = {}
         self.checkpoint_index = 0
-        self._checkpoint_xy = [(g.nodes[g.checkpoint_node[c]].x_m, g.nodes[g.checkpoint_node[c]].y_m)
+        self._checkpoint_xy = [(g.nodes[g.checkpoint_node[c]].x_m, g.nodes[g.checkpoint_node[c]].y_m,
+                                g.nodes[g.checkpoint_node[c]].heading_rad)
                                for c in mission.checkpoints if c in g.checkpoint_node]
         self.collided_with: set[int] = set()
         self.crashed_step = False
@@ -350,11 +351,17 @@ class AnnieAbstractEnv(AbstractEnv):
                 self._collide(ob.obstacle_id, 0.0, 1.0)
 
     def _track_checkpoints(self) -> None:
+        """A checkpoint is visited when the front bumper crosses it (DARPA; the judge's definition):
+        the front is past the checkpoint's line across the lane, within ``checkpoint_radius_m`` of it."""
         if self.checkpoint_index >= len(self._checkpoint_xy):
             return
-        x, y = self._checkpoint_xy[self.checkpoint_index]
+        x, y, heading = self._checkpoint_xy[self.checkpoint_index]
         p = self.vehicle.plant.pose
-        if math.hypot(p.x_m - x, p.y_m - y) <= float(self.config["checkpoint_radius_m"]):
+        half = 0.5 * float(self.vehicle.LENGTH)
+        fx, fy = p.x_m + half * math.cos(p.yaw_rad), p.y_m + half * math.sin(p.yaw_rad)
+        along = (fx - x) * math.cos(heading) + (fy - y) * math.sin(heading)
+        across = -(fx - x) * math.sin(heading) + (fy - y) * math.cos(heading)
+        if 0.0 <= along <= 3.0 and abs(across) <= float(self.config["checkpoint_radius_m"]):
             self.checkpoint_index += 1
             self._reached_this_step += 1
 

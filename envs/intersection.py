@@ -64,7 +64,7 @@ class IntersectionEnv(AnnieAbstractEnv):
     def default_config(cls) -> dict:
         config = super().default_config()
         config.update({"layout": "all_way_stop", "ego_road": "yield", "maneuver": "left", "traffic_density": 6.0,
-                       "vehicles_count": 4, "max_vehicles": 10, "arm_length_m": 80.0, "duration": 30.0})
+                       "vehicles_count": 4, "max_vehicles": 10, "arm_length_m": 80.0, "duration": 50.0})
         return config
 
     def _check_scene_config(self) -> None:

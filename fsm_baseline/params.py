@@ -72,7 +72,7 @@ class PlannerParams:
     merge_spacing_m: float = 8.0  # DARPA: merge with at least 8 m spacing
     mtc_hysteresis_s: float = 1.0  # a free check must hold this long before driving
     mtc_horizon_s: float = 15.0
-    mtc_conflict_radius_m: float = 4.0  # vehicles this close to a conflict point occupy it
+    mtc_conflict_radius_m: float = 1.6  # paths closer than this plus half the other's width conflict
     stopline_register_radius_m: float = 4.0  # a vehicle this close to another stop line waits there
     intersection_through_m: float = 25.0  # a lane crossing an intersection straight on: its extent
     max_intersection_wait_s: float = 180.0  # AnnieWAY INTERSECTION_MAX_WAIT_TIME

@@ -74,12 +74,15 @@ def predicted_paths(graph: RoadGraph, obj: TrackedObject, horizon_m: float, step
 
 def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: RoadGraph,
                    objects: Sequence[TrackedObject], horizon_s: float, conflict_radius_m: float,
-                   exclude: set[int] | None = None) -> list[Conflict]:
+                   exclude: set[int] | None = None, stop_lines_xy_m: FloatArray | None = None) -> list[Conflict]:
     """Conflict points between the ego path and every object's predicted paths.
 
-    ``ego_clear_time[i]`` is when the ego's rear will have passed path vertex ``i``.
+    ``ego_clear_time[i]`` is when the ego's rear will have passed path vertex ``i``. A predicted
+    path that reaches one of ``stop_lines_xy_m`` before the conflict is not a conflict: that
+    vehicle must stop there first (who goes first then is the precedence rule's business).
     """
     out: list[Conflict] = []
+    stops = np.zeros((0, 2)) if stop_lines_xy_m is None else np.asarray(stop_lines_xy_m, dtype=float).reshape(-1, 2)
     ego_s = cumulative_length(ego_path)
     for obj in objects:
         if exclude and obj.object_id in exclude:
@@ -92,6 +95,8 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
             if not close.any():
                 continue
             i, j = np.argwhere(close)[0]  # the first conflict along the ego path
+            if len(stops) and _stops_first(path, j, stops, speed):
+                continue
             other_s = cumulative_length(path)[j]
             dist = max(float(other_s) - 0.5 * obj.length_m, 0.0)
             arrival = dist / speed if speed > 0.1 else (0.0 if dist <= conflict_radius_m else math.inf)
@@ -110,6 +115,24 @@ def ego_clear_times(path_stations_m: FloatArray, v0_mps: float, accel_mps2: floa
     return np.where(s <= s_acc, during, after)
 
 
+STOP_LINE_RADIUS_M = 3.0  # a predicted path this close to a stop line passes it
+
+
+def _stops_first(path: FloatArray, conflict_index: int, stops: FloatArray, speed_mps: float) -> bool:
+    """Will this vehicle stop at a stop line before reaching the conflict?
+
+    Yes if its path passes a stop line more than a metre ahead of it, or it stands at one now.
+    A vehicle that has just pulled away from its line is crossing: it is a conflict.
+    """
+    near = np.hypot(path[:, None, 0] - stops[None, :, 0], path[:, None, 1] - stops[None, :, 1]).min(axis=1)
+    k = np.flatnonzero(near[: conflict_index + 1] < STOP_LINE_RADIUS_M)
+    if not len(k):
+        return False
+    closest = int(k[np.argmin(near[k])])  # where the path crosses the line
+    ahead_m = float(cumulative_length(path)[closest])
+    return ahead_m > 1.0 or speed_mps < 0.5
+
+
 class MovingTrafficCheck:
     """Gap acceptance with hysteresis over the conflict points (see the module docstring)."""
 
@@ -126,9 +149,10 @@ class MovingTrafficCheck:
         self._free_since = None
 
     def check(self, time_s: float, graph: RoadGraph, ego_path: FloatArray, ego_clear_time: FloatArray,
-              objects: Sequence[TrackedObject], exclude: set[int] | None = None) -> MtcResult:
+              objects: Sequence[TrackedObject], exclude: set[int] | None = None,
+              stop_lines_xy_m: FloatArray | None = None) -> MtcResult:
         conflicts = conflicts_with(ego_path, ego_clear_time, graph, objects, self.horizon_s,
-                                   self.conflict_radius_m, exclude)
+                                   self.conflict_radius_m, exclude, stop_lines_xy_m)
         blocking = [c for c in conflicts
                     if c.other_distance_m < self.merge_spacing_m or c.gap_s < self.merge_gap_s]
         free = not blocking

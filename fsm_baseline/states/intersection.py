@@ -13,6 +13,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from annieway_gym.types import Maneuver, TurnSignal
 from annieway_gym.world.geometry import cumulative_length, wrap_angle
 from annieway_gym.world.road_graph import EdgeKind
@@ -125,8 +127,13 @@ class Intersection(PlannerState):
         clear = ego_clear_times(stations, abs(scene.speed_mps), 0.7 * p.max_accel_mps2, p.turn_speed_mps,
                                 scene.ego.length_m)
         exclude = same_lane_vehicles(ctx, scene)
+        info = self.crossing.info
+        stops = None
+        if info is not None:
+            stops = np.array([[graph.nodes[n].x_m, graph.nodes[n].y_m] for n in info.stop_entries
+                              if n != self.crossing.entry_node]).reshape(-1, 2)
         return self.mtc.check(ctx.time_s, graph, path, clear, ctx.snapshot.objects if ctx.snapshot else (),
-                              exclude)
+                              exclude, stops)
 
 
 def same_lane_vehicles(ctx: object, scene: Scene) -> set[int]:
