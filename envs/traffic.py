@@ -184,6 +184,11 @@ class TrafficManager:
         self.ego_waiting: tuple[int, float] | None = None  # (intersection, arrival time)
         self._conflicts = self._conflict_table()
         self._edge_speed = [self._speed_of_edge(e.index) for e in graph.edges]
+        self._edge_speed_arr = np.array(self._edge_speed, dtype=np.float64)
+        self._edge_turn = np.array([e.kind is EdgeKind.VIRTUAL and abs(e.turn_angle_rad) > TURN_THRESHOLD_RAD
+                                    for e in graph.edges], dtype=bool)
+        self._stop_inter = {n: i.index for i in reversed(graph.intersections) for n in i.stop_entries}
+        self._block_arr: tuple[np.ndarray, np.ndarray] | None = None
         self._dirty = True
         self.xy = np.zeros((0, 2))
         self.heading = np.zeros(0)
@@ -283,11 +288,13 @@ class TrafficManager:
         for veh in self.vehicles:
             if veh.vehicle_id == vehicle_id:
                 veh.stalled = True
+                self._dirty = True
                 return True
         return False
 
     def add_blockade(self, edge: int, from_m: float, to_m: float) -> None:
         self.blockades.setdefault(edge, []).append((from_m, to_m))
+        self._block_arr = None
 
     # --- positions ----------------------------------------------------------------------------
     def _rebuild_bank(self) -> None:
@@ -320,6 +327,20 @@ class TrafficManager:
         self._len2 = (self._length[:, None] + self._length[None, :]) / 2
         self._diag = np.hypot(self._length, self._width)
         self._diag2 = (self._diag[:, None] + self._diag[None, :]) / 2
+        # routes as padded (n, K) tables: edge ids (-2 = none) and the path station each edge starts at
+        n = len(self.vehicles)
+        k_max = max((len(veh.path.edges) for veh in self.vehicles), default=1)
+        self._route_e = np.full((n, k_max), -2, dtype=np.int64)
+        self._route_s = np.full((n, k_max), math.inf)
+        for i, veh in enumerate(self.vehicles):
+            m = len(veh.path.edges)
+            self._route_e[i, :m] = veh.path.edges
+            self._route_s[i, :m] = veh.path.edge_start_m
+        self._n_edges = np.array([len(veh.path.edges) for veh in self.vehicles], dtype=np.int64)
+        self._rows = np.arange(n)
+        self._desired = np.array([q.desired_speed_mps for q in idms])
+        self._turn_speed = np.array([q.turn_speed_mps for q in idms])
+        self._stalled = np.array([veh.stalled for veh in self.vehicles], dtype=bool)
         self._dirty = False
 
     def _positions(self) -> None:
@@ -347,54 +368,31 @@ class TrafficManager:
         if self._dirty or len(self.xy) != n:
             self._positions()
         self._update_ego_registry(ego)
-        edge_k = [bisect.bisect_right(veh.path.edge_starts, float(self.s[i])) - 1
-                  if len(veh.path.edges) > 1 else 0 for i, veh in enumerate(self.vehicles)]
-        occupants = self._occupants(edge_k, ego)
-        gap = np.full(n, 1e6)
-        lead_v = np.zeros(n)
-        lead_s = np.full(n, math.inf)  # path station of the leader's rear
-        v0 = np.empty(n)
-        stop_gap = np.full(n, 1e6)
+        s, v = self.s, self.v
+        half = self._length / 2
+        gap, lead_v, lead_s = self._route_leaders(ego, half)
+        k0 = self._edge_k
+        rows = self._rows
+        # speed: the edge's limit, slower through turns, braking ahead of a slower edge
+        e_now = self._route_e[rows, k0]
+        v0 = np.where(self._stalled, 0.0, np.minimum(self._desired, self._caps(e_now)))
         speed_cap_accel = np.full(n, math.inf)
-        for i, veh in enumerate(self.vehicles):
-            si = float(self.s[i])
-            half = veh.LENGTH / 2
-            k0 = edge_k[i]
-            path = veh.path
-            # leaders on the coming edges
-            for k in range(k0, len(path.edges)):
-                start = float(path.edge_start_m[k])
-                if start - si > LOOKAHEAD_M:
-                    break
-                e = path.edges[k]
-                for j, sj, vj, lj in occupants.get(e, ()):
-                    if j == i:
-                        continue
-                    st = start + sj
-                    if st > si and st - si - half - lj / 2 < gap[i]:
-                        gap[i] = st - si - half - lj / 2
-                        lead_v[i] = vj
-                        lead_s[i] = st - lj / 2
-                for a, _b in self.blockades.get(e, ()):
-                    st = start + a
-                    if st > si - half and st - si - half < gap[i]:
-                        gap[i] = st - si - half
-                        lead_v[i] = 0.0
-                        lead_s[i] = st
-            # speed: the edge's limit, slower through turns, braking ahead of a slower edge
-            idm = veh.idm
-            e_now = path.edges[k0]
-            v0[i] = 0.0 if veh.stalled else min(idm.desired_speed_mps, self._cap(e_now, idm))
-            if k0 + 1 < len(path.edges):
-                nxt = self._cap(path.edges[k0 + 1], idm)
-                d = float(path.edge_start_m[k0 + 1]) - si - half
-                vi = float(self.v[i])
-                if vi > nxt and d < 40.0:
-                    speed_cap_accel[i] = (nxt * nxt - vi * vi) / (2.0 * max(d, 0.5))
-            # intersection rules
-            line = self._rules(i, veh, si, lead_s[i], ego)
+        k1 = np.minimum(k0 + 1, self._n_edges - 1)
+        has_next = k0 + 1 < self._n_edges
+        if has_next.any():
+            nxt = self._caps(self._route_e[rows, k1])
+            d = self._route_s[rows, k1] - s - half
+            brake = has_next & (v > nxt) & (d < 40.0)
+            if brake.any():
+                speed_cap_accel[brake] = ((nxt * nxt - v * v) / (2.0 * np.maximum(d, 0.5)))[brake]
+        # intersection rules, in vehicle order (a go reserves lanes for the vehicles after it); only
+        # vehicles with a crossing in reach or under way can change any rule state this frame
+        stop_gap = np.full(n, 1e6)
+        for i in self._rule_candidates(half):
+            si = float(s[i])
+            line = self._rules(i, self.vehicles[i], si, float(lead_s[i]), ego)
             if line is not None:
-                stop_gap[i] = line - si - half
+                stop_gap[i] = line - si - float(half[i])
         self._corridor(gap, lead_v, ego)
         acc = self._idm(gap, lead_v, v0, stop_gap)
         acc = np.minimum(acc, np.maximum(speed_cap_accel, -MAX_DECEL_MPS2))
@@ -414,6 +412,93 @@ class TrafficManager:
             self.remove(done)
             self._positions()
         return ego_hits
+
+    def _caps(self, edges: np.ndarray) -> np.ndarray:
+        """:meth:`_cap` of every NPC's edge at once (``edges`` holds one edge per NPC)."""
+        cap = self._edge_speed_arr[edges]
+        return np.where(self._edge_turn[edges], np.minimum(cap, self._turn_speed), cap)
+
+    def _blockade_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._block_arr is None:
+            pairs = [(e, a) for e, spans in self.blockades.items() for a, _b in spans]
+            self._block_arr = (np.array([e for e, _ in pairs], dtype=np.int64),
+                               np.array([a for _, a in pairs], dtype=np.float64))
+        return self._block_arr
+
+    def _route_leaders(self, ego: EgoView | None, half: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(gap, leader speed, leader rear station) of every NPC from the edges it is about to drive.
+
+        Candidates are the other NPCs and the ego on those edges, and blockades on them. All
+        vehicles x route edges in reach x candidates are compared at once; the first minimum in
+        (route edge, candidate) order wins, the order in which a per-vehicle scan would meet them.
+        """
+        s, rows = self.s, self._rows
+        n = len(s)
+        route_e, route_s = self._route_e, self._route_s
+        # each NPC's edge: the last route edge starting at or before its station (as bisect_right - 1)
+        k0 = np.maximum((route_s <= s[:, None]).sum(axis=1) - 1, 0)
+        k0[self._n_edges <= 1] = 0
+        self._edge_k = k0
+        # occupants: NPCs, then the ego, then blockades (the order a per-edge list would hold them)
+        occ_e = [route_e[rows, k0]]
+        occ_s = [s - route_s[rows, k0]]
+        occ_v = [self.v]
+        occ_l = [self._length]
+        n_block = 0
+        if ego is not None and ego.edge is not None:
+            occ_e.append(np.array([ego.edge]))
+            occ_s.append(np.array([ego.station_m]))
+            occ_v.append(np.array([max(ego.speed_mps, 0.0)]))
+            occ_l.append(np.array([ego.length_m]))
+        if self.blockades:
+            be, bs = self._blockade_arrays()
+            n_block = len(be)
+            occ_e.append(be)
+            occ_s.append(bs)
+            occ_v.append(np.zeros(n_block))
+            occ_l.append(np.zeros(n_block))
+        ce, cs, cv, cl = (np.concatenate(a) for a in (occ_e, occ_s, occ_v, occ_l))
+        c = len(ce)
+        # the route window of each NPC: its edge and the following ones starting within the lookahead
+        reach = (route_s - s[:, None] <= LOOKAHEAD_M).sum(axis=1)
+        width = np.maximum(reach - k0, 1)
+        w = int(width.max())
+        cols = np.arange(w)
+        idx = np.minimum(k0[:, None] + cols, route_e.shape[1] - 1)
+        we = route_e[rows[:, None], idx]
+        ws = route_s[rows[:, None], idx]
+        match = (we[:, :, None] == ce[None, None, :]) & (cols[None, :] < width[:, None])[:, :, None]
+        match[rows, :, rows] = False  # never one's own leader
+        st = ws[:, :, None] + cs[None, None, :]
+        gap = st - s[:, None, None] - half[:, None, None] - cl[None, None, :] / 2
+        if n_block:
+            is_block = np.zeros(c, dtype=bool)
+            is_block[c - n_block:] = True
+            thr = np.where(is_block[None, :], (s - half)[:, None], s[:, None])
+            ahead = st > thr[:, None, :]
+        else:
+            ahead = st > s[:, None, None]
+        gap = np.where(match & ahead, gap, math.inf).reshape(n, w * c)
+        best = np.argmin(gap, axis=1)
+        g_best = gap[rows, best]
+        found = g_best < 1e6
+        out_gap = np.where(found, g_best, 1e6)
+        j = best % c
+        out_v = np.where(found, cv[j], 0.0)
+        st_best = st.reshape(n, w * c)[rows, best]
+        out_s = np.where(found, st_best - cl[j] / 2, math.inf)
+        return out_gap, out_v, out_s
+
+    def _rule_candidates(self, half: np.ndarray) -> list[int]:
+        """NPCs whose crossing is under way or within the lookahead: the only ones :meth:`_rules` acts on."""
+        out = []
+        s, h = self.s.tolist(), half.tolist()
+        for i, (cr_list, k) in enumerate(zip(self.crossings, self.cursor, strict=True)):
+            if k < len(cr_list):
+                cr = cr_list[k]
+                if cr.state == GO or not cr.s_entry_m - s[i] - h[i] > LOOKAHEAD_M:
+                    out.append(i)
+        return out
 
     def _cap(self, edge: int, idm: IDMParams) -> float:
         e = self.graph.edges[edge]
