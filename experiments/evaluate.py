@@ -25,7 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 from policies.base import Policy
-from policies.registry import UnknownPolicyError, make_policy, policy_action_type
+from policies.registry import UnknownPolicyError, make_policy, policy_action_type, policy_env_defaults
 
 # judge keys lifted into their own record fields (everything else is copied as a metric)
 _JUDGE_STRUCTURED = ("darpa", "darpa_events", "score", "collision_events")
@@ -145,9 +145,11 @@ def merge_config(base: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[
 
 
 def env_config_for(policy_name: str, config_overrides: Mapping[str, Any]) -> dict[str, Any]:
-    """The env config an evaluation uses: the policy's needs (its action type), then the overrides."""
+    """The env config an evaluation uses: the policy's needs (its action type, its cycle rate), then the
+    overrides."""
     action_type = policy_action_type(policy_name)
-    config = merge_config({"action": {"type": action_type}}, config_overrides)
+    base = {"action": {"type": action_type}, **policy_env_defaults(policy_name)}
+    config = merge_config(base, config_overrides)
     action = config.get("action")
     if not isinstance(action, Mapping) or action.get("type") != action_type:
         got = action.get("type") if isinstance(action, Mapping) else action

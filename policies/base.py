@@ -24,10 +24,12 @@ class Policy(abc.ABC):
 
     name: ClassVar[str] = ""
     action_type: ClassVar[ActionType] = "trajectory"
+    # env config the policy is designed for (overridable per evaluation), e.g. its cycle rate
+    env_defaults: ClassVar[dict[str, Any]] = {}
 
     def env_config(self) -> dict[str, Any]:
         """Env config entries this policy needs (at least the action type)."""
-        return {"action": {"type": self.action_type}}
+        return {"action": {"type": self.action_type}, **self.env_defaults}
 
     def attach(self, action_space: object) -> None:  # noqa: B027 - optional hook, default does nothing
         """Called once with the env's action space after the env is made (e.g. to learn its size)."""

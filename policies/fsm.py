@@ -24,6 +24,7 @@ class FsmPolicy(Policy):
 
     name: ClassVar[str] = "fsm"
     action_type: ClassVar[ActionType] = "trajectory"
+    env_defaults: ClassVar[dict[str, Any]] = {"policy_frequency": 10}  # the planner's 10 Hz cycle
 
     def __init__(self, params: PlannerParams | None = None, preset: str | Path | None = None,
                  autostart: bool = True) -> None:

@@ -37,6 +37,7 @@ class IdmPolicy(Policy):
 
     name: ClassVar[str] = "idm"
     action_type: ClassVar[ActionType] = "trajectory"
+    env_defaults: ClassVar[dict[str, Any]] = {"policy_frequency": 10}  # the planner's 10 Hz cycle
 
     def __init__(self, params: PlannerParams | None = None) -> None:
         self.params = params or PlannerParams()

@@ -54,6 +54,11 @@ def policy_action_type(name: str) -> ActionType:
     return action_type
 
 
+def policy_env_defaults(name: str) -> dict[str, Any]:
+    """The env config a policy is designed for (e.g. ``policy_frequency``), without building it."""
+    return dict(getattr(policy_factory(name), "env_defaults", {}))
+
+
 def make_policy(name: str, **kwargs: Any) -> Policy:
     """Build the policy registered as ``name`` with ``kwargs``."""
     return policy_factory(name)(**kwargs)

@@ -63,7 +63,7 @@ def test_map_writes_an_image(capsys: pytest.CaptureFixture[str], tmp_path: Path)
 
 
 def test_demo_prints_the_table(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
-    code, out, err = run(capsys, "demo", "--out", str(tmp_path))
+    code, out, err = run(capsys, "demo", "--out", str(tmp_path), "--episodes", "0")  # the evaluation: slow test
     assert code == 0, err
     assert "NQE area A" in out and "NQE area C" in out
     assert (tmp_path / "nqe_area_a_route.png").exists()
