@@ -112,3 +112,50 @@ def ray_hits_polyline(x_m: FloatArray, y_m: FloatArray, yaw_rad: FloatArray, lin
     hit = (ahead > 0.0) & (np.abs(side) <= half_width_m[:, None])
     dist = np.where(hit, ahead, np.inf)
     return np.asarray(dist.min(axis=1)) if dist.size else np.full(len(x_m), np.inf)
+
+
+class PolylineBundle:
+    """Several polylines stacked, so a few points are projected on all of them in one array pass.
+
+    Per polyline the result is exactly :meth:`Polyline.project`'s (the same element-wise
+    arithmetic; the nearest segment is the first minimum within that polyline's segments).
+    """
+
+    __slots__ = ("a", "cum", "first", "group_start", "index", "last", "length_m", "seg", "seg_len", "seg_len2")
+
+    def __init__(self, lines: list[Polyline]) -> None:
+        counts = [len(line.seg) for line in lines]
+        self.a = np.vstack([line.a for line in lines])
+        self.seg = np.vstack([line.seg for line in lines])
+        self.seg_len2 = np.concatenate([line.seg_len2 for line in lines])
+        self.seg_len = np.concatenate([line.seg_len for line in lines])
+        self.cum = np.concatenate([line.cum[:-1] for line in lines])
+        self.group_start = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        self.first = self.group_start
+        self.last = self.group_start + np.array(counts, dtype=np.int64) - 1
+        self.index = np.arange(len(self.seg_len))
+        self.length_m = np.array([line.length_m for line in lines])
+
+    def project(self, px: FloatArray, py: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """For points (M,): station, signed lateral offset and segment heading on each polyline, (M, G) each."""
+        p = np.stack([np.asarray(px, dtype=float), np.asarray(py, dtype=float)], axis=-1)  # (M, 2)
+        rel = p[:, None, :] - self.a[None, :, :]  # (M, S, 2)
+        t_raw = np.einsum("mnk,nk->mn", rel, self.seg) / self.seg_len2
+        t = np.clip(t_raw, 0.0, 1.0)
+        closest = self.a[None] + self.seg[None] * t[..., None]
+        d2 = np.sum((p[:, None, :] - closest) ** 2, axis=-1)  # (M, S)
+        gmin = np.minimum.reduceat(d2, self.group_start, axis=1)  # (M, G)
+        owner = np.repeat(np.arange(len(self.group_start)), np.diff(np.append(self.group_start, len(self.index))))
+        at_min = np.where(d2 == gmin[:, owner], self.index[None, :], len(self.index))
+        i = np.minimum.reduceat(at_min, self.group_start, axis=1)  # (M, G): first nearest segment
+        m = np.arange(len(p))[:, None]
+        tr = t_raw[m, i]
+        ti = t[m, i]
+        ti = np.where((i == self.first[None]) & (tr < 0.0), tr, ti)
+        ti = np.where((i == self.last[None]) & (tr > 1.0), tr, ti)
+        station = self.cum[i] + ti * self.seg_len[i]
+        seg = self.seg[i]  # (M, G, 2)
+        r = rel[m, i]
+        cross = (seg[..., 0] * r[..., 1] - seg[..., 1] * r[..., 0]) / self.seg_len[i]
+        heading = np.arctan2(seg[..., 1], seg[..., 0])
+        return station, cross, heading

@@ -24,7 +24,7 @@ from shapely.geometry import MultiPoint, Point, Polygon
 from annieway_gym.routing import Route
 from annieway_gym.types import Mission
 from annieway_gym.world.road_graph import Annotation, EdgeKind, NodeKind, RoadGraph
-from envs.judge._geometry import FloatArray, Polyline, wrap
+from envs.judge._geometry import FloatArray, Polyline, PolylineBundle, wrap
 from envs.judge.params import JudgeParams
 
 TRACK_KINDS = (EdgeKind.LANE, EdgeKind.VIRTUAL, EdgeKind.UTURN)
@@ -64,6 +64,7 @@ class MapIndex:
         self._lines: dict[int, Polyline] = {}
         self._corridors: dict[tuple[int, int], Corridor] = {}
         self._candidates: dict[int, tuple[int, ...]] = {}
+        self._bundles: dict[tuple[int, ...], tuple[PolylineBundle, FloatArray]] = {}
         self.route_pos: dict[int, list[int]] = {}
         if route is not None:
             for i, e in enumerate(route.edges):
@@ -78,6 +79,14 @@ class MapIndex:
         if line is None:
             line = self._lines[edge] = Polyline(self.graph.edges[edge].polyline)
         return line
+
+    def bundle(self, edges: tuple[int, ...]) -> tuple[PolylineBundle, FloatArray]:
+        """The edges' centre lines stacked for one-pass projection, with their half widths (cached)."""
+        cached = self._bundles.get(edges)
+        if cached is None:
+            cached = (PolylineBundle([self.line(e) for e in edges]), np.array([self.half_width(e) for e in edges]))
+            self._bundles[edges] = cached
+        return cached
 
     def half_width(self, edge: int) -> float:
         w = self.graph.edges[edge].width_m
@@ -121,20 +130,22 @@ class MapIndex:
                prefer: set[int] | None = None, margin_m: float = 0.0) -> LaneFix | None:
         """The best edge containing the point (|offset| <= half width + margin), by offset and heading."""
         best: tuple[float, LaneFix] | None = None
-        px, py = np.array([x_m]), np.array([y_m])
-        for e in edges:
-            line = self.line(e)
-            s, o, h = line.project(px, py)
-            station, offset, heading = float(s[0]), float(o[0]), float(h[0])
-            if station < -0.5 or station > line.length_m + 0.5:
+        edges = tuple(edges)
+        if not edges:
+            return None
+        bundle, half_widths = self.bundle(edges)
+        s, o, h = bundle.project(np.array([x_m]), np.array([y_m]))
+        errs = np.abs(wrap(yaw_rad - h[0])).tolist()
+        for e, station, offset, heading, length, hw, err in zip(edges, s[0].tolist(), o[0].tolist(), h[0].tolist(),
+                                                               bundle.length_m.tolist(), half_widths.tolist(), errs,
+                                                               strict=True):
+            if station < -0.5 or station > length + 0.5:
                 continue
-            hw = self.half_width(e)
             if abs(offset) > hw + margin_m:
                 continue
-            err = abs(float(wrap(yaw_rad - heading)))
             score = abs(offset) + 5.0 * err - (2.0 if prefer and e in prefer else 0.0)
             if best is None or score < best[0]:
-                best = (score, LaneFix(e, min(max(station, 0.0), line.length_m), offset, heading, hw, err))
+                best = (score, LaneFix(e, min(max(station, 0.0), length), offset, heading, hw, err))
         return best[1] if best else None
 
     def global_fix(self, x_m: float, y_m: float, yaw_rad: float, radius_m: float) -> LaneFix | None:
@@ -287,14 +298,14 @@ class MapIndex:
 
     def lane_excess(self, edges: tuple[int, ...] | list[int], xs: FloatArray, ys: FloatArray) -> FloatArray:
         """For points (M,): how far outside the nearest of ``edges`` they are (<= 0 inside a lane)."""
-        out = np.full(len(xs), np.inf)
-        for e in edges:
-            line = self.line(e)
-            s, o, _ = line.project(xs, ys)
-            inside_span = (s >= -0.5) & (s <= line.length_m + 0.5)
-            excess = np.where(inside_span, np.abs(o) - self.half_width(e), np.inf)
-            out = np.minimum(out, excess)
-        return out
+        edges = tuple(edges)
+        if not edges:
+            return np.full(len(xs), np.inf)
+        bundle, half_widths = self.bundle(edges)
+        s, o, _ = bundle.project(xs, ys)  # (M, G)
+        inside_span = (s >= -0.5) & (s <= bundle.length_m[None] + 0.5)
+        excess = np.where(inside_span, np.abs(o) - half_widths[None], np.inf)
+        return np.asarray(excess.min(axis=1))
 
     # --- merges ---------------------------------------------------------------------------------
     def _merge_edges(self) -> set[int]:

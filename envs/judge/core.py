@@ -156,15 +156,19 @@ class EpisodeJudge:
         if route is None or not route.edges:
             return
         best: tuple[float, int, float] | None = None
-        for i in range(max(self._route_i - 1, 0), min(self._route_i + 6, len(route.edges))):
-            line = m.line(route.edges[i])
-            s, o, _ = line.project_one(x, y)
-            if s < -1.0 or s > line.length_m + 1.0:
-                continue
-            if abs(o) > m.half_width(route.edges[i]) + 2.0:
-                continue
-            if best is None or abs(o) < best[0] - 1e-9:
-                best = (abs(o), i, min(max(s, 0.0), line.length_m))
+        lo, hi = max(self._route_i - 1, 0), min(self._route_i + 6, len(route.edges))
+        if hi > lo:
+            edges = tuple(route.edges[lo:hi])
+            bundle, half_widths = m.bundle(edges)
+            ss, oo, _ = bundle.project(np.array([x]), np.array([y]))
+            for i, s, o, length, hw in zip(range(lo, hi), ss[0].tolist(), oo[0].tolist(), bundle.length_m.tolist(),
+                                           half_widths.tolist(), strict=True):
+                if s < -1.0 or s > length + 1.0:
+                    continue
+                if abs(o) > hw + 2.0:
+                    continue
+                if best is None or abs(o) < best[0] - 1e-9:
+                    best = (abs(o), i, min(max(s, 0.0), length))
         if best is None:
             return
         _, i, s = best
