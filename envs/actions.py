@@ -342,15 +342,19 @@ def path_trajectory(path: RoutePath, ego: EgoVehicle, target_speed_mps: float, s
     if end >= path.length_m - 1e-6:
         v[-1] = 0.0  # the route ends: stop at its end
     # forward pass (acceleration from the current speed) and backward pass (braking ahead)
-    out = np.empty(n)
-    out[0] = min(v0, max(v[0], 0.0)) if target_speed_mps < v0 else v0
+    # the passes run on Python floats: the same IEEE arithmetic as on array elements, without the
+    # per-element numpy overhead
+    vl, dsl = v.tolist(), ds.tolist()
+    ol = [0.0] * n
+    ol[0] = min(v0, max(vl[0], 0.0)) if target_speed_mps < v0 else v0
     for i in range(1, n):
-        if out[i - 1] > v[i]:
-            out[i] = max(v[i], math.sqrt(max(out[i - 1] ** 2 - 2.0 * decel_mps2 * ds[i - 1], 0.0)))
+        if ol[i - 1] > vl[i]:
+            ol[i] = max(vl[i], math.sqrt(max(ol[i - 1] ** 2 - 2.0 * decel_mps2 * dsl[i - 1], 0.0)))
         else:
-            out[i] = min(v[i], math.sqrt(out[i - 1] ** 2 + 2.0 * accel_mps2 * ds[i - 1]))
+            ol[i] = min(vl[i], math.sqrt(ol[i - 1] ** 2 + 2.0 * accel_mps2 * dsl[i - 1]))
     for i in range(n - 2, -1, -1):
-        out[i] = min(out[i], math.sqrt(out[i + 1] ** 2 + 2.0 * decel_mps2 * ds[i]))
+        ol[i] = min(ol[i], math.sqrt(ol[i + 1] ** 2 + 2.0 * decel_mps2 * dsl[i]))
+    out = np.array(ol)
     out[0] = v0 if out[0] > v0 and target_speed_mps >= v0 else out[0]
     stop = np.nonzero(out[1:] <= 1e-3)[0]
     m = int(stop[0]) + 2 if len(stop) else n

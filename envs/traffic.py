@@ -718,7 +718,10 @@ class TrafficManager:
 
     def _npc_pair_collisions(self, dx: np.ndarray, dy: np.ndarray) -> None:
         """Overlapping NPC pairs (from the frame's pairwise offsets), recorded for the tests and the info dict."""
-        close = np.nonzero(np.triu(dx * dx + dy * dy < self._diag2 * self._diag2, 1))
+        near = dx * dx + dy * dy < self._diag2 * self._diag2
+        if np.count_nonzero(near) <= len(near):  # only the diagonal (each NPC with itself)
+            return
+        close = np.nonzero(np.triu(near, 1))
         if not len(close[0]):
             return
         xy, h = self.xy, self.heading

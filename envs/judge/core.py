@@ -317,6 +317,12 @@ class EpisodeJudge:
         vy = f.ov[k] * np.sin(f.oyaw[k])
         ox = f.ox[k][None] + vx[None] * steps[:, None]
         oy = f.oy[k][None] + vy[None] * steps[:, None]
+        # boxes can only touch where their circumcircles do, and only a step before the smallest TTC so far
+        # can lower it: skip the box test when no (step, object) pair qualifies
+        reach2 = (math.hypot(f.length_m, f.width_m) / 2.0 + np.hypot(f.olen[k], f.owid[k]) / 2.0 + 1e-6) ** 2
+        near = ((ox - ex[:, None]) ** 2 + (oy - ey[:, None]) ** 2 <= reach2[None]) & (steps < self.min_ttc_s)[:, None]
+        if not near.any():
+            return
         objs = box_corners(ox, oy, np.broadcast_to(f.oyaw[k], ox.shape), np.broadcast_to(f.olen[k], ox.shape),
                            np.broadcast_to(f.owid[k], ox.shape))  # (T,M,4,2)
         hit = boxes_overlap(ego, objs)  # (T, M)
