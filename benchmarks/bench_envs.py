@@ -5,6 +5,8 @@ with the same physics (15 Hz) and policy (1 Hz) frequencies and about the same v
 ego idle (meta KEEP_LANE here, IDLE there); terminated episodes are reset and the reset time is
 excluded. Also prints ``Mission-v0`` on the NQE map with 20 traffic vehicles, every env's reset
 time, and policy steps per second of ``gymnasium.make_vec(..., num_envs=8, vectorization_mode="sync")``.
+The ``continuous`` line (constant zero action) is the same scene without the kernel's trajectory
+controller, which the meta action runs every 0.1 s; the difference is the controller's cost.
 Usage: ``python benchmarks/bench_envs.py [--seconds S]``.
 """
 
@@ -84,6 +86,10 @@ def main() -> int:
     print(f"annieway/Intersection-v0 {ours:8.1f} sim-s/wall-s  ({ours_n:.1f} vehicles, reset {ours_reset:.0f} ms)"
           f"  ratio {ours / peer:.1f}x (target >= 20x)")
     print(f"  same, judge off        {bare:8.1f} sim-s/wall-s  ({bare_n:.1f} vehicles)  ratio {bare / peer:.1f}x")
+    cont_cfg = {**ours_cfg, "action": {"type": "continuous"}}
+    cont, cont_n, _ = sim_rate("annieway/Intersection-v0", cont_cfg, np.zeros(2, dtype=np.float32), args.seconds)
+    print(f"  same, continuous [0,0] {cont:8.1f} sim-s/wall-s  ({cont_n:.1f} vehicles)  ratio {cont / peer:.1f}x"
+          "  (no trajectory controller)")
     mission, m_n, m_reset = sim_rate("annieway/Mission-v0", {**common, "vehicles_count": 20}, 0, args.seconds)
     print(f"annieway/Mission-v0 NQE  {mission:8.1f} sim-s/wall-s  ({m_n:.1f} vehicles, reset {m_reset:.0f} ms)")
     for env_id in ("annieway/Intersection-v0", "annieway/LaneChange-v0", "annieway/Zone-v0", "annieway/Mission-v0"):
