@@ -47,9 +47,14 @@ class AnnieWayPlanner:
     params: PlannerParams = field(default_factory=PlannerParams)
     chart: Chart | None = None
     autostart: bool = True  # send the run signal at the first cycle (simulation); vehicles wait for RUN
-    collision_check: TrajectoryFilter | None = None
+    collision_check: TrajectoryFilter | None = None  # default: the low-level collision check stage
+    low_level_check: bool = True
 
     def __post_init__(self) -> None:
+        if self.collision_check is None and self.low_level_check:
+            from fsm_baseline.safety import CollisionCheckStage
+
+            self.collision_check = CollisionCheckStage()
         if self.chart is None:
             from fsm_baseline.chart import build_chart
 
@@ -119,6 +124,7 @@ class AnnieWayPlanner:
         out = ctx.output if ctx.output is not None else controlled_stop(
             snapshot.ego, ctx.time_s, ctx.params.error_decel_mps2, ctx.params.trajectory_dt_s, TurnSignal.HAZARD)
         check_note = ""
+        ctx.extras["active_states"] = self.machine.active_configuration()
         if self.collision_check is not None and not self.machine.is_in("Error"):
             try:
                 out = self.collision_check(out, snapshot, ctx)
