@@ -70,7 +70,8 @@ class CollisionCheckStage:
         self.last_action = "keep"
         if float(np.max(traj.v_mps)) < 0.05 or not snapshot.objects or ctx.graph is None:
             return traj
-        active = set(ctx.extras.get("active_states", ()))  # type: ignore[arg-type]
+        states = ctx.extras.get("active_states", ())
+        active = set(states) if isinstance(states, tuple) else set()
         if active & FREE_SPACE_STATES:
             return traj
         ego = snapshot.ego
