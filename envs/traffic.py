@@ -184,11 +184,7 @@ class TrafficManager:
         self.ego_waiting: tuple[int, float] | None = None  # (intersection, arrival time)
         self._conflicts = self._conflict_table()
         self._edge_speed = [self._speed_of_edge(e.index) for e in graph.edges]
-        self._edge_speed_arr = np.array(self._edge_speed, dtype=np.float64)
-        self._edge_turn = np.array([e.kind is EdgeKind.VIRTUAL and abs(e.turn_angle_rad) > TURN_THRESHOLD_RAD
-                                    for e in graph.edges], dtype=bool)
         self._stop_inter = {n: i.index for i in reversed(graph.intersections) for n in i.stop_entries}
-        self._block_arr: tuple[np.ndarray, np.ndarray] | None = None
         self._dirty = True
         self.xy = np.zeros((0, 2))
         self.heading = np.zeros(0)
@@ -294,7 +290,6 @@ class TrafficManager:
 
     def add_blockade(self, edge: int, from_m: float, to_m: float) -> None:
         self.blockades.setdefault(edge, []).append((from_m, to_m))
-        self._block_arr = None
 
     # --- positions ----------------------------------------------------------------------------
     def _rebuild_bank(self) -> None:
@@ -327,20 +322,6 @@ class TrafficManager:
         self._len2 = (self._length[:, None] + self._length[None, :]) / 2
         self._diag = np.hypot(self._length, self._width)
         self._diag2 = (self._diag[:, None] + self._diag[None, :]) / 2
-        # routes as padded (n, K) tables: edge ids (-2 = none) and the path station each edge starts at
-        n = len(self.vehicles)
-        k_max = max((len(veh.path.edges) for veh in self.vehicles), default=1)
-        self._route_e = np.full((n, k_max), -2, dtype=np.int64)
-        self._route_s = np.full((n, k_max), math.inf)
-        for i, veh in enumerate(self.vehicles):
-            m = len(veh.path.edges)
-            self._route_e[i, :m] = veh.path.edges
-            self._route_s[i, :m] = veh.path.edge_start_m
-        self._n_edges = np.array([len(veh.path.edges) for veh in self.vehicles], dtype=np.int64)
-        self._rows = np.arange(n)
-        self._desired = np.array([q.desired_speed_mps for q in idms])
-        self._turn_speed = np.array([q.turn_speed_mps for q in idms])
-        self._stalled = np.array([veh.stalled for veh in self.vehicles], dtype=bool)
         self._dirty = False
 
     def _positions(self) -> None:
@@ -371,20 +352,20 @@ class TrafficManager:
         s, v = self.s, self.v
         half = self._length / 2
         gap, lead_v, lead_s = self._route_leaders(ego, half)
-        k0 = self._edge_k
-        rows = self._rows
         # speed: the edge's limit, slower through turns, braking ahead of a slower edge
-        e_now = self._route_e[rows, k0]
-        v0 = np.where(self._stalled, 0.0, np.minimum(self._desired, self._caps(e_now)))
+        v0 = np.empty(n)
         speed_cap_accel = np.full(n, math.inf)
-        k1 = np.minimum(k0 + 1, self._n_edges - 1)
-        has_next = k0 + 1 < self._n_edges
-        if has_next.any():
-            nxt = self._caps(self._route_e[rows, k1])
-            d = self._route_s[rows, k1] - s - half
-            brake = has_next & (v > nxt) & (d < 40.0)
-            if brake.any():
-                speed_cap_accel[brake] = ((nxt * nxt - v * v) / (2.0 * np.maximum(d, 0.5)))[brake]
+        s_l, v_l, half_l = s.tolist(), v.tolist(), half.tolist()
+        for i, veh in enumerate(self.vehicles):
+            k0 = self._edge_k_list[i]
+            path, idm = veh.path, veh.idm
+            v0[i] = 0.0 if veh.stalled else min(idm.desired_speed_mps, self._cap(path.edges[k0], idm))
+            if k0 + 1 < len(path.edges):
+                nxt = self._cap(path.edges[k0 + 1], idm)
+                d = path.edge_starts[k0 + 1] - s_l[i] - half_l[i]
+                vi = v_l[i]
+                if vi > nxt and d < 40.0:
+                    speed_cap_accel[i] = (nxt * nxt - vi * vi) / (2.0 * max(d, 0.5))
         # intersection rules, in vehicle order (a go reserves lanes for the vehicles after it); only
         # vehicles with a crossing in reach or under way can change any rule state this frame
         stop_gap = np.full(n, 1e6)
@@ -413,81 +394,56 @@ class TrafficManager:
             self._positions()
         return ego_hits
 
-    def _caps(self, edges: np.ndarray) -> np.ndarray:
-        """:meth:`_cap` of every NPC's edge at once (``edges`` holds one edge per NPC)."""
-        cap = self._edge_speed_arr[edges]
-        return np.where(self._edge_turn[edges], np.minimum(cap, self._turn_speed), cap)
-
-    def _blockade_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        if self._block_arr is None:
-            pairs = [(e, a) for e, spans in self.blockades.items() for a, _b in spans]
-            self._block_arr = (np.array([e for e, _ in pairs], dtype=np.int64),
-                               np.array([a for _, a in pairs], dtype=np.float64))
-        return self._block_arr
-
     def _route_leaders(self, ego: EgoView | None, half: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(gap, leader speed, leader rear station) of every NPC from the edges it is about to drive.
 
-        Candidates are the other NPCs and the ego on those edges, and blockades on them. All
-        vehicles x route edges in reach x candidates are compared at once; the first minimum in
-        (route edge, candidate) order wins, the order in which a per-vehicle scan would meet them.
+        Candidates are the other NPCs and the ego on those edges, and blockades on them; the first
+        strictly nearest wins. A scan over Python floats: with tens of NPCs this beats an
+        all-pairs array formulation, whose per-call overhead dominates at these sizes.
         """
-        s, rows = self.s, self._rows
+        s = self.s.tolist()
+        v = self.v.tolist()
+        lengths = self._length.tolist()
+        halves = half.tolist()
         n = len(s)
-        route_e, route_s = self._route_e, self._route_s
-        # each NPC's edge: the last route edge starting at or before its station (as bisect_right - 1)
-        k0 = np.maximum((route_s <= s[:, None]).sum(axis=1) - 1, 0)
-        k0[self._n_edges <= 1] = 0
-        self._edge_k = k0
-        # occupants: NPCs, then the ego, then blockades (the order a per-edge list would hold them)
-        occ_e = [route_e[rows, k0]]
-        occ_s = [s - route_s[rows, k0]]
-        occ_v = [self.v]
-        occ_l = [self._length]
-        n_block = 0
+        edge_k = [0] * n
+        occ: dict[int, list[tuple[int, float, float, float]]] = {}
+        for i, veh in enumerate(self.vehicles):
+            path = veh.path
+            k = bisect.bisect_right(path.edge_starts, s[i]) - 1 if len(path.edges) > 1 else 0
+            k = max(k, 0)
+            edge_k[i] = k
+            occ.setdefault(path.edges[k], []).append((i, s[i] - path.edge_starts[k], v[i], lengths[i]))
         if ego is not None and ego.edge is not None:
-            occ_e.append(np.array([ego.edge]))
-            occ_s.append(np.array([ego.station_m]))
-            occ_v.append(np.array([max(ego.speed_mps, 0.0)]))
-            occ_l.append(np.array([ego.length_m]))
-        if self.blockades:
-            be, bs = self._blockade_arrays()
-            n_block = len(be)
-            occ_e.append(be)
-            occ_s.append(bs)
-            occ_v.append(np.zeros(n_block))
-            occ_l.append(np.zeros(n_block))
-        ce, cs, cv, cl = (np.concatenate(a) for a in (occ_e, occ_s, occ_v, occ_l))
-        c = len(ce)
-        # the route window of each NPC: its edge and the following ones starting within the lookahead
-        reach = (route_s - s[:, None] <= LOOKAHEAD_M).sum(axis=1)
-        width = np.maximum(reach - k0, 1)
-        w = int(width.max())
-        cols = np.arange(w)
-        idx = np.minimum(k0[:, None] + cols, route_e.shape[1] - 1)
-        we = route_e[rows[:, None], idx]
-        ws = route_s[rows[:, None], idx]
-        match = (we[:, :, None] == ce[None, None, :]) & (cols[None, :] < width[:, None])[:, :, None]
-        match[rows, :, rows] = False  # never one's own leader
-        st = ws[:, :, None] + cs[None, None, :]
-        gap = st - s[:, None, None] - half[:, None, None] - cl[None, None, :] / 2
-        if n_block:
-            is_block = np.zeros(c, dtype=bool)
-            is_block[c - n_block:] = True
-            thr = np.where(is_block[None, :], (s - half)[:, None], s[:, None])
-            ahead = st > thr[:, None, :]
-        else:
-            ahead = st > s[:, None, None]
-        gap = np.where(match & ahead, gap, math.inf).reshape(n, w * c)
-        best = np.argmin(gap, axis=1)
-        g_best = gap[rows, best]
-        found = g_best < 1e6
-        out_gap = np.where(found, g_best, 1e6)
-        j = best % c
-        out_v = np.where(found, cv[j], 0.0)
-        st_best = st.reshape(n, w * c)[rows, best]
-        out_s = np.where(found, st_best - cl[j] / 2, math.inf)
-        return out_gap, out_v, out_s
+            occ.setdefault(ego.edge, []).append((-1, ego.station_m, max(ego.speed_mps, 0.0), ego.length_m))
+        self._edge_k_list = edge_k
+        gap = [1e6] * n
+        lead_v = [0.0] * n
+        lead_s = [math.inf] * n
+        blockades = self.blockades
+        for i, veh in enumerate(self.vehicles):
+            si, hi = s[i], halves[i]
+            path = veh.path
+            starts, edges = path.edge_starts, path.edges
+            g, lv, ls = 1e6, 0.0, math.inf
+            for k in range(edge_k[i], len(edges)):
+                start = starts[k]
+                if start - si > LOOKAHEAD_M:
+                    break
+                e = edges[k]
+                for j, sj, vj, lj in occ.get(e, ()):
+                    if j == i:
+                        continue
+                    st = start + sj
+                    if st > si and st - si - hi - lj / 2 < g:
+                        g, lv, ls = st - si - hi - lj / 2, vj, st - lj / 2
+                if blockades:
+                    for a, _b in blockades.get(e, ()):
+                        st = start + a
+                        if st > si - hi and st - si - hi < g:
+                            g, lv, ls = st - si - hi, 0.0, st
+            gap[i], lead_v[i], lead_s[i] = g, lv, ls
+        return np.array(gap), np.array(lead_v), np.array(lead_s)
 
     def _rule_candidates(self, half: np.ndarray) -> list[int]:
         """NPCs whose crossing is under way or within the lookahead: the only ones :meth:`_rules` acts on."""
@@ -522,16 +478,23 @@ class TrafficManager:
         """Leaders not on the route: the ego anywhere ahead, NPCs ahead heading the same way."""
         xy, h = self.xy, self.heading
         c, s = np.cos(h), np.sin(h)
-        if ego is not None:
-            dx, dy = ego.x_m - xy[:, 0], ego.y_m - xy[:, 1]
-            lon, lat = dx * c + dy * s, -dx * s + dy * c
-            reach = self._width / 2 + 0.5 * math.hypot(ego.length_m, ego.width_m) + 0.3
-            hit = (lon > 0) & (lon < 40.0) & (np.abs(lat) < reach)
-            g = lon - self._length / 2 - ego.length_m / 2
-            ve = ego.speed_mps * np.cos(ego.yaw_rad - h)
-            better = hit & (g < gap)
-            gap[better] = g[better]
-            lead_v[better] = np.maximum(ve[better], 0.0)
+        if ego is not None:  # per NPC on Python floats (a handful of NPCs: cheaper than array calls)
+            ex, ey, elen = ego.x_m, ego.y_m, ego.length_m
+            reach_e = 0.5 * math.hypot(ego.length_m, ego.width_m)
+            for i, (x, y, ci, si, hi, wi, li) in enumerate(zip(xy[:, 0].tolist(), xy[:, 1].tolist(), c.tolist(),
+                                                              s.tolist(), h.tolist(), self._width.tolist(),
+                                                              self._length.tolist(), strict=True)):
+                dx, dy = ex - x, ey - y
+                lon = dx * ci + dy * si
+                if not 0 < lon < 40.0:
+                    continue
+                lat = -dx * si + dy * ci
+                if not abs(lat) < wi / 2 + reach_e + 0.3:
+                    continue
+                g = lon - li / 2 - elen / 2
+                if g < gap[i]:
+                    gap[i] = g
+                    lead_v[i] = max(ego.speed_mps * math.cos(ego.yaw_rad - hi), 0.0)
         n = len(h)
         if n > 1:
             dx = xy[None, :, 0] - xy[:, None, 0]
@@ -571,7 +534,7 @@ class TrafficManager:
             e = g.edges[ego.edge]
             if e.kind is EdgeKind.LANE and g.nodes[e.dst].is_stop:
                 to_line = e.length_m - ego.station_m - ego.length_m / 2
-                inter = next((i.index for i in g.intersections if e.dst in i.stop_entries), None)
+                inter = self._stop_inter.get(e.dst)
                 if inter is not None and -1.0 < to_line < 3.0 and abs(ego.speed_mps) < 0.3:
                     near = inter
         if near is None:
