@@ -17,6 +17,9 @@ from annieway_gym.world.geometry import wrap_angle
 from annieway_gym.world.road_graph import Intersection, RoadGraph
 
 
+ARRIVAL_MARGIN_S = 0.3  # arrivals this close to the ego's count as later (ties go to the ego's caution)
+
+
 @dataclass(slots=True)
 class PrecedenceRegistry:
     """The vehicles the ego must let go first at one intersection."""
@@ -28,13 +31,39 @@ class PrecedenceRegistry:
     stopped_speed_mps: float = 0.5
     waiting: dict[int, int] = field(default_factory=dict)  # object id -> stop node it waits at
 
-    def register(self, objects: Sequence[TrackedObject]) -> None:
-        """Register the vehicles standing at the other stop lines (call when the ego has stopped)."""
+    def register(self, objects: Sequence[TrackedObject], arrivals_s: dict[int, float] | None = None,
+                 ego_arrival_s: float | None = None) -> None:
+        """Register the vehicles standing at the other stop lines (call when the ego has stopped).
+
+        With ``arrivals_s`` (when each vehicle came to a stop at its line) and the ego's own
+        arrival time, only vehicles that stopped before the ego are registered: a car still rolling
+        up to its line when the ego stopped came later and has to wait for the ego.
+        """
         self.waiting = {}
         for obj in objects:
             node = self.stop_line_of(obj)
-            if node is not None and node != self.ego_entry and abs(obj.speed_mps) <= self.stopped_speed_mps:
-                self.waiting[obj.object_id] = node
+            if node is None or node == self.ego_entry or abs(obj.speed_mps) > self.stopped_speed_mps:
+                continue
+            if arrivals_s is not None and ego_arrival_s is not None:
+                arrived = arrivals_s.get(obj.object_id)
+                if arrived is None or arrived > ego_arrival_s - ARRIVAL_MARGIN_S:
+                    continue
+            self.waiting[obj.object_id] = node
+
+    def observe_arrivals(self, objects: Sequence[TrackedObject], time_s: float, arrivals_s: dict[int, float],
+                         standing_mps: float = 0.15) -> None:
+        """Record when each vehicle first stands at one of the other stop lines (forget it when it leaves)."""
+        here = set()
+        for obj in objects:
+            node = self.stop_line_of(obj)
+            if node is None or node == self.ego_entry:
+                continue
+            here.add(obj.object_id)
+            if abs(obj.speed_mps) <= standing_mps:
+                arrivals_s.setdefault(obj.object_id, time_s)
+        for oid in list(arrivals_s):
+            if oid not in here:
+                del arrivals_s[oid]
 
     def stop_line_of(self, obj: TrackedObject) -> int | None:
         """The stop node of this intersection ``obj`` waits at (front near the line, facing in)."""

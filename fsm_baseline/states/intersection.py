@@ -94,7 +94,10 @@ class Intersection(PlannerState):
         self.mtc = MovingTrafficCheck(p.merge_gap_s, p.merge_spacing_m, p.mtc_hysteresis_s, p.mtc_horizon_s,
                                       p.mtc_conflict_radius_m)
         self.recover_attempts = 0
-        self.registry: PrecedenceRegistry | None = None
+        self.arrivals_s: dict[int, float] = {}  # when vehicles came to a stop at the other stop lines
+        self.ego_arrival_s: float | None = None
+        self.observer = PrecedenceRegistry(graph, info, edge.src, p.stopline_register_radius_m) \
+            if info is not None and self.crossing.has_stop else None
 
     @reacts(EvProcess, targets=(("IntersectionRecover", "no progress"), ("Drive", "through the intersection")))
     def on_process(self, ev: EvProcess) -> Result:
@@ -102,6 +105,8 @@ class Intersection(PlannerState):
         scene = ctx.require_scene()
         if passed(scene, self.crossing):
             return self.transit("Drive", reason="through the intersection")
+        if self.observer is not None and ctx.snapshot is not None:
+            self.observer.observe_arrivals(ctx.snapshot.objects, ctx.time_s, self.arrivals_s)
         self.progress.update(ctx.time_s, scene.progress.travelled_m)
         if self.progress.stalled(ctx.time_s):
             return self.transit("IntersectionRecover", reason="no progress at the intersection")
@@ -235,6 +240,7 @@ class IntersectionStop(_InIntersection):
     def on_process(self, ev: EvProcess) -> Result:
         d = self.drive_to_entry(stop=True)
         if self.stopped_at(d):
+            self.inter.ego_arrival_s = self.ctx.time_s
             return self.transit("IntersectionWait", reason=f"stopped {max(d, 0.0):.2f} m before the line")
         return self.forward()
 
@@ -254,7 +260,7 @@ class IntersectionWait(_InIntersection):
             p = ctx.params
             self.registry = PrecedenceRegistry(ctx.require_graph(), info, inter.crossing.entry_node,
                                                p.stopline_register_radius_m)
-            self.registry.register(ctx.snapshot.objects if ctx.snapshot else ())
+            self.registry.register(ctx.snapshot.objects if ctx.snapshot else (), inter.arrivals_s, inter.ego_arrival_s)
             if self.registry.waiting:
                 ctx.say(f"precedence: waiting for {sorted(self.registry.waiting)}")
         inter.mtc.reset()
