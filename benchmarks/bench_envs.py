@@ -23,20 +23,25 @@ import annieway_gym  # noqa: F401  (registers the envs)
 
 
 def sim_rate(env_id: str, config: dict[str, Any], action: Any, seconds: float, seed: int = 0
-             ) -> tuple[float, float, float]:
-    """(simulated s per wall s, mean vehicles, mean reset ms), resets excluded from the rate."""
+             ) -> tuple[float, float, float, float]:
+    """(simulated s per wall s, mean vehicles, mean reset ms, simulated s per CPU s), resets excluded.
+
+    The CPU-time rate is what the wall rate would be on an otherwise idle core: on a shared machine
+    the wall rates of two envs measured a few seconds apart can differ by the load, not the code.
+    """
     env = gym.make(env_id, config=config)
     policy_hz = float(env.unwrapped.config["policy_frequency"])
     resets: list[float] = []
     t0 = time.perf_counter()
     env.reset(seed=seed)
     resets.append(time.perf_counter() - t0)
-    steps, sim_wall, counts = 0, 0.0, []
+    steps, sim_wall, sim_cpu, counts = 0, 0.0, 0.0, []
     episode = 0
     while sim_wall < seconds:
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         _, _, term, trunc, _ = env.step(action)
         sim_wall += time.perf_counter() - t
+        sim_cpu += time.process_time() - c
         steps += 1
         counts.append(len(env.unwrapped.road.vehicles) - 1)
         if term or trunc:
@@ -45,7 +50,8 @@ def sim_rate(env_id: str, config: dict[str, Any], action: Any, seconds: float, s
             env.reset(seed=seed + episode)
             resets.append(time.perf_counter() - t)
     env.close()
-    return steps / policy_hz / sim_wall, float(np.mean(counts)), 1000.0 * float(np.mean(resets))
+    return (steps / policy_hz / sim_wall, float(np.mean(counts)), 1000.0 * float(np.mean(resets)),
+            steps / policy_hz / max(sim_cpu, 1e-9))
 
 
 def reset_ms(env_id: str, config: dict[str, Any], n: int = 5) -> float:
@@ -78,20 +84,21 @@ def main() -> int:
     import highway_env  # noqa: F401  (registers intersection-v2)
 
     common = {"simulation_frequency": 15, "policy_frequency": 1}
-    peer, peer_n, peer_reset = sim_rate("intersection-v2", dict(common), 1, args.seconds)
+    peer, peer_n, peer_reset, peer_cpu = sim_rate("intersection-v2", dict(common), 1, args.seconds)
     ours_cfg = {**common, "vehicles_count": 5, "max_vehicles": 10, "traffic_density": 8.0, "duration": 30.0}
-    ours, ours_n, ours_reset = sim_rate("annieway/Intersection-v0", ours_cfg, 0, args.seconds)
-    bare, bare_n, _ = sim_rate("annieway/Intersection-v0", {**ours_cfg, "judge": False}, 0, args.seconds)
-    print(f"intersection-v2          {peer:8.1f} sim-s/wall-s  ({peer_n:.1f} vehicles, reset {peer_reset:.0f} ms)")
-    print(f"annieway/Intersection-v0 {ours:8.1f} sim-s/wall-s  ({ours_n:.1f} vehicles, reset {ours_reset:.0f} ms)"
-          f"  ratio {ours / peer:.1f}x (target >= 20x)")
-    print(f"  same, judge off        {bare:8.1f} sim-s/wall-s  ({bare_n:.1f} vehicles)  ratio {bare / peer:.1f}x")
-    cont_cfg = {**ours_cfg, "action": {"type": "continuous"}}
-    cont, cont_n, _ = sim_rate("annieway/Intersection-v0", cont_cfg, np.zeros(2, dtype=np.float32), args.seconds)
-    print(f"  same, continuous [0,0] {cont:8.1f} sim-s/wall-s  ({cont_n:.1f} vehicles)  ratio {cont / peer:.1f}x"
-          "  (no trajectory controller)")
-    mission, m_n, m_reset = sim_rate("annieway/Mission-v0", {**common, "vehicles_count": 20}, 0, args.seconds)
-    print(f"annieway/Mission-v0 NQE  {mission:8.1f} sim-s/wall-s  ({m_n:.1f} vehicles, reset {m_reset:.0f} ms)")
+    print("                         sim-s/wall-s (sim-s/CPU-s)")
+    print(f"intersection-v2          {peer:8.1f} ({peer_cpu:6.1f})  ({peer_n:.1f} vehicles, reset {peer_reset:.0f} ms)")
+    runs = (("annieway/Intersection-v0", ours_cfg, 0, ""),
+            ("  same, judge off", {**ours_cfg, "judge": False}, 0, ""),
+            ("  same, continuous [0,0]", {**ours_cfg, "action": {"type": "continuous"}}, np.zeros(2, dtype=np.float32),
+             "  (no trajectory controller)"))
+    for label, cfg, action, note in runs:
+        rate, n, reset, cpu = sim_rate("annieway/Intersection-v0", cfg, action, args.seconds)
+        extra = f", reset {reset:.0f} ms" if not label.startswith(" ") else ""
+        print(f"{label:24s} {rate:8.1f} ({cpu:6.1f})  ({n:.1f} vehicles{extra})  ratio {rate / peer:.1f}x "
+              f"(CPU {cpu / peer_cpu:.1f}x, target >= 20x){note}")
+    mission, m_n, m_reset, m_cpu = sim_rate("annieway/Mission-v0", {**common, "vehicles_count": 20}, 0, args.seconds)
+    print(f"annieway/Mission-v0 NQE  {mission:8.1f} ({m_cpu:6.1f})  ({m_n:.1f} vehicles, reset {m_reset:.0f} ms)")
     for env_id in ("annieway/Intersection-v0", "annieway/LaneChange-v0", "annieway/Zone-v0", "annieway/Mission-v0"):
         print(f"reset {env_id:26s} {reset_ms(env_id, {}):7.1f} ms")
     vec = vec_rate("annieway/Intersection-v0", args.seconds)
