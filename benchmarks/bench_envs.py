@@ -30,7 +30,8 @@ def sim_rate(env_id: str, config: dict[str, Any], action: Any, seconds: float, s
     the wall rates of two envs measured a few seconds apart can differ by the load, not the code.
     """
     env = gym.make(env_id, config=config)
-    policy_hz = float(env.unwrapped.config["policy_frequency"])
+    base: Any = env.unwrapped
+    policy_hz = float(base.config["policy_frequency"])
     resets: list[float] = []
     t0 = time.perf_counter()
     env.reset(seed=seed)
@@ -43,7 +44,7 @@ def sim_rate(env_id: str, config: dict[str, Any], action: Any, seconds: float, s
         sim_wall += time.perf_counter() - t
         sim_cpu += time.process_time() - c
         steps += 1
-        counts.append(len(env.unwrapped.road.vehicles) - 1)
+        counts.append(len(base.road.vehicles) - 1)
         if term or trunc:
             episode += 1
             t = time.perf_counter()
