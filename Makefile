@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 OUT    ?= out
 PYTEST_WORKERS ?= 2
 
-.PHONY: help venv demo test test-slow lint contracts typecheck bench docs clean
+.PHONY: help venv demo test test-slow lint contracts typecheck bench docs clean statechart-docs
 
 help:
 	@echo "make demo      - install, run the main job and print its results"
@@ -44,6 +44,10 @@ $(VENV)/.installed-bench: $(STAMP)
 
 bench: $(VENV)/.installed-bench
 	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+# docs/statechart.md from the state chart's code; `make test` fails while the committed page is stale.
+statechart-docs: $(STAMP)
+	$(BIN)/annieway statechart --docs-page --out docs/statechart.md
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache .hypothesis

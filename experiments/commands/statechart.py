@@ -2,7 +2,8 @@
 
 The diagram comes from the code (declared states and ``@reacts`` targets), so it is always current.
 ``--chart module:attr`` picks the chart (a Chart, or a function returning one); by default the
-planner's chart if it exists, else the engine's AnnieWAY-shaped skeleton.
+planner's chart (``fsm_baseline.chart:build_chart``). ``--docs-page`` writes ``docs/statechart.md``
+(``make statechart-docs``); a test fails while the committed page differs from it.
 """
 
 from __future__ import annotations
@@ -18,12 +19,8 @@ from fsm_baseline.hsm.render import FORMATS, render, render_docs_page
 NAME = "statechart"
 HELP = "draw the state chart (whole or one composite) as mermaid, PlantUML or dot"
 
-# Tried in order when --chart is not given.
-DEFAULT_CHARTS: tuple[str, ...] = (
-    "fsm_baseline.states:CHART",
-    "fsm_baseline.chart:build_chart",
-    "fsm_baseline.hsm.skeleton:CHART",
-)
+# The planner's chart, drawn when --chart is not given.
+DEFAULT_CHART = "fsm_baseline.chart:build_chart"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -32,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--depth", type=int, metavar="N", help="collapse composites deeper than N levels")
     parser.add_argument("--chart", metavar="MODULE:ATTR",
                         help="the chart to draw: a Chart or a function returning one "
-                             f"(default: the first importable of {', '.join(DEFAULT_CHARTS)})")
+                             f"(default: {DEFAULT_CHART})")
     parser.add_argument("--docs-page", action="store_true",
                         help="write the markdown page of all composites' diagrams instead of one diagram")
     parser.add_argument("--out", type=Path, metavar="FILE", help="write to FILE instead of standard output")
@@ -58,23 +55,13 @@ def load_chart(ref: str) -> Chart:
 
 
 def default_chart() -> Chart:
-    """The planner's chart if its module is there, else the skeleton."""
-    for ref in DEFAULT_CHARTS:
-        module_name, _, attr = ref.partition(":")
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name is not None and module_name.startswith(exc.name):
-                continue  # the module does not exist (yet); a broken import inside it is reported
-            raise
-        if hasattr(module, attr):
-            return load_chart(ref)
-    raise UserError("no chart found")  # pragma: no cover - the skeleton always exists
+    """The planner's chart (a broken import in its states is reported, not hidden)."""
+    return load_chart(DEFAULT_CHART)
 
 
 def run(args: argparse.Namespace) -> int:
-    chart = load_chart(args.chart) if args.chart else default_chart()
     try:
+        chart = load_chart(args.chart) if args.chart else default_chart()
         text = render_docs_page(chart) if args.docs_page else render(chart, args.format, args.root, args.depth)
     except (ChartError, ValueError) as exc:
         raise UserError(str(exc)) from None

@@ -11,15 +11,38 @@ Because diagrams come from the declarations, they cannot drift from the code.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from fsm_baseline.hsm.engine import Chart, DeclaredTransition, State
 
-__all__ = ["DOC_ROOTS", "FORMATS", "render", "render_docs_page", "to_dot", "to_mermaid", "to_plantuml"]
+__all__ = ["DOC_CAPTIONS", "DOC_ROOTS", "FORMATS", "render", "render_docs_page", "to_dot", "to_mermaid", "to_plantuml"]
 
 # The composites of the paper's figures, in figure order; "top" is the main states (Fig. 4).
-DOC_ROOTS: tuple[str, ...] = ("top", "Drive", "LaneChange", "Intersection", "Zone", "Replan")
+DOC_ROOTS: tuple[str, ...] = ("top", "Drive", "LaneChange", "Replan", "Intersection", "Zone")
+
+# One line per diagram of the docs page: the paper's figure and what the composite does.
+DOC_CAPTIONS: dict[str, str] = {
+    "top": "Paper Fig. 4. The planner starts in `Pause` (brakes on); the run signal enters `Active`, "
+           "whose deep history (`H*`) resumes a paused mission where it stopped, unless the car was moved "
+           "while paused; `Error` stops the car in a controlled way until a new mission is loaded. "
+           "`Active`'s composites are collapsed here and drawn below.",
+    "Drive": "Paper Fig. 5. Driving on lanes: `DriveStart` branches, `DriveOnLane` follows the lane with car "
+             "following and watches the route ahead, `DriveStop` handles a stop line outside an intersection, "
+             "`DriveKTurn` a scheduled K-turn, `DriveRecover` a lack of progress; off the route, `Drive` replans.",
+    "LaneChange": "Paper Fig. 6. Changes to the left or right lane and overtaking on the oncoming lane (a change "
+                  "there and back): `LaneChangePrepare` picks the lane and waits at the change point until the "
+                  "check passes; acute danger aborts to a retreat onto the original lane and a retry.",
+    "Replan": "Paper Fig. 7. `Reroute` marks the blocked edge and plans a new route from the current pose; "
+              "`GetBackOnTrack` drives onto the new route with free navigation.",
+    "Intersection": "Paper Fig. 8. Approach (queueing behind a vehicle), then by road type: on a yield road stop at "
+                    "the line and wait for precedence (4-way stop) and the moving traffic check; on the priority "
+                    "road drive through, or stop at the line of sight and wait for a gap; no progress: retry, "
+                    "then replan around the blocked intersection.",
+    "Zone": "Paper Fig. 9. Parking lots and obstacle fields: the states control the zone planner and watch its "
+            "progress: enter, park in each spot and stand, drive to the exit; a checkpoint the planner cannot "
+            "reach is skipped.",
+}
 
 
 @dataclass
@@ -201,14 +224,19 @@ def _q(text: str) -> str:
 
 
 def to_dot(chart: Chart, root: str | None = None, depth: int | None = None) -> str:
-    """A Graphviz digraph: composites are clusters, each with an initial point (and H* if any)."""
+    """A Graphviz digraph: composites are clusters, each with an initial point (and H* if any).
+
+    Every node is declared inside its cluster before any edge names it (dot puts a node in the
+    first subgraph that mentions it); the initial and transition edges follow at the top level.
+    """
     view = _view(chart, root, depth)
     out = [f"digraph {_q(view.root.__name__)} {{", "    compound=true;",
            '    node [shape=box, style="rounded", fontname="Helvetica"];',
            '    edge [fontname="Helvetica", fontsize=10];']
+    initial_edges: list[str] = []
 
-    def anchor(name: str) -> str:
-        return f"{name}__init"
+    def endpoint(cls: type[State]) -> str:
+        return f"{cls.__name__}__init" if cls in view.expanded else cls.__name__
 
     def block(cls: type[State], ind: str) -> None:
         name = cls.__name__
@@ -226,42 +254,52 @@ def to_dot(chart: Chart, root: str | None = None, depth: int | None = None) -> s
                 out.append(f"{sub}subgraph {_q(f'cluster_{name}_region{r}')} {{")
                 out.append(f'{sub}    label=""; style=dashed;')
                 sub += "    "
-            init = f"{anchor(name)}{r}" if r else anchor(name)
+            init = f"{name}__init{r}" if r else f"{name}__init"
             out.append(f'{sub}{init} [shape=point, width=0.12, label=""];')
-            out.append(f"{sub}{init} -> {_endpoint(chart.info[cls].initials[r])};")
+            initial_edges.append(f"    {init} -> {endpoint(chart.info[cls].initials[r])};")
             for c in region:
                 block(c, sub)
             if len(regions) > 1:
                 out.append(f"{sub[:-4]}}}")
         out.append(f"{ind}}}")
 
-    def _endpoint(cls: type[State]) -> str:
-        return anchor(cls.__name__) if cls in view.expanded else cls.__name__
-
     if view.root is chart.root:
         out.append('    __start [shape=point, width=0.15, label=""];')
-        out.append(f"    __start -> {_endpoint(chart.info[chart.root].initials[0])};")
+        initial_edges.append(f"    __start -> {endpoint(chart.info[chart.root].initials[0])};")
     for t in view.tops:
         block(t, "    ")
     out.extend(f'    {name} [style="rounded,dashed"];' for name in view.externals)
+    out.extend(initial_edges)
     out.extend(_dot_edge(view, e) for e in view.edges)
     out.append("}")
     return "\n".join(out) + "\n"
 
 
 def _dot_edge(view: _View, e: _Edge) -> str:
-    """One edge; an end at a cluster goes to its initial point, clipped at the cluster (lhead/ltail)."""
+    """One edge; an end at a cluster goes to its initial point, clipped at the cluster (lhead/ltail).
+
+    No clipping at a cluster that contains the other end (a composite's edge to its own substate
+    or a substate's edge to its composite): dot cannot clip there.
+    """
     chart = view.chart
+    src_cls = chart.by_name[e.source]
+    tgt_cls = chart.by_name.get(e.target)
     attrs = [f"label={_q(e.label)}"]
+
+    def inside(inner: type[State] | None, outer: type[State]) -> bool:
+        return inner is not None and inner in view.visible and outer in chart.info[inner].path
+
     src = e.source
-    if chart.by_name[e.source] in view.expanded:
+    if src_cls in view.expanded:
         src = f"{e.source}__init"
-        attrs.append(f"ltail={_q('cluster_' + e.source)}")
+        if not inside(tgt_cls, src_cls):
+            attrs.append(f"ltail={_q('cluster_' + e.source)}")
     if e.to_history:
         tgt = f"{e.target}__H"
-    elif chart.by_name[e.target] in view.expanded:
+    elif tgt_cls in view.expanded:
         tgt = f"{e.target}__init"
-        attrs.append(f"lhead={_q('cluster_' + e.target)}")
+        if not inside(src_cls, tgt_cls):
+            attrs.append(f"lhead={_q('cluster_' + e.target)}")
     else:
         tgt = e.target
     return f"    {src} -> {tgt} [{', '.join(attrs)}];"
@@ -283,20 +321,23 @@ def render(chart: Chart, fmt: str = "mermaid", root: str | None = None, depth: i
     return fn(chart, root, depth)
 
 
-def render_docs_page(chart: Chart, roots: Sequence[str] = DOC_ROOTS) -> str:
+def render_docs_page(chart: Chart, roots: Sequence[str] = DOC_ROOTS,
+                     captions: Mapping[str, str] = DOC_CAPTIONS) -> str:
     """The markdown page of the chart's diagrams: the main states, then one per composite in ``roots``.
 
-    Deterministic, so a test can compare it with the committed page and fail when it is stale.
+    Each diagram is preceded by its caption from ``captions`` (if any). Deterministic, so a test can
+    compare it with the committed page and fail when it is stale.
     """
-    n_edges = len(chart.transitions)
     lines = [
         f"# State chart: {chart.name}",
         "",
-        "Generated from the code by `annieway statechart`; do not edit by hand "
-        "(regenerate with `make statechart-docs`).",
+        "Generated from the code (`annieway statechart --docs-page`); do not edit by hand: regenerate it with "
+        "`make statechart-docs`. `make test` fails while this page differs from the code.",
         "",
-        f"{len(chart.states)} states, {n_edges} declared transitions. A composite's diagram shows the transitions "
-        "that start inside it; dashed states lie outside it; `H*` marks deep history.",
+        f"{len(chart.states)} states, {len(chart.transitions)} declared transitions. A label `Event [guard]` is "
+        "a declared reaction (`@reacts(Event, targets=((target, guard), ...))`); `EvProcess` is the 10 Hz "
+        "cycle event. A composite's diagram shows the transitions that start inside it; dashed states lie "
+        "outside it; `H*` marks deep history. What each state does: [planner.md](planner.md).",
         "",
     ]
     for root in roots:
@@ -306,5 +347,8 @@ def render_docs_page(chart: Chart, roots: Sequence[str] = DOC_ROOTS) -> str:
             title, body = root, to_mermaid(chart, root)
         else:
             continue
-        lines += [f"## {title}", "", "```mermaid", body.rstrip("\n"), "```", ""]
+        lines += [f"## {title}", ""]
+        if root in captions:
+            lines += [captions[root], ""]
+        lines += ["```mermaid", body.rstrip("\n"), "```", ""]
     return "\n".join(lines)

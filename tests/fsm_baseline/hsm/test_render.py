@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 import re
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import pytest
 from experiments.cli import main
 from fsm_baseline.hsm.engine import Machine
 from fsm_baseline.hsm.events import CycleClock, EvMovedWhilePaused, EvPause, EvProcess, EvRun
-from fsm_baseline.hsm.render import DOC_ROOTS, render, render_docs_page
+from fsm_baseline.hsm.render import DOC_CAPTIONS, DOC_ROOTS, render, render_docs_page
 from fsm_baseline.hsm.skeleton import CHART, SkeletonWorld
 
 PAPER_STATES = {
@@ -143,11 +144,26 @@ def test_benchmark_peers_agree_with_the_engine() -> None:
 
 
 def test_committed_statechart_page_is_current() -> None:
-    """docs/statechart.md (once generated) must match the chart the code declares."""
+    """docs/statechart.md must be the page the code's chart gives (``make statechart-docs`` writes it)."""
     from experiments.commands.statechart import default_chart
 
     page = Path(__file__).resolve().parents[3] / "docs" / "statechart.md"
-    if not page.exists():
-        pytest.skip("docs/statechart.md not generated yet (annieway statechart --docs-page --out docs/statechart.md)")
-    assert page.read_text(encoding="utf-8") == render_docs_page(default_chart()), (
-        "docs/statechart.md is stale: regenerate it with `annieway statechart --docs-page --out docs/statechart.md`")
+    assert page.exists(), "docs/statechart.md is missing: run `make statechart-docs` and commit it"
+    committed = page.read_text(encoding="utf-8")
+    current = render_docs_page(default_chart())
+    if committed != current:
+        diff = difflib.unified_diff(committed.splitlines(), current.splitlines(), "docs/statechart.md (committed)",
+                                    "docs/statechart.md (from the code)", lineterm="", n=1)
+        excerpt = "\n".join(list(diff)[:40])
+        pytest.fail(f"docs/statechart.md is stale (it differs from the chart in the code): run `make statechart-docs`, "
+                    f"then commit the page.\n{excerpt}", pytrace=False)
+
+
+def test_docs_page_captions_every_figure() -> None:
+    from experiments.commands.statechart import default_chart
+
+    page = render_docs_page(default_chart())
+    assert set(DOC_CAPTIONS) == set(DOC_ROOTS)
+    for fig in range(4, 10):
+        assert f"Paper Fig. {fig}." in page
+    assert page.count("```mermaid") == len(DOC_ROOTS)
