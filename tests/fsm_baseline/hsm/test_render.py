@@ -167,3 +167,26 @@ def test_docs_page_captions_every_figure() -> None:
     for fig in range(4, 10):
         assert f"Paper Fig. {fig}." in page
     assert page.count("```mermaid") == len(DOC_ROOTS)
+
+
+@pytest.mark.parametrize("root", [None, "Active", "Drive", "LaneChange", "Intersection", "Zone", "Replan"])
+@pytest.mark.parametrize("fmt", ["mermaid", "plantuml", "dot"])
+def test_real_chart_renders_every_composite(fmt: str, root: str | None) -> None:
+    from fsm_baseline.chart import build_chart
+
+    chart = build_chart()
+    text = render(chart, fmt, root)
+    for name in chart.subtree(root) if root else chart.states[1:]:
+        assert re.search(rf"\b{name}\b", text), name
+    if fmt == "mermaid":
+        assert text.startswith("stateDiagram-v2\n") and "[*] --> " in text
+        assert text.count("{") == text.count("}")
+    elif fmt == "plantuml":
+        assert text.startswith("@startuml\n") and text.endswith("@enduml\n")
+    else:  # dot places a node in the first subgraph naming it: all are declared before any edge
+        lines = text.splitlines()
+        first_edge = next(i for i, line in enumerate(lines) if " -> " in line)
+        declared = {m.group(1) for line in lines[:first_edge] if (m := re.match(r"\s*(\w+)( \[.*\])?;$", line))}
+        used = {n for line in lines[first_edge:] if (m := re.match(r"\s*(\w+) -> (\w+)", line)) for n in m.groups()}
+        assert used <= declared
+        assert all(" -> " in line or line == "}" for line in lines[first_edge:])
