@@ -318,6 +318,9 @@ class TrafficManager:
         self._T = np.array([q.time_headway_s for q in idms])
         self._s0 = np.array([q.min_gap_m for q in idms])
         self._delta = np.array([q.delta for q in idms])
+        self._a_l, self._b_l = self._a.tolist(), self._b.tolist()
+        self._T_l, self._s0_l = self._T.tolist(), self._s0.tolist()
+        self._root_l = (2.0 * np.sqrt(self._a * self._b)).tolist()
         self._reach2 = (self._width[:, None] + self._width[None, :]) / 2 + 0.3
         self._len2 = (self._length[:, None] + self._length[None, :]) / 2
         self._diag = np.hypot(self._length, self._width)
@@ -375,17 +378,7 @@ class TrafficManager:
             if line is not None:
                 stop_gap[i] = line - si - float(half[i])
         self._corridor(gap, lead_v, ego)
-        acc = self._idm(gap, lead_v, v0, stop_gap)
-        acc = np.minimum(acc, np.maximum(speed_cap_accel, -MAX_DECEL_MPS2))
-        # hold at a stop line once (almost) stopped there, so IDM's asymptote does not creep
-        hold = (stop_gap < 1.0) & (self.v < 0.5)
-        acc = np.where(hold, -self.v / dt_s, acc)
-        acc = np.maximum(acc, -MAX_DECEL_MPS2)
-        v_new = self.v + acc * dt_s
-        stopped = v_new < 0.0
-        ds = np.where(stopped, np.divide(self.v * self.v, 2.0 * np.maximum(-acc, 1e-9)), 0.5 * (self.v + v_new) * dt_s)
-        self.s = self.s + np.maximum(ds, 0.0)
-        self.v = np.maximum(v_new, 0.0)
+        self._integrate(gap, lead_v, v0, stop_gap, speed_cap_accel, dt_s)
         self._positions()
         done = np.nonzero(self.s >= self._len - 0.5)[0].tolist()
         ego_hits = self._collisions(ego)
@@ -393,6 +386,45 @@ class TrafficManager:
             self.remove(done)
             self._positions()
         return ego_hits
+
+    def _integrate(self, gap: np.ndarray, lead_v: np.ndarray, v0: np.ndarray, stop_gap: np.ndarray,
+                   speed_cap_accel: np.ndarray, dt_s: float) -> None:
+        """IDM acceleration (free road, leader, stop line as a virtual standing leader), the caps and the
+        ballistic update (no negative speeds), per NPC on Python floats.
+
+        The same IEEE operations as the array form (only the power stays an array call, so its
+        rounding is numpy's); for tens of NPCs a scalar loop is cheaper than ~25 array calls.
+        """
+        v = self.v.tolist()
+        v0l = v0.tolist()
+        ratio = [min(vi / max(v0i, 0.01), 10.0) for vi, v0i in zip(v, v0l, strict=True)]
+        power = np.power(np.array(ratio), self._delta).tolist()
+        s_new, v_out = [], []
+        for vi, v0i, pw, gi, lvi, sgi, cap, si, a, b, t_h, s0, root in zip(
+                v, v0l, power, gap.tolist(), lead_v.tolist(), stop_gap.tolist(), speed_cap_accel.tolist(),
+                self.s.tolist(), self._a_l, self._b_l, self._T_l, self._s0_l, self._root_l, strict=True):
+            free = -b * min(vi, 1.0) * 2.0 if v0i <= 0.01 else a * (1.0 - pw)
+            s_star = s0 + max(0.0, vi * t_h + vi * (vi - lvi) / root)
+            q = s_star / max(gi, 0.1)
+            inter = a * (q * q)
+            s_line = 0.5 + max(0.0, vi * 1.0 + vi * vi / root)
+            if sgi < 1e5:
+                ql = s_line / max(sgi, 0.05)
+                line = a * (ql * ql)
+            else:
+                line = 0.0
+            acc = free - inter - line
+            acc = min(acc, max(cap, -MAX_DECEL_MPS2))
+            # hold at a stop line once (almost) stopped there, so IDM's asymptote does not creep
+            if sgi < 1.0 and vi < 0.5:
+                acc = -vi / dt_s
+            acc = max(acc, -MAX_DECEL_MPS2)
+            vn = vi + acc * dt_s
+            ds = vi * vi / (2.0 * max(-acc, 1e-9)) if vn < 0.0 else 0.5 * (vi + vn) * dt_s
+            s_new.append(si + max(ds, 0.0))
+            v_out.append(max(vn, 0.0))
+        self.s = np.array(s_new)
+        self.v = np.array(v_out)
 
     def _route_leaders(self, ego: EgoView | None, half: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(gap, leader speed, leader rear station) of every NPC from the edges it is about to drive.
@@ -512,18 +544,6 @@ class TrafficManager:
             better = gj < gap
             gap[better] = gj[better]
             lead_v[better] = self.v[j[better]]
-
-    def _idm(self, gap: np.ndarray, lead_v: np.ndarray, v0: np.ndarray, stop_gap: np.ndarray) -> np.ndarray:
-        v = self.v
-        a, b, T, s0, delta = self._a, self._b, self._T, self._s0, self._delta
-        free = a * (1.0 - np.power(np.minimum(v / np.maximum(v0, 0.01), 10.0), delta))
-        free = np.where(v0 <= 0.01, -b * np.minimum(v, 1.0) * 2.0, free)
-        root = 2.0 * np.sqrt(a * b)
-        s_star = s0 + np.maximum(0.0, v * T + v * (v - lead_v) / root)
-        inter = a * (s_star / np.maximum(gap, 0.1)) ** 2
-        s_line = 0.5 + np.maximum(0.0, v * 1.0 + v * v / root)
-        line = np.where(stop_gap < 1e5, a * (s_line / np.maximum(stop_gap, 0.05)) ** 2, 0.0)
-        return free - inter - line
 
     # --- intersection rules -------------------------------------------------------------------
     def _update_ego_registry(self, ego: EgoView | None) -> None:
