@@ -36,7 +36,10 @@ def _load(name: str) -> ModuleType:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="annieway", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser = argparse.ArgumentParser(
+        prog="annieway",
+        description="The AnnieWAY behaviour planner, DARPA Urban Challenge route networks and urban driving "
+                    "environments.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module_name in COMMAND_MODULES:
         module = _load(module_name)
