@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from annieway_gym.types import Trajectory, WorldSnapshot
+from annieway_gym.types import TrackedObject, Trajectory, WorldSnapshot
 from annieway_gym.world.geometry import FloatArray
 from fsm_baseline.context import PlannerContext
 from fsm_baseline.managers.traffic import predicted_paths
@@ -26,6 +26,20 @@ FREE_SPACE_STATES = frozenset({"Zone", "DriveKTurn", "DriveRecover", "GetBackOnT
 
 
 STOP_LINE_RADIUS_M = 2.5
+PATH_FILTER_STEP_M = 2.0  # predicted paths are sampled at least this densely for the reach filter
+
+
+def _path_points(path: FloatArray) -> tuple[FloatArray, float]:
+    """Vertices of a path, densified to ``PATH_FILTER_STEP_M``, and half its longest segment."""
+    if len(path) < 2:
+        return path, 0.0
+    seg = np.hypot(*np.diff(path, axis=0).T)
+    if float(seg.max()) > PATH_FILTER_STEP_M:
+        s = np.concatenate([[0.0], np.cumsum(seg)])
+        q = np.linspace(0.0, float(s[-1]), max(math.ceil(float(s[-1]) / PATH_FILTER_STEP_M), 1) + 1)
+        path = np.column_stack([np.interp(q, s, path[:, 0]), np.interp(q, s, path[:, 1])])
+        seg = np.hypot(*np.diff(path, axis=0).T)
+    return path, 0.5 * float(seg.max())
 
 
 def _until_stop_line(path: FloatArray, stops: FloatArray) -> FloatArray:
@@ -89,17 +103,55 @@ class CollisionCheckStage:
             near.append(o)
         if not near:
             return traj
-        lanes: dict[int, FloatArray] = {}
-        stops = self._stop_points(ctx)
-        for obj in near:
-            if obj.speed_mps > 0.3:
-                paths = predicted_paths(ctx.graph, obj, max(obj.speed_mps * self.params.horizon_s, 5.0),
-                                        max_branches=1)
-                if paths:
-                    lanes[obj.object_id] = _until_stop_line(paths[0], stops)
-        result = self._for(ctx).check(traj, near, lanes)
+        checker = self._for(ctx)
+        near, lanes = self._in_reach(traj, near, checker, ctx)
+        result = checker.check(traj, near, lanes)
         self.last_action = result.action
         if result.action != "keep":
             ctx.say(f"collision check: {result.action} for object {result.conflict_object_id} "
                     f"in {result.conflict_time_s if result.conflict_time_s is not None else 0.0:.1f} s")
         return result.trajectory
+
+    def _in_reach(self, traj: Trajectory, near: list[TrackedObject], checker: LowLevelCollisionCheck,
+                  ctx: PlannerContext) -> tuple[list[TrackedObject], dict[int, FloatArray]]:
+        """The objects whose predicted motion can reach the ego's footprint at all, and their lanes.
+
+        An exact filter, so the check's answer is the one it gives for all of ``near``: the ego's
+        footprint centres lie on the trajectory polyline (shifted sideways by at most the largest
+        lateral shift), an object's on its predicted path, which starts at its pose and is never
+        travelled further than ``|v| * horizon``. Where even the closest vertices of the two stay
+        farther apart than both footprints' circumradii plus half the longest segment of each,
+        no box test of the check can overlap, and the object (and its lane search) is left out.
+        Survivors keep their order, so the first conflict found is the same one.
+        """
+        assert ctx.graph is not None
+        p, v = self.params, checker.vehicle
+        ego_xy = np.column_stack([traj.x_m, traj.y_m])
+        ego_half_seg = 0.5 * float(np.hypot(*np.diff(ego_xy, axis=0).T).max()) if len(ego_xy) > 1 else 0.0
+        ego_radius = (math.hypot(0.5 * v.length_m + p.object_margin_m, 0.5 * v.width_m + p.object_margin_m)
+                      + max((abs(x) for x in p.lateral_shifts_m), default=0.0) + abs(v.rear_axle_to_centre_m)
+                      + ego_half_seg + 1e-6)
+        obj_xy = np.array([[o.pose.x_m, o.pose.y_m] for o in near])
+        gap = np.hypot(ego_xy[None, :, 0] - obj_xy[:, None, 0], ego_xy[None, :, 1] - obj_xy[:, None, 1]).min(axis=1)
+        radii = np.array([ego_radius + math.hypot(0.5 * o.length_m, 0.5 * o.width_m) for o in near])
+        travel = np.array([abs(o.speed_mps) * p.horizon_s for o in near])
+        lanes: dict[int, FloatArray] = {}
+        stops = self._stop_points(ctx)
+        kept = []
+        for k, obj in enumerate(near):
+            if gap[k] > radii[k] + travel[k] + 1.0:  # cannot get there within the horizon by any path
+                continue
+            path: FloatArray | None = None
+            if obj.speed_mps > 0.3:
+                paths = predicted_paths(ctx.graph, obj, max(obj.speed_mps * p.horizon_s, 5.0), max_branches=1)
+                if paths:
+                    path = _until_stop_line(paths[0], stops)
+                    lanes[obj.object_id] = path
+            if path is None or len(path) < 2:  # straight on along its heading (either way for a negative speed)
+                c, s = math.cos(obj.pose.yaw_rad), math.sin(obj.pose.yaw_rad)
+                path = obj_xy[k] + np.outer([0.0, obj.speed_mps * p.horizon_s], [c, s])
+            pts, half_seg = _path_points(path)
+            d = np.hypot(ego_xy[None, :, 0] - pts[:, None, 0], ego_xy[None, :, 1] - pts[:, None, 1]).min()
+            if d <= radii[k] + half_seg:
+                kept.append(obj)
+        return kept, {o.object_id: lanes[o.object_id] for o in kept if o.object_id in lanes}
