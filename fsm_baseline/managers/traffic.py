@@ -95,7 +95,7 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
             if not close.any():
                 continue
             i, j = np.argwhere(close)[0]  # the first conflict along the ego path
-            if len(stops) and _stops_first(path, j, stops, speed):
+            if len(stops) and _stops_first(path, j, stops, obj):
                 continue
             other_s = cumulative_length(path)[j]
             dist = max(float(other_s) - 0.5 * obj.length_m, 0.0)
@@ -118,19 +118,28 @@ def ego_clear_times(path_stations_m: FloatArray, v0_mps: float, accel_mps2: floa
 STOP_LINE_RADIUS_M = 3.0  # a predicted path this close to a stop line passes it
 
 
-def _stops_first(path: FloatArray, conflict_index: int, stops: FloatArray, speed_mps: float) -> bool:
+def _stops_first(path: FloatArray, conflict_index: int, stops: FloatArray, obj: TrackedObject) -> bool:
     """Will this vehicle stop at a stop line before reaching the conflict?
 
-    Yes if its path passes a stop line more than a metre ahead of it, or it stands at one now.
-    A vehicle that has just pulled away from its line is crossing: it is a conflict.
+    Yes if it stands at a line now, or a line lies more than a metre ahead of it on the way to
+    the conflict and it can still stop there comfortably. A vehicle that has just pulled away
+    from its line is crossing: a conflict.
     """
     near = np.hypot(path[:, None, 0] - stops[None, :, 0], path[:, None, 1] - stops[None, :, 1]).min(axis=1)
     k = np.flatnonzero(near[: conflict_index + 1] < STOP_LINE_RADIUS_M)
     if not len(k):
         return False
     closest = int(k[np.argmin(near[k])])  # where the path crosses the line
-    ahead_m = float(cumulative_length(path)[closest])
-    return ahead_m > 1.0 or speed_mps < 0.5
+    ahead_m = float(cumulative_length(path)[closest]) - 0.5 * obj.length_m
+    v = max(obj.speed_mps, 0.0)
+    if v < 0.5:
+        return True
+    if ahead_m <= 1.0:
+        return False  # at the line and moving: it is crossing
+    return v * v / (2.0 * ahead_m) <= STOP_DECEL_MPS2
+
+
+STOP_DECEL_MPS2 = 3.0  # a vehicle that would need more than this to stop at its line may run it
 
 
 class MovingTrafficCheck:

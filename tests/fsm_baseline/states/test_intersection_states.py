@@ -110,13 +110,14 @@ def test_later_arrival_does_not_delay_the_ego(graph: RoadGraph) -> None:
 
 
 def test_crossing_traffic_holds_the_ego_at_the_line(graph: RoadGraph) -> None:
-    """A vehicle driving through the intersection from the right: the moving traffic check waits."""
+    """A vehicle crossing the intersection from the left (past its stop line) when the ego has
+    stopped: the moving traffic check waits for it to clear."""
     n = graph.node("13.2.2")
 
     def world(t: float) -> tuple[Sequence[TrackedObject], Sequence[StaticObstacle], OperatorSignal | None]:
         if t < 11.0:
             return [], (), None
-        d = 4.0 * (t - 11.0) - 10.0
+        d = 4.0 * (t - 11.0) + 1.0
         yaw = n.heading_rad
         obj = TrackedObject(8, Pose2D(n.x_m + d * math.cos(yaw), n.y_m + d * math.sin(yaw), yaw), 4.0)
         return ([obj] if d < 45.0 else []), (), None
