@@ -17,7 +17,7 @@ import numpy as np
 from annieway_gym.types import TrackedObject, Trajectory, WorldSnapshot
 from annieway_gym.world.geometry import FloatArray
 from fsm_baseline.context import PlannerContext
-from fsm_baseline.managers.traffic import predicted_paths
+from fsm_baseline.managers.traffic import predicted_path
 from fsm_baseline.planning.collision_check import LowLevelCollisionCheck
 from fsm_baseline.planning.params import LowLevelCheckParams, VehicleParams
 
@@ -143,10 +143,9 @@ class CollisionCheckStage:
                 continue
             path: FloatArray | None = None
             if obj.speed_mps > 0.3:
-                paths = predicted_paths(ctx.graph, obj, max(obj.speed_mps * p.horizon_s, 5.0), max_branches=1)
-                if paths:
-                    path = _until_stop_line(paths[0], stops)
-                    lanes[obj.object_id] = path
+                path = _until_stop_line(predicted_path(ctx.graph, obj, max(obj.speed_mps * p.horizon_s, 5.0)),
+                                        stops)
+                lanes[obj.object_id] = path
             if path is None or len(path) < 2:  # straight on along its heading (either way for a negative speed)
                 c, s = math.cos(obj.pose.yaw_rad), math.sin(obj.pose.yaw_rad)
                 path = obj_xy[k] + np.outer([0.0, obj.speed_mps * p.horizon_s], [c, s])

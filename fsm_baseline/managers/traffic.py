@@ -11,14 +11,16 @@ vehicle is within ``merge_spacing_m`` (DARPA: 8 m) of it now; the answer must ho
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-from annieway_gym.types import TrackedObject
-from annieway_gym.world.geometry import FloatArray, cumulative_length, resample_polyline
-from annieway_gym.world.road_graph import EdgeKind, RoadGraph
+from annieway_gym.types import Pose2D, TrackedObject
+from annieway_gym.world.geometry import FloatArray, cumulative_length, resample_polyline, wrap_angle
+from annieway_gym.world.road_graph import MATCHABLE_KINDS, EdgeKind, RoadGraph
 
 
 @dataclass(frozen=True, slots=True)
@@ -42,34 +44,133 @@ class MtcResult:
     reason: str
 
 
-def predicted_paths(graph: RoadGraph, obj: TrackedObject, horizon_m: float, step_m: float = 2.0,
-                    max_branches: int = 8) -> list[FloatArray]:
-    """Polylines the object may follow from where it is, along its lane and all successors."""
-    matches = graph.nearest_edges(obj.pose, max_distance_m=4.0, heading_weight_m_per_rad=4.0)
-    if not matches or matches[0].heading_error_rad > math.radians(60):
+class _LaneIndex:
+    """Every lane and connector segment of a graph, for matching many objects a cycle.
+
+    ``best_match`` gives the first of ``RoadGraph.nearest_edges`` (the same candidate edges,
+    projection arithmetic and ordering) without projecting every nearby edge's whole polyline:
+    only the segments within reach are measured, and per edge the nearest one is kept.
+    """
+
+    def __init__(self, graph: RoadGraph) -> None:
+        starts, vecs, owner, local, cum0 = [], [], [], [], []
+        self.stations: dict[int, FloatArray] = {}
+        for edge in graph.edges:
+            if edge.kind not in MATCHABLE_KINDS or len(edge.polyline) < 2:
+                continue
+            line = edge.polyline
+            st = cumulative_length(line)
+            self.stations[edge.index] = st
+            starts.append(line[:-1])
+            vecs.append(line[1:] - line[:-1])
+            owner.append(np.full(len(line) - 1, edge.index))
+            local.append(np.arange(len(line) - 1))
+            cum0.append(st[:-1])
+        self.a = np.vstack(starts)
+        self.seg = np.vstack(vecs)
+        self.seg_len2 = np.maximum(np.einsum("ij,ij->i", self.seg, self.seg), 1e-12)
+        self.owner = np.concatenate(owner)
+        self.local = np.concatenate(local)
+        self.cum0 = np.concatenate(cum0)
+        # sample points every metre along each segment, each naming its segment
+        length = np.sqrt(self.seg_len2)
+        n = np.maximum(np.ceil(length).astype(int), 1)
+        seg_of = np.repeat(np.arange(len(n)), n + 1)
+        frac = np.concatenate([np.linspace(0.0, 1.0, k + 1) for k in n])
+        pts = self.a[seg_of] + frac[:, None] * self.seg[seg_of]
+        self.tree = cKDTree(pts)
+        self.tree_seg = seg_of
+        self.single = {e.index for e in graph.edges if e.kind in MATCHABLE_KINDS and len(e.polyline) < 2}
+        self.graph = graph
+
+    def best_match(self, pose: Pose2D, max_distance_m: float, heading_weight_m_per_rad: float
+                   ) -> tuple[int, float, float] | None:
+        """(edge, station, |heading error|) of the best-scoring edge, or None if none is near."""
+        if self.single:  # one-point edges: leave the odd map to the graph's own search
+            matches = self.graph.nearest_edges(pose, max_distance_m, heading_weight_m_per_rad)
+            return (matches[0].edge, matches[0].station_m, matches[0].heading_error_rad) if matches else None
+        idx = self.tree.query_ball_point([pose.x_m, pose.y_m], r=max_distance_m + 0.5 + 1e-6)
+        if not idx:
+            return None
+        segs = np.unique(self.tree_seg[idx])
+        p = np.array([pose.x_m, pose.y_m])
+        a, seg, seg_len2 = self.a[segs], self.seg[segs], self.seg_len2[segs]
+        t = np.clip(np.einsum("ij,ij->i", p - a, seg) / seg_len2, 0.0, 1.0)
+        closest = a + seg * t[:, None]
+        dist = np.hypot(*(p - closest).T)
+        # per edge its nearest segment, the first of equals (as the edge's own projection picks)
+        order = np.lexsort((self.local[segs], dist, self.owner[segs]))
+        owners = self.owner[segs][order]
+        first = order[np.concatenate([[True], owners[1:] != owners[:-1]])]
+        best: tuple[float, int, float, float] | None = None
+        for k in first.tolist():
+            d = float(dist[k])
+            if d > max_distance_m:
+                continue
+            heading = math.atan2(seg[k, 1], seg[k, 0])
+            err = abs(wrap_angle(pose.yaw_rad - heading))
+            score = d + heading_weight_m_per_rad * err
+            edge = int(self.owner[segs[k]])
+            if best is None or (score, edge) < (best[0], best[1]):
+                best = (score, edge, float(self.cum0[segs[k]] + t[k] * math.sqrt(seg_len2[k])), err)
+        return None if best is None else (best[1], best[2], best[3])
+
+
+_INDEX: dict[int, tuple[weakref.ref[RoadGraph], _LaneIndex]] = {}
+
+
+def _lane_index(graph: RoadGraph) -> _LaneIndex:
+    """The graph's lane index, built once per graph (held only as long as the graph lives)."""
+    entry = _INDEX.get(id(graph))
+    if entry is None or entry[0]() is not graph:
+        for key in [k for k, (ref, _) in _INDEX.items() if ref() is None]:
+            del _INDEX[key]
+        entry = (weakref.ref(graph), _LaneIndex(graph))
+        _INDEX[id(graph)] = entry
+    return entry[1]
+
+
+def _predicted_lines(graph: RoadGraph, obj: TrackedObject, horizon_m: float, step_m: float,
+                     max_branches: int, first_only: bool) -> list[FloatArray]:
+    index = _lane_index(graph)
+    match = index.best_match(obj.pose, 4.0, 4.0)
+    if match is None or match[2] > math.radians(60):
         d = np.array([math.cos(obj.pose.yaw_rad), math.sin(obj.pose.yaw_rad)])
         p0 = np.array([obj.pose.x_m, obj.pose.y_m])
         return [np.vstack([p0, p0 + d * max(horizon_m, step_m)])]  # off the map: its last motion
-    first = matches[0]
-    start = graph.edges[first.edge]
-    s0 = cumulative_length(start.polyline)
-    keep = s0 >= first.station_m
-    head = np.vstack([[obj.pose.x_m, obj.pose.y_m], start.polyline[keep]])
+    edge_id, station, _ = match
+    start = graph.edges[edge_id]
+    s0 = index.stations.get(edge_id)
+    s0 = cumulative_length(start.polyline) if s0 is None else s0
+    head = np.vstack([[obj.pose.x_m, obj.pose.y_m], start.polyline[s0 >= station]])
     paths: list[FloatArray] = []
-    stack = [(head, start.dst, float(start.length_m - first.station_m))]
+    stack: list[tuple[list[FloatArray], int, float]] = [([head], start.dst, float(start.length_m - station))]
     while stack and len(paths) < max_branches:
-        line, node, length = stack.pop()
+        parts, node, length = stack.pop()
         successors = [e for e in graph.out_edges[node]
                       if graph.edges[e].kind in (EdgeKind.LANE, EdgeKind.VIRTUAL)]
         if length >= horizon_m or not successors:
-            paths.append(resample_polyline(line, step_m))
+            paths.append(resample_polyline(np.vstack(parts), step_m))
+            if first_only:
+                return paths
             continue
         for e in successors:
             edge = graph.edges[e]
-            stack.append((np.vstack([line, edge.polyline[1:]]), edge.dst, length + edge.length_m))
-    for line, _, _ in stack:
-        paths.append(resample_polyline(line, step_m))
+            stack.append(([*parts, edge.polyline[1:]], edge.dst, length + edge.length_m))
+    for parts, _, _ in stack:
+        paths.append(resample_polyline(np.vstack(parts), step_m))
     return paths
+
+
+def predicted_paths(graph: RoadGraph, obj: TrackedObject, horizon_m: float, step_m: float = 2.0,
+                    max_branches: int = 8) -> list[FloatArray]:
+    """Polylines the object may follow from where it is, along its lane and all successors."""
+    return _predicted_lines(graph, obj, horizon_m, step_m, max_branches, first_only=False)
+
+
+def predicted_path(graph: RoadGraph, obj: TrackedObject, horizon_m: float, step_m: float = 2.0) -> FloatArray:
+    """The first of :func:`predicted_paths` (the last-listed successor at every node), alone."""
+    return _predicted_lines(graph, obj, horizon_m, step_m, 1, first_only=True)[0]
 
 
 def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: RoadGraph,
