@@ -24,11 +24,11 @@ from typing import Any, ClassVar
 import numpy as np
 from highway_env.envs.common.abstract import AbstractEnv
 from highway_env.road.road import Road
-from shapely import Point, Polygon
+from shapely import LineString, Point, Polygon
 
 from annieway_gym.routing import MissionPlanner, Route, RouteError
 from annieway_gym.types import EpisodeInit, Mission, OperatorSignal, Pose2D, StaticObstacle, WorldSnapshot
-from annieway_gym.world.road_graph import EdgeKind, RoadGraph
+from annieway_gym.world.road_graph import EdgeKind, NodeKind, RoadGraph
 from envs.actions import ACTION_TYPES, AnnieActionType
 from envs.ego import EgoVehicle
 from envs.observations import OBSERVATION_TYPES, AnnieObservation
@@ -112,8 +112,8 @@ class AnnieAbstractEnv(AbstractEnv):
                 raise ValueError(f"config key {key!r} must be a positive integer, got {c[key]!r}")
         if c["simulation_frequency"] % c["policy_frequency"]:
             raise ValueError("config key 'simulation_frequency' must be a multiple of 'policy_frequency'")
-        if not (isinstance(c["duration"], int | float) and c["duration"] > 0):
-            raise ValueError(f"config key 'duration' must be > 0, got {c['duration']!r}")
+        if c["duration"] != "auto" and not (isinstance(c["duration"], int | float) and c["duration"] > 0):
+            raise ValueError(f"config key 'duration' must be > 0 seconds or 'auto', got {c['duration']!r}")
         if not isinstance(c["vehicles_count"], int) or c["vehicles_count"] < 0:
             raise ValueError(f"config key 'vehicles_count' must be an integer >= 0, got {c['vehicles_count']!r}")
         for key, table in (("observation", OBSERVATION_TYPES), ("action", ACTION_TYPES)):
@@ -172,6 +172,10 @@ class AnnieAbstractEnv(AbstractEnv):
             self.planner = MissionPlanner(self._graph)
             self._zone_polys = [Polygon(z.perimeter_xy_m) for z in self._graph.zones.values()
                                 if len(z.perimeter_xy_m) >= 3]
+            # the way between a lane and a zone's perimeter point is road too (zone entries and exits)
+            lane_nodes = {n.index for n in self._graph.nodes if n.kind is NodeKind.LANE}
+            self._zone_connectors = [LineString(e.polyline) for e in self._graph.edges
+                                     if e.kind is EdgeKind.ZONE and {e.src, e.dst} & lane_nodes]
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         obs, info = super().reset(seed=seed, options=options)
@@ -203,6 +207,7 @@ class AnnieAbstractEnv(AbstractEnv):
             self.route = None
         self.reference_path: RoutePath | None = RoutePath(g, self.route.edges) if self.route and self.route.edges \
             else None
+        self.episode_duration_s = self._duration_for(self.route)
         self._path_cache: dict[int, dict[str, Any]] = {}
         self.checkpoint_index = 0
         self._checkpoint_xy = [(g.nodes[g.checkpoint_node[c]].x_m, g.nodes[g.checkpoint_node[c]].y_m,
@@ -540,7 +545,10 @@ class AnnieAbstractEnv(AbstractEnv):
         if tr.edge is not None and abs(tr.lateral_m) <= self.config["offroad_terminal_m"]:
             return False
         p = ego.plant.pose
-        if any(poly.covers(Point(p.x_m, p.y_m)) for poly in self._zone_polys):
+        here = Point(p.x_m, p.y_m)
+        if any(poly.covers(here) for poly in self._zone_polys):
+            return False
+        if any(line.distance(here) <= float(self.config["offroad_terminal_m"]) for line in self._zone_connectors):
             return False
         return not self.graph.nearest_edges(p, float(self.config["offroad_terminal_m"]))
 
@@ -555,8 +563,15 @@ class AnnieAbstractEnv(AbstractEnv):
             return True
         return self._is_offroad()
 
+    def _duration_for(self, route: Route | None) -> float:
+        """``duration`` in seconds; ``"auto"``: 1.5 x the route's expected time plus a minute."""
+        if self.config["duration"] != "auto":
+            return float(self.config["duration"])
+        expected = route.expected_time_s if route is not None else 0.0
+        return max(60.0, 1.5 * expected + 60.0)
+
     def _is_truncated(self) -> bool:
-        return self.sim_time_s >= float(self.config["duration"]) - 1e-9
+        return self.sim_time_s >= self.episode_duration_s - 1e-9
 
     def _info(self, obs: Any, action: Any | None = None) -> dict:
         world = self.world()

@@ -40,7 +40,8 @@ class MissionEnv(AnnieAbstractEnv):
     The ego stands on the first checkpoint of the mission (DARPA's start chute).
 
     ## Episode End
-    Terminated on a collision, after the last checkpoint, or off road; truncated at ``duration``.
+    Terminated on a collision, after the last checkpoint, or off road; truncated at ``duration``
+    (default "auto": 1.5 x the route's expected travel time plus 60 s).
 
     ## Arguments
     ``rndf``, ``mdf`` (file paths), ``vehicles_count``, ``blockades_count``, ``pauses``, plus the
@@ -54,7 +55,7 @@ class MissionEnv(AnnieAbstractEnv):
     def default_config(cls) -> dict:
         config = super().default_config()
         config.update({"rndf": str(DEFAULT_RNDF), "mdf": str(DEFAULT_MDF), "vehicles_count": 10,
-                       "blockades_count": 0, "pauses": [], "duration": 600.0})
+                       "blockades_count": 0, "pauses": [], "duration": "auto"})
         return config
 
     def _check_scene_config(self) -> None:

@@ -50,6 +50,7 @@ class PlannerContext:
     recover_failures: int = 0
     log: list[str] = field(default_factory=list)
     pause_pose: Pose2D | None = None
+    scene_stale: bool = False
     extras: dict[str, object] = field(default_factory=dict)
 
     # -- route -------------------------------------------------------------------------------
@@ -63,6 +64,7 @@ class PlannerContext:
         else:
             self.tracker.rebase(route)
         self.handled_stops.clear()
+        self.scene_stale = True  # the scene of this cycle describes the old route
 
     def update_checkpoint_progress(self) -> None:
         """The next mission checkpoint is the first one still ahead on the route."""

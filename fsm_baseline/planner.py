@@ -108,14 +108,11 @@ class AnnieWayPlanner:
             records += self.machine.process_event(EvRun(ctx.time_s))
         self._started = True
         ctx.scene = None
-        if problem is None and ctx.tracker is not None and ctx.graph is not None:
-            try:
-                ctx.scene = build_scene(snapshot, ctx.graph, ctx.tracker, ctx.params)
-                ctx.update_checkpoint_progress()
-            except Exception as exc:  # a world-model failure is a planner error, not a crash
-                ctx.error_message = f"scene analysis failed: {type(exc).__name__}: {exc}"
-                records += self.machine.process_event(EvError(ctx.time_s, ctx.error_message))
+        if problem is None:
+            records += self._rebuild_scene(snapshot)
         for _ in range(MAX_DISPATCH_PER_CYCLE):
+            if ctx.scene_stale:
+                self._rebuild_scene(snapshot)
             cycle_records = self.machine.process_event(EvProcess(ctx.time_s, self.cycle, snapshot))
             records += cycle_records
             if ctx.output is not None or not cycle_records:
@@ -134,6 +131,21 @@ class AnnieWayPlanner:
         self.last = CycleInfo(ctx.time_s, self.machine.active_configuration(), tuple(records), ctx.status,
                               ctx.error_message if self.machine.is_in("Error") else None, check_note)
         return out
+
+    def _rebuild_scene(self, snapshot: WorldSnapshot) -> tuple[TransitionRecord, ...]:
+        """Build the cycle's scene (again, after a state replaced the route within the cycle)."""
+        ctx = self.context
+        ctx.scene_stale = False
+        if ctx.tracker is None or ctx.graph is None:
+            return ()
+        try:
+            ctx.scene = build_scene(snapshot, ctx.graph, ctx.tracker, ctx.params)
+            ctx.update_checkpoint_progress()
+        except Exception as exc:  # a world-model failure is a planner error, not a crash
+            ctx.scene = None
+            ctx.error_message = f"scene analysis failed: {type(exc).__name__}: {exc}"
+            return self.machine.process_event(EvError(ctx.time_s, ctx.error_message))
+        return ()
 
     # -- introspection -------------------------------------------------------------------------------
     @property

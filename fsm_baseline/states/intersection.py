@@ -78,10 +78,10 @@ class Intersection(PlannerState):
         scene = ctx.require_scene()
         graph = ctx.require_graph()
         event = scene.next_event(EventKind.INTERSECTION)
-        if event is None:
-            raise RuntimeError("Intersection entered with no intersection ahead on the route")
-        edge = graph.edges[ctx.route.edges[event.route_index]] if ctx.route else None
-        assert edge is not None
+        self.crossing: Crossing | None = None
+        if event is None or ctx.route is None:
+            return  # nothing ahead after all (the route changed): on_process hands back to Drive
+        edge = graph.edges[ctx.route.edges[event.route_index]]
         index = edge.intersection if edge.kind is EdgeKind.VIRTUAL else ctx.tracker.entry_intersection.get(edge.src) \
             if ctx.tracker is not None else None
         info = graph.intersections[index] if index is not None else None
@@ -99,10 +99,13 @@ class Intersection(PlannerState):
         self.observer = PrecedenceRegistry(graph, info, edge.src, p.stopline_register_radius_m) \
             if info is not None and self.crossing.has_stop else None
 
-    @reacts(EvProcess, targets=(("IntersectionRecover", "no progress"), ("Drive", "through the intersection")))
+    @reacts(EvProcess, targets=(("IntersectionRecover", "no progress"), ("Drive", "through the intersection"),
+                                ("Drive", "no intersection ahead")))
     def on_process(self, ev: EvProcess) -> Result:
         ctx = self.ctx
         scene = ctx.require_scene()
+        if self.crossing is None:
+            return self.transit("Drive", reason="no intersection ahead on the route")
         if passed(scene, self.crossing):
             return self.transit("Drive", reason="through the intersection")
         if self.observer is not None and ctx.snapshot is not None:
@@ -118,10 +121,12 @@ class Intersection(PlannerState):
         ctx = self.ctx
         scene = ctx.require_scene()
         p = ctx.params
-        d_entry = entry_distance(scene, self.crossing)
+        crossing = self.crossing
+        assert crossing is not None
+        d_entry = entry_distance(scene, crossing)
         entry_station = scene.ego_front_m + (d_entry if math.isfinite(d_entry) else 0.0)
         graph = ctx.require_graph()
-        connector = graph.edges[ctx.route.edges[self.crossing.route_index]] if ctx.route else None
+        connector = graph.edges[ctx.route.edges[crossing.route_index]] if ctx.route else None
         length = connector.length_m if connector is not None else 20.0
         s = scene.ahead.stations
         keep = (s >= entry_station - 2.0) & (s <= entry_station + length + 15.0)
@@ -132,11 +137,11 @@ class Intersection(PlannerState):
         clear = ego_clear_times(stations, abs(scene.speed_mps), 0.7 * p.max_accel_mps2, p.turn_speed_mps,
                                 scene.ego.length_m)
         exclude = same_lane_vehicles(ctx, scene)
-        info = self.crossing.info
+        info = crossing.info
         stops = None
         if info is not None:
             stops = np.array([[graph.nodes[n].x_m, graph.nodes[n].y_m] for n in info.stop_entries
-                              if n != self.crossing.entry_node]).reshape(-1, 2)
+                              if n != crossing.entry_node]).reshape(-1, 2)
         return self.mtc.check(ctx.time_s, graph, path, clear, ctx.snapshot.objects if ctx.snapshot else (),
                               exclude, stops)
 
@@ -168,21 +173,31 @@ class _InIntersection(PlannerState):
     def inter(self) -> Intersection:
         return self.outer(Intersection)
 
+    @property
+    def crossing(self) -> Crossing:
+        crossing = self.inter.crossing
+        assert crossing is not None, "every reaction checks has_crossing() first"
+        return crossing
+
+    def has_crossing(self) -> bool:
+        """False when the Intersection found nothing ahead on entry: let it hand back to Drive."""
+        return self.inter.crossing is not None
+
     def drive_to_entry(self, stop: bool, stop_offset_m: float = 0.0) -> float:
         ctx = self.ctx
         scene = ctx.require_scene()
-        d = entry_distance(scene, self.inter.crossing)
+        d = entry_distance(scene, self.crossing)
         stop_at = max(d - stop_offset_m, 0.0) if stop and math.isfinite(d) else None
         ctx.output = ctx.drive(speed_cap_mps=None if d > 30.0 else max(ctx.params.turn_speed_mps, 0.5 * d),
-                               stop_at_m=stop_at, turn_signal=self.inter.crossing.signal)
+                               stop_at_m=stop_at, turn_signal=self.crossing.signal)
         return d
 
     def drive_through(self) -> None:
         ctx = self.ctx
-        ctx.output = ctx.drive(speed_cap_mps=self._through_speed(), turn_signal=self.inter.crossing.signal)
+        ctx.output = ctx.drive(speed_cap_mps=self._through_speed(), turn_signal=self.crossing.signal)
 
     def _through_speed(self) -> float:
-        m = self.inter.crossing.maneuver
+        m = self.crossing.maneuver
         p = self.ctx.params
         return p.turn_speed_mps if m in (Maneuver.TURN_LEFT, Maneuver.TURN_RIGHT) else 2.0 * p.turn_speed_mps
 
@@ -198,9 +213,11 @@ class IntersectionApproach(_InIntersection):
                                 ("IntersectionPrioDriveInside", "priority road, free"),
                                 ("IntersectionPrioStop", "priority road, must yield")))
     def on_process(self, ev: EvProcess) -> Result:
+        if not self.has_crossing():
+            return self.forward()
         ctx = self.ctx
         scene = ctx.require_scene()
-        crossing = self.inter.crossing
+        crossing = self.crossing
         d = entry_distance(scene, crossing)
         lead = scene.lead
         if lead is not None and math.isfinite(d) and 0 < lead.gap_m < d:
@@ -222,12 +239,14 @@ class IntersectionQueue(_InIntersection):
 
     @reacts(EvProcess, targets=(("IntersectionApproach", "queue moved on"),))
     def on_process(self, ev: EvProcess) -> Result:
+        if not self.has_crossing():
+            return self.forward()
         scene = self.ctx.require_scene()
-        d = entry_distance(scene, self.inter.crossing)
+        d = entry_distance(scene, self.crossing)
         lead = scene.lead
         if lead is None or not (0 < lead.gap_m < d) or d <= BRANCH_DISTANCE_M:
             return self.transit("IntersectionApproach", reason="no vehicle in front before the entry")
-        self.drive_to_entry(stop=self.inter.crossing.has_stop)
+        self.drive_to_entry(stop=self.crossing.has_stop)
         return self.forward()
 
 
@@ -238,6 +257,8 @@ class IntersectionStop(_InIntersection):
 
     @reacts(EvProcess, targets=(("IntersectionWait", "stopped at the line"),))
     def on_process(self, ev: EvProcess) -> Result:
+        if not self.has_crossing():
+            return self.forward()
         d = self.drive_to_entry(stop=True)
         if self.stopped_at(d):
             self.inter.ego_arrival_s = self.ctx.time_s
@@ -249,14 +270,13 @@ class IntersectionWait(_InIntersection):
     """Register the vehicles at the other stop lines (they go first), then the moving traffic check."""
     parent = Intersection
 
-
     def on_entry(self) -> None:
         super().on_entry()
         ctx = self.ctx
         inter = self.inter
-        info = inter.crossing.info
         self.registry = None
-        if info is not None:
+        info = inter.crossing.info if inter.crossing is not None else None
+        if info is not None and inter.crossing is not None:
             p = ctx.params
             self.registry = PrecedenceRegistry(ctx.require_graph(), info, inter.crossing.entry_node,
                                                p.stopline_register_radius_m)
@@ -267,6 +287,8 @@ class IntersectionWait(_InIntersection):
 
     @reacts(EvProcess, targets=(("IntersectionDriveInside", "our turn and traffic clear"),))
     def on_process(self, ev: EvProcess) -> Result:
+        if not self.has_crossing():
+            return self.forward()
         ctx = self.ctx
         p = ctx.params
         inter = self.inter
@@ -291,6 +313,8 @@ class IntersectionDriveInside(_InIntersection):
 
     @reacts(EvProcess, targets=())
     def on_process(self, ev: EvProcess) -> Result:
+        if not self.has_crossing():
+            return self.forward()
         self.drive_through()
         return self.forward()
 
@@ -302,9 +326,11 @@ class IntersectionPrioDriveInside(_InIntersection):
 
     @reacts(EvProcess, targets=(("IntersectionPrioStop", "new conflicting vehicle"),))
     def on_process(self, ev: EvProcess) -> Result:
+        if not self.has_crossing():
+            return self.forward()
         scene = self.ctx.require_scene()
-        d = entry_distance(scene, self.inter.crossing)
-        must_yield = self.inter.crossing.maneuver is not Maneuver.STRAIGHT or self.inter.crossing.info is not None
+        d = entry_distance(scene, self.crossing)
+        must_yield = self.crossing.maneuver is not Maneuver.STRAIGHT or self.crossing.info is not None
         if must_yield and d > stopping_distance_m(abs(scene.speed_mps), self.ctx.params.comfort_decel_mps2):
             mtc = self.inter.mtc_check()
             if not mtc.free:
@@ -321,6 +347,8 @@ class IntersectionPrioStop(_InIntersection):
     @reacts(EvProcess, targets=(("IntersectionPrioWait", "stopped at the line of sight"),
                                 ("IntersectionPrioDriveInside", "traffic cleared while stopping")))
     def on_process(self, ev: EvProcess) -> Result:
+        if not self.has_crossing():
+            return self.forward()
         d = self.drive_to_entry(stop=True)
         if self.stopped_at(d) or abs(self.ctx.require_scene().speed_mps) < self.ctx.params.stopped_speed_mps:
             return self.transit("IntersectionPrioWait", reason="stopped before the priority road")
@@ -336,6 +364,8 @@ class IntersectionPrioWait(_InIntersection):
 
     @reacts(EvProcess, targets=(("IntersectionPrioDriveInside", "gap in the priority traffic"),))
     def on_process(self, ev: EvProcess) -> Result:
+        if not self.has_crossing():
+            return self.forward()
         ctx = self.ctx
         inter = self.inter
         inter.progress.reset(ctx.time_s, inter.progress.best)  # yielding is progress
@@ -353,6 +383,8 @@ class IntersectionRecover(_InIntersection):
 
     @reacts(EvProcess, targets=(("IntersectionApproach", "retry"), ("Replan", "intersection blocked")))
     def on_process(self, ev: EvProcess) -> Result:
+        if not self.has_crossing():
+            return self.forward()
         ctx = self.ctx
         inter = self.inter
         inter.recover_attempts += 1
@@ -360,7 +392,7 @@ class IntersectionRecover(_InIntersection):
             inter.progress.reset(ctx.time_s, inter.progress.best)
             return self.transit("IntersectionApproach", reason="repositioning: approach again")
         if ctx.route is not None:
-            ctx.extras["blocked_edge"] = ctx.route.edges[inter.crossing.route_index]
+            ctx.extras["blocked_edge"] = ctx.route.edges[self.crossing.route_index]
         ctx.recover_failures += 1
         ctx.extras["replan_reason"] = "intersection blocked"
         return self.transit("Replan", reason="intersection blocked: replanning")
