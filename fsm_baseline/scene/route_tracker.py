@@ -86,6 +86,9 @@ class RouteTracker:
         self._cum = np.concatenate([[0.0], np.cumsum([graph.edges[e].length_m for e in route.edges])])
         # stop lines at intersection entries; a lane that runs straight on from one crosses the intersection
         self.entry_intersection = {n: inter.index for inter in graph.intersections for n in inter.stop_entries}
+        self._segments: _RouteSegments | None = None
+        self._ahead_cache: dict[tuple[int, int], tuple[FloatArray, FloatArray, np.ndarray]] = {}
+        self._cache_route: Route | None = None
 
     @property
     def length_m(self) -> float:
@@ -98,31 +101,66 @@ class RouteTracker:
             return RouteProgress(0, 0.0, 0.0, 0.0, 0.0)
         lo = 0 if global_search else max(self.index - self.window_back, 0)
         hi = len(edges) if global_search else min(self.index + self.window_ahead, len(edges))
-        best: tuple[float, int, float, float] | None = None
-        for i in range(lo, hi):
-            edge = self.graph.edges[edges[i]]
-            dist, station, heading, _ = project_on_polyline(edge.polyline, pose.x_m, pose.y_m)
+        best: tuple[float, int, float, float, float] | None = None
+        for i, (dist, station, heading) in zip(range(lo, hi), self._project(lo, hi, pose), strict=True):
             err = abs(wrap_angle(pose.yaw_rad - heading))
             # prefer the earliest good match ahead of the last index (routes revisit places)
             score = dist + 2.0 * err + (0.2 if i < self.index else 0.0) + 0.01 * (i - self.index)
             if best is None or score < best[0]:
-                best = (score, i, station, dist)
+                best = (score, i, station, dist, heading)
         if best is None:
-            best = (0.0, self.index, 0.0, 0.0)
-        _, i, station, dist = best
-        edge = self.graph.edges[edges[i]]
-        _, _, heading, _ = project_on_polyline(edge.polyline, pose.x_m, pose.y_m)
+            i = self.index
+            edge = self.graph.edges[edges[i]]
+            station, dist, (_, _, heading, _) = 0.0, 0.0, project_on_polyline(edge.polyline, pose.x_m, pose.y_m)
+        else:
+            _, i, station, dist, heading = best
+            edge = self.graph.edges[edges[i]]
         # at the end of an edge, hand over to the next one
         if station >= edge.length_m - 1e-3 and i + 1 < len(edges):
             i, station = i + 1, 0.0
         self.index = i
         return RouteProgress(i, station, dist, wrap_angle(pose.yaw_rad - heading), float(self._cum[i] + station))
 
+    def _project(self, lo: int, hi: int, pose: Pose2D) -> list[tuple[float, float, float]]:
+        """``project_on_polyline`` of the pose onto route edges ``lo..hi-1``: (distance, station, heading).
+
+        All the window's segments are measured in one array pass, with the arithmetic of
+        ``project_on_polyline`` and its choice among equally near segments (the first).
+        """
+        if hi <= lo:
+            return []
+        if self._segments is None or self._segments.route is not self.route:
+            self._segments = _RouteSegments(self.graph, self.route)
+        rs = self._segments
+        if any(rs.single[lo:hi]):
+            out = []
+            for i in range(lo, hi):
+                dist, station, heading, _ = project_on_polyline(self.graph.edges[self.route.edges[i]].polyline,
+                                                                pose.x_m, pose.y_m)
+                out.append((dist, station, heading))
+            return out
+        first, last = int(rs.offsets[lo]), int(rs.offsets[hi])
+        p = np.array([pose.x_m, pose.y_m])
+        a, seg, seg_len2 = rs.a[first:last], rs.seg[first:last], rs.seg_len2[first:last]
+        t = np.clip(np.einsum("ij,ij->i", p - a, seg) / seg_len2, 0.0, 1.0)
+        closest = a + seg * t[:, None]
+        dist = np.hypot(*(p - closest).T)
+        starts = rs.offsets[lo:hi] - first
+        lowest = np.minimum.reduceat(dist, starts)
+        owner = np.repeat(np.arange(hi - lo), np.diff(rs.offsets[lo:hi + 1]))
+        hits = np.flatnonzero(dist == lowest[owner])
+        pick = hits[np.searchsorted(owner[hits], np.arange(hi - lo))]  # the first nearest segment per edge
+        station = rs.cum0[first:last][pick] + t[pick] * np.sqrt(seg_len2[pick])
+        d, st = dist[pick].tolist(), station.tolist()
+        return [(d[k], st[k], math.atan2(seg[j, 1], seg[j, 0])) for k, j in enumerate(pick.tolist())]
+
     def rebase(self, route: Route) -> None:
         """Follow a new route (after a reroute) from its start."""
         self.route = route
         self.index = 0
         self._cum = np.concatenate([[0.0], np.cumsum([self.graph.edges[e].length_m for e in route.edges])])
+        self._segments = None  # the caches follow the route (also one changed in place and passed again)
+        self._ahead_cache.clear()
 
     def continue_from(self, route_index: int) -> None:
         """Go on from route edge ``route_index`` (a zone, K-turn or recovery manoeuvre ended there)."""
@@ -131,28 +169,51 @@ class RouteTracker:
     def ahead(self, progress: RouteProgress, horizon_m: float, front_offset_m: float = 0.0) -> RouteAhead:
         """The route from the current edge for ``horizon_m`` beyond the ego, with its events."""
         g, edges = self.graph, self.route.edges
-        parts: list[FloatArray] = []
-        owners: list[np.ndarray] = []
         length = -progress.station_m
         i = progress.route_index
-        while i < len(edges) and (length < horizon_m or not parts):
+        while i < len(edges) and (length < horizon_m or i == progress.route_index):
+            length += g.edges[edges[i]].length_m
+            i += 1
+        polyline, stations, owners = self._ahead_arrays(progress.route_index, i)
+        ahead = RouteAhead(progress.route_index, polyline, stations, owners, progress.station_m)
+        ahead.events = self._events(progress, i, front_offset_m)
+        return ahead
+
+    def _ahead_arrays(self, first: int, end: int) -> tuple[FloatArray, FloatArray, np.ndarray]:
+        """Polyline, stations and owners of route edges ``first..end-1`` (read-only, cached).
+
+        The car stays on one edge for many cycles, so the route ahead is rebuilt only when it
+        reaches a new edge or the horizon takes in another one.
+        """
+        if self._cache_route is not self.route:
+            self._ahead_cache.clear()
+            self._cache_route = self.route
+        cached = self._ahead_cache.get((first, end))
+        if cached is not None:
+            return cached
+        g, edges = self.graph, self.route.edges
+        parts: list[FloatArray] = []
+        owners: list[np.ndarray] = []
+        for i in range(first, end):
             line = g.edges[edges[i]].polyline
             part = line if not parts else line[1:]
             parts.append(part)
             owners.append(np.full(len(part), i))
-            length += g.edges[edges[i]].length_m
-            i += 1
         polyline = np.vstack(parts)
-        if i >= len(edges) and len(polyline) >= 2:  # the route ends: run on straight for the final stop
+        if end >= len(edges) and len(polyline) >= 2:  # the route ends: run on straight for the final stop
             d = polyline[-1] - polyline[-2]
             d = d / max(float(np.hypot(*d)), 1e-9)
             extra = polyline[-1] + d * np.arange(1.0, GOAL_RUNOUT_M + 1.0)[:, None]
             polyline = np.vstack([polyline, extra])
             owners.append(np.full(len(extra), len(edges) - 1))
         stations = cumulative_length(polyline)
-        ahead = RouteAhead(progress.route_index, polyline, stations, np.concatenate(owners), progress.station_m)
-        ahead.events = self._events(progress, i, front_offset_m)
-        return ahead
+        owner = np.concatenate(owners)
+        for arr in (polyline, stations, owner):
+            arr.flags.writeable = False
+        if len(self._ahead_cache) > 64:
+            self._ahead_cache.clear()
+        self._ahead_cache[(first, end)] = (polyline, stations, owner)
+        return polyline, stations, owner
 
     def _events(self, progress: RouteProgress, end_index: int, front_offset_m: float) -> list[RouteEvent]:
         g, route = self.graph, self.route
@@ -181,6 +242,22 @@ class RouteTracker:
             events.append(RouteEvent(EventKind.GOAL, dist, len(route.edges) - 1, g.edges[route.edges[-1]].dst))
         events.sort(key=lambda e: e.distance_m)
         return events
+
+
+class _RouteSegments:
+    """The segments of every route edge in one array, edge ``i``'s from ``offsets[i]`` on."""
+
+    def __init__(self, graph: RoadGraph, route: Route) -> None:
+        self.route = route
+        lines = [graph.edges[e].polyline for e in route.edges]
+        self.single = [len(line) < 2 for line in lines]
+        counts = [max(len(line) - 1, 0) for line in lines]
+        self.offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        multi = [line for line in lines if len(line) >= 2]
+        self.a = np.vstack([line[:-1] for line in multi]) if multi else np.zeros((0, 2))
+        self.seg = np.vstack([line[1:] - line[:-1] for line in multi]) if multi else np.zeros((0, 2))
+        self.seg_len2 = np.maximum(np.einsum("ij,ij->i", self.seg, self.seg), 1e-12)
+        self.cum0 = np.concatenate([cumulative_length(line)[:-1] for line in multi]) if multi else np.zeros(0)
 
 
 def heading_at(ahead: RouteAhead, station_m: float) -> float:
