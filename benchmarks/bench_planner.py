@@ -44,7 +44,6 @@ from annieway_gym.world.geometry import cumulative_length
 from annieway_gym.world.mdf import read_mdf
 from annieway_gym.world.road_graph import EdgeKind, RoadGraph
 from fsm_baseline.context import PlannerContext
-from fsm_baseline.hsm.events import EvMissionLoaded
 from fsm_baseline.planner import AnnieWayPlanner
 
 RNDF = DARPA_DIR / "nqe_rndf_2007-10-15.txt"
@@ -120,7 +119,8 @@ class Traffic:
                 near = g.nearest_edges(Pose2D(ego.x_m, ego.y_m, ego.yaw_rad), max_distance_m=90.0,
                                        heading_weight_m_per_rad=0.0)
                 if npc.role == "oncoming":
-                    cands = [m.edge for m in near if m.heading_error_rad > 2.3 and g.edges[m.edge].kind is EdgeKind.LANE]
+                    cands = [m.edge for m in near
+                             if m.heading_error_rad > 2.3 and g.edges[m.edge].kind is EdgeKind.LANE]
                 else:
                     cands = [m.edge for m in near if g.edges[m.edge].kind is EdgeKind.VIRTUAL]
                 if not cands:
@@ -168,9 +168,9 @@ def closed_loop(graph: RoadGraph, mission: Mission, start: Pose2D, cycles: int, 
                 low_level_check: bool, instrument: Callable[[AnnieWayPlanner], None] | None = None) -> LoopResult:
     """Drive the mission for ``cycles`` planner cycles; restart from ``start`` at the goal."""
     planner = AnnieWayPlanner(low_level_check=low_level_check)
+    planner.reset(EpisodeInit(graph, mission, start))
     if instrument is not None:
         instrument(planner)
-    planner.reset(EpisodeInit(graph, mission, start))
     car = KinematicBicycle(pose=start, speed_mps=0.0)
     controller = TrajectoryController()
     npcs = Traffic(graph, N_TRAFFIC if traffic else 0, seed)
@@ -193,6 +193,8 @@ def closed_loop(graph: RoadGraph, mission: Mission, start: Pose2D, cycles: int, 
         if leaf in ("Goal", "Error"):
             goals += leaf == "Goal"
             planner.reset(EpisodeInit(graph, mission, start))
+            if instrument is not None:
+                instrument(planner)
             car = KinematicBicycle(pose=start, speed_mps=0.0)
             controller = TrajectoryController()
             continue
@@ -226,32 +228,27 @@ class StageTimer:
 
     @contextmanager
     def installed(self) -> Iterator[Callable[[AnnieWayPlanner], None]]:
-        """Patch the module-level stages for the duration; yield the per-planner installer."""
+        """Wrap the module-level stages for the duration; yield the per-episode installer."""
         saved_scene, saved_drive = planner_module.build_scene, PlannerContext.drive
-        planner_module.build_scene = self._timed("scene", saved_scene)  # type: ignore[assignment]
-        PlannerContext.drive = self._timed("trajectory", saved_drive)  # type: ignore[method-assign]
+        setattr(planner_module, "build_scene", self._timed("scene", saved_scene))  # noqa: B010
+        setattr(PlannerContext, "drive", self._timed("trajectory", saved_drive))  # noqa: B010
 
         def instrument(planner: AnnieWayPlanner) -> None:
-            machine_cls = type(planner.machine)
-            process = machine_cls.process_event
-            timed = self._timed("dispatch", process)
-
-            def dispatch(machine: Any, event: Any) -> Any:
-                # reset's EvMissionLoaded is not part of a cycle; run/pause/error events within one are
-                return process(machine, event) if isinstance(event, EvMissionLoaded) else timed(machine, event)
-            machine_cls.process_event = dispatch  # type: ignore[method-assign]
-            self._restore_machine = (machine_cls, process)
-            if planner.collision_check is not None:
-                planner.collision_check = self._timed("collision check", planner.collision_check)
+            """After each ``reset`` (it makes a new machine): time the machine's dispatch and the check."""
+            machine = planner.machine
+            timed = self._timed("dispatch", machine.process_event)
+            setattr(machine, "process_event", timed)  # noqa: B010
+            check = planner.collision_check
+            if check is not None and not getattr(check, "_bench_timed", False):
+                wrapped = self._timed("collision check", check)
+                setattr(wrapped, "_bench_timed", True)  # noqa: B010
+                planner.collision_check = wrapped
 
         try:
             yield instrument
         finally:
-            planner_module.build_scene = saved_scene  # type: ignore[assignment]
-            PlannerContext.drive = saved_drive  # type: ignore[method-assign]
-            if hasattr(self, "_restore_machine"):
-                cls, fn = self._restore_machine
-                cls.process_event = fn
+            setattr(planner_module, "build_scene", saved_scene)  # noqa: B010
+            setattr(PlannerContext, "drive", saved_drive)  # noqa: B010
 
 
 # -- report ---------------------------------------------------------------------------------------------
@@ -304,10 +301,11 @@ def main() -> None:
     other = 1000.0 * total / args.cycles - per["scene"] - per["dispatch"] - per["collision check"]
     print(f"\nstage breakdown, full cycle (instrumented replay, mean ms per cycle; "
           f"instrumented total {1000.0 * total / args.cycles:.3f} ms):")
-    for key, label in (("scene", "scene building"), ("dispatch", "state machine dispatch"),
-                       ("trajectory", "  of which trajectory (drive)"), ("collision check", "collision check")):
-        print(f"  {label:<32}{per[key]:>8.3f}  {100.0 * per[key] * args.cycles / 1000.0 / total:>5.1f} %")
-    print(f"  {'rest (input checks, bookkeeping)':<32}{other:>8.3f}  {100.0 * other * args.cycles / 1000.0 / total:>5.1f} %")
+    mean_ms = 1000.0 * total / args.cycles
+    for label, value in (("scene building", per["scene"]), ("state machine dispatch", per["dispatch"]),
+                         ("  of which trajectory (drive)", per["trajectory"]),
+                         ("collision check", per["collision check"]), ("rest (input checks, bookkeeping)", other)):
+        print(f"  {label:<32}{value:>8.3f}  {100.0 * value / mean_ms:>5.1f} %")
 
     print(f"\nego drove {full.distance_m:.0f} m, reached the goal {full.goals}x, "
           f"{full.objects_mean:.1f} objects per cycle; leaf states: "
