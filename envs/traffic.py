@@ -35,6 +35,7 @@ from annieway_gym.world.road_graph import EdgeKind, RoadGraph
 from envs.road_builder import LaneIndex, RoadNetworkIndex, RoutePath
 
 EGO_ID = 0
+EGO_CROSSING_TIMEOUT_S = 20.0  # an ego that stands inside the intersection longer releases its hold
 MAX_DECEL_MPS2 = 9.0  # physical braking limit
 LOOKAHEAD_M = 80.0
 TURN_THRESHOLD_RAD = math.radians(30.0)
@@ -182,6 +183,9 @@ class TrafficManager:
         self.blockades: dict[int, list[tuple[float, float]]] = {}  # edge -> [(from, to) stations]
         self.npc_collisions: list[CollisionPair] = []
         self.ego_waiting: tuple[int, float] | None = None  # (intersection, arrival time)
+        self._ego_entry: int | None = None  # the stop node the ego waits or waited at
+        # once the ego pulls away from its stop line it holds every movement it might take until clear
+        self.ego_crossing: tuple[int, frozenset[int], float] | None = None  # (intersection, edges, since)
         self._conflicts = self._conflict_table()
         self._edge_speed = [self._speed_of_edge(e.index) for e in graph.edges]
         self._stop_inter = {n: i.index for i in reversed(graph.intersections) for n in i.stop_entries}
@@ -511,8 +515,7 @@ class TrafficManager:
         xy, h = self.xy, self.heading
         c, s = np.cos(h), np.sin(h)
         if ego is not None:  # per NPC on Python floats (a handful of NPCs: cheaper than array calls)
-            ex, ey, elen = ego.x_m, ego.y_m, ego.length_m
-            reach_e = 0.5 * math.hypot(ego.length_m, ego.width_m)
+            ex, ey, elen, ewid = ego.x_m, ego.y_m, ego.length_m, ego.width_m
             for i, (x, y, ci, si, hi, wi, li) in enumerate(zip(xy[:, 0].tolist(), xy[:, 1].tolist(), c.tolist(),
                                                               s.tolist(), h.tolist(), self._width.tolist(),
                                                               self._length.tolist(), strict=True)):
@@ -521,7 +524,9 @@ class TrafficManager:
                 if not 0 < lon < 40.0:
                     continue
                 lat = -dx * si + dy * ci
-                if not abs(lat) < wi / 2 + reach_e + 0.3:
+                rel = ego.yaw_rad - hi  # the ego's half extent across this NPC's heading
+                across_e = 0.5 * (abs(math.sin(rel)) * elen + abs(math.cos(rel)) * ewid)
+                if not abs(lat) < wi / 2 + across_e + 0.3:
                     continue
                 g = lon - li / 2 - elen / 2
                 if g < gap[i]:
@@ -560,11 +565,29 @@ class TrafficManager:
         if near is None:
             if self.ego_waiting is not None:
                 self.states[self.ego_waiting[0]].waiting.pop(EGO_ID, None)
+                if ego is not None and ego.speed_mps >= 0.3 and self._ego_entry is not None:
+                    self.ego_crossing = (self.ego_waiting[0], self._ego_moves(self.ego_waiting[0], self._ego_entry),
+                                         self.time_s)
             self.ego_waiting = None
         elif self.ego_waiting is None or self.ego_waiting[0] != near:
             self.ego_waiting = (near, self.time_s)
+            assert ego is not None and ego.edge is not None
+            self._ego_entry = g.edges[ego.edge].dst
             self.states[near].waiting[EGO_ID] = self.time_s
             self.states[near].arrivals.append((self.time_s, EGO_ID))
+        if self.ego_crossing is not None:
+            inter, moves, since = self.ego_crossing
+            on_it = ego is not None and ego.edge is not None and (
+                ego.edge in moves or g.edges[ego.edge].dst == self._ego_entry)
+            if not on_it or self.time_s - since > EGO_CROSSING_TIMEOUT_S:
+                self.ego_crossing = None
+
+    def _ego_moves(self, inter: int, entry: int) -> frozenset[int]:
+        """The edges the ego may take from its stop line into the intersection."""
+        g = self.graph
+        return frozenset(e for e in g.out_edges[entry]
+                         if g.edges[e].kind in (EdgeKind.VIRTUAL, EdgeKind.LANE)
+                         and (g.edges[e].intersection == inter or g.edges[e].kind is EdgeKind.VIRTUAL))
 
     def _rules(self, i: int, veh: TrafficVehicle, si: float, lead_rear_m: float, ego: EgoView | None
                ) -> float | None:
@@ -630,6 +653,10 @@ class TrafficManager:
         if ego is not None and ego.edge is not None and (ego.edge in conflicts or
                                                          (ego.edge == cr.edge and ego.station_m < 3.0)):
             return False
+        if self.ego_crossing is not None and self.ego_crossing[0] == cr.intersection:
+            held = self.ego_crossing[1]
+            if cr.edge in held or any(m in conflicts for m in held):
+                return False  # the ego has pulled away from its stop line into one of these
         # first come, first served among the vehicles standing at stop lines
         if cr.stop:
             mine = st.waiting.get(vid, math.inf)
