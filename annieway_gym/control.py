@@ -26,7 +26,9 @@ Conventions (the contracts leave them open; the controller and the adapters agre
 from __future__ import annotations
 
 import math
+from bisect import bisect_left, bisect_right
 from dataclasses import dataclass, fields
+from typing import NamedTuple
 
 import numpy as np
 
@@ -35,6 +37,9 @@ from annieway_gym.vehicle_model import HIGHWAY_ENV_LENGTH_M, gear_direction
 
 _STOP_SPEED_EPS_MPS = 1e-3  # a trajectory sample at or below this speed is a stop
 _MAX_SLIP_SIN = 0.95  # |curvature * lr| is clipped here: tighter curves are beyond any steering
+_GEARS = tuple(Gear)
+_NUMBER = (int, float)
+_TRAJECTORY_FIELDS = ("t_s", "x_m", "y_m", "yaw_rad", "v_mps", "a_mps2", "curvature_1pm")
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,103 +116,187 @@ class ControllerParams:
         Steady state of the bicycle: kappa_ref = u * cos(beta), tan(beta) = lr * u.
         """
         lr = self.ref_from_rear_axle_m
-        kappa = np.clip(ref_curvature_1pm, -_MAX_SLIP_SIN / max(lr, 1e-9), _MAX_SLIP_SIN / max(lr, 1e-9))
-        return np.asarray(kappa / np.sqrt(1.0 - (lr * kappa) ** 2), dtype=np.float64)
+        limit = _MAX_SLIP_SIN / max(lr, 1e-9)
+        kappa = np.minimum(np.maximum(ref_curvature_1pm, -limit), limit)  # np.clip, at a third of its cost
+        lr_kappa = lr * kappa
+        return np.asarray(kappa / np.sqrt(1.0 - lr_kappa * lr_kappa), dtype=np.float64)
+
+
+class _Polyline:
+    """One of a path's vertex-aligned polylines (centre, front or rear axle), prepared for projection.
+
+    Built once per trajectory, so that a projection costs a bisection and one pass over the
+    segments near the previous one instead of re-deriving the whole path every cycle. Only the
+    segments of non-zero length take part (a wait in a trajectory repeats a point); they are stored
+    compressed, so the segments that overlap an arc-length window are one contiguous slice.
+    """
+
+    __slots__ = ("ax", "ay", "count", "dx", "dy", "index", "length_sq", "s_hi", "s_lo", "t_hi", "t_lo", "x", "y")
+
+    def __init__(self, x: FloatArray, y: FloatArray, s_m: FloatArray,
+                 delta: tuple[FloatArray, FloatArray] | None = None) -> None:
+        self.x, self.y = x, y
+        dx, dy = delta if delta is not None else (x[1:] - x[:-1], y[1:] - y[:-1])
+        length_sq = dx * dx + dy * dy
+        valid = length_sq > 1e-12
+        self.count = int(np.count_nonzero(valid))
+        if self.count == dx.size:  # the usual case: no waits, so views instead of copies
+            index = np.arange(self.count)
+            self.ax, self.ay, self.dx, self.dy, self.length_sq = x[:-1], y[:-1], dx, dy, length_sq
+            self.s_lo: list[float] = s_m[:-1].tolist()
+            self.s_hi: list[float] = s_m[1:].tolist()
+        else:
+            index = np.flatnonzero(valid)
+            self.ax, self.ay, self.dx, self.dy = x[index], y[index], dx[index], dy[index]
+            self.length_sq = length_sq[index]
+            self.s_lo, self.s_hi = s_m[index].tolist(), s_m[index + 1].tolist()
+        self.index: list[int] = index.tolist()
+        # the first and last segments extend to lines: their foot parameter is unbounded outwards
+        self.t_lo, self.t_hi = np.zeros(self.count), np.ones(self.count)
+        if self.count:
+            self.t_lo[0], self.t_hi[-1] = -math.inf, math.inf
 
 
 class _Path:
-    """A trajectory prepared for tracking: body headings, feed-forward, axle paths, arc length."""
+    """A trajectory prepared for tracking: body headings, feed-forward, axle paths, arc length.
+
+    Built once per trajectory (trajectories are immutable) and kept while the same object comes
+    back. The arrays the scalar control law reads sample by sample are held as Python lists:
+    indexing a list and doing float arithmetic on its items is several times cheaper than numpy
+    scalar access, with the same IEEE results.
+    """
 
     def __init__(self, trajectory: Trajectory, params: ControllerParams) -> None:
         self.trajectory = trajectory
         lr = params.ref_from_rear_axle_m
-        lf = params.wheelbase_m - lr
+        self._lf, self._lr = params.wheelbase_m - lr, lr
         x, y = trajectory.x_m, trajectory.y_m
-        self.u_1pm = params.rear_curvature_1pm(trajectory.curvature_1pm)
-        self.heading_rad = trajectory.yaw_rad - np.arctan(lr * self.u_1pm)
-        self.steer_ff_rad = np.arctan(params.wheelbase_m * self.u_1pm)
-        cos_h, sin_h = np.cos(self.heading_rad), np.sin(self.heading_rad)
-        self.centre = np.column_stack([x, y])
-        self.front = np.column_stack([x + lf * cos_h, y + lf * sin_h])
-        self.rear = np.column_stack([x - lr * cos_h, y - lr * sin_h])
-        seg = np.hypot(np.diff(x), np.diff(y))
-        self.s_m = np.concatenate([[0.0], np.cumsum(seg)])
-        self.t_s = trajectory.t_s
-        self.stop = trajectory.v_mps <= _STOP_SPEED_EPS_MPS
+        u_1pm = params.rear_curvature_1pm(trajectory.curvature_1pm)
+        heading_rad = trajectory.yaw_rad - np.arctan(lr * u_1pm)
+        self._x, self._y, self._heading = x, y, heading_rad
+        self._cos_h: FloatArray | None = None
+        self._sin_h: FloatArray | None = None
+        self.u_1pm: list[float] = u_1pm.tolist()
+        self.heading_rad: list[float] = heading_rad.tolist()
+        self.steer_ff_rad: list[float] = np.arctan(params.wheelbase_m * u_1pm).tolist()
+        dx, dy = x[1:] - x[:-1], y[1:] - y[:-1]  # what np.diff computes, without its Python-level overhead
+        s_m = np.zeros(len(x))
+        np.cumsum(np.hypot(dx, dy), out=s_m[1:])
+        self.s_m: list[float] = s_m.tolist()
+        self.t_s: list[float] = trajectory.t_s.tolist()
+        self.v_mps: list[float] = trajectory.v_mps.tolist()
+        self.a_mps2: list[float] = trajectory.a_mps2.tolist()
+        self.stops: list[int] = np.flatnonzero(trajectory.v_mps <= _STOP_SPEED_EPS_MPS).tolist()
+        self._s_array = s_m
+        self.centre = _Polyline(x, y, s_m, (dx, dy))
+        self._front: _Polyline | None = None
+        self._rear: _Polyline | None = None
+
+    def _axes(self) -> tuple[FloatArray, FloatArray]:
+        if self._cos_h is None or self._sin_h is None:
+            self._cos_h, self._sin_h = np.cos(self._heading), np.sin(self._heading)
+        return self._cos_h, self._sin_h
+
+    @property
+    def front(self) -> _Polyline:
+        """The front axle's path (DRIVE only, so built on first use)."""
+        if self._front is None:
+            cos_h, sin_h = self._axes()
+            self._front = _Polyline(self._x + self._lf * cos_h, self._y + self._lf * sin_h, self._s_array)
+        return self._front
+
+    @property
+    def rear(self) -> _Polyline:
+        """The rear axle's path (REVERSE only, so built on first use)."""
+        if self._rear is None:
+            cos_h, sin_h = self._axes()
+            self._rear = _Polyline(self._x - self._lr * cos_h, self._y - self._lr * sin_h, self._s_array)
+        return self._rear
 
 
-@dataclass(frozen=True, slots=True)
-class _Projection:
+class _Projection(NamedTuple):
     """Where a point lies relative to a path: segment, interpolation fraction, arc length, lateral offset."""
 
-    index: int
+    segment: int
     fraction: float
     s_m: float
     lateral_m: float
 
 
-def _project(points: FloatArray, heading_rad: FloatArray, s_m: FloatArray, qx: float, qy: float,
+def _project(line: _Polyline, heading_rad: list[float], s_m: list[float], qx: float, qy: float,
              window: tuple[float, float], direction: int) -> _Projection:
     """Project (qx, qy) on a polyline whose first and last segments extend to lines.
 
     ``s_m`` is the path's arc length per vertex (shared by the centre and axle paths, which are
-    vertex-aligned); only segments overlapping ``window`` (in ``s_m``) are searched. The lateral
-    offset is positive to the left of the body heading. Zero-length segments (a wait in the
-    trajectory) are skipped; a path without any (one sample, or standing still) is the line through
-    its point along its heading, with arc length growing in the travel ``direction`` (+1 or -1).
+    vertex-aligned); only segments overlapping ``window`` (in ``s_m``) are searched, all of them if
+    none does. The lateral offset is positive to the left of the body heading. A path without a
+    segment of non-zero length (one sample, or standing still) is the line through its nearest
+    point along its heading, with arc length growing in the travel ``direction`` (+1 or -1).
     """
-    n = len(points)
-    if n >= 2:
-        d = np.diff(points, axis=0)
-        length_sq = np.einsum("ij,ij->i", d, d)
-        valid = length_sq > 1e-12
-    else:
-        valid = np.zeros(0, dtype=bool)
-    if np.any(valid):
-        first, last = int(np.argmax(valid)), int(len(valid) - 1 - np.argmax(valid[::-1]))
-        in_window = valid & (s_m[1:] >= window[0]) & (s_m[:-1] <= window[1])
-        if not np.any(in_window):
-            in_window = valid
-        idx = np.flatnonzero(in_window)
-        a = points[idx]
-        dd = d[idx]
-        rel = np.array([qx, qy]) - a
-        t_raw = np.einsum("ij,ij->i", rel, dd) / length_sq[idx]
-        lo = np.where(idx == first, -np.inf, 0.0)
-        hi = np.where(idx == last, np.inf, 1.0)
-        t = np.clip(t_raw, lo, hi)
-        foot = a + dd * t[:, None]
-        dist_sq = np.sum((np.array([qx, qy]) - foot) ** 2, axis=1)
-        k = int(np.argmin(dist_sq))
-        i = int(idx[k])
-        seg_len = math.sqrt(float(length_sq[i]))
-        ux, uy = float(dd[k, 0]) / seg_len, float(dd[k, 1]) / seg_len
-        h = float(heading_rad[i])
+    if line.count:
+        # arc length never decreases, so the segments that end at or after the window's start and
+        # begin at or before its end are one slice of the compressed segments
+        lo, hi = bisect_left(line.s_hi, window[0]), bisect_right(line.s_lo, window[1])
+        if lo >= hi:
+            lo, hi = 0, line.count
+        ax, ay, dx, dy = line.ax[lo:hi], line.ay[lo:hi], line.dx[lo:hi], line.dy[lo:hi]
+        t = np.minimum(np.maximum(((qx - ax) * dx + (qy - ay) * dy) / line.length_sq[lo:hi], line.t_lo[lo:hi]),
+                       line.t_hi[lo:hi])
+        off_x = qx - (ax + dx * t)
+        off_y = qy - (ay + dy * t)
+        k = int((off_x * off_x + off_y * off_y).argmin())
+        tk, ex, ey = float(t[k]), float(off_x[k]), float(off_y[k])
+        dx_k, dy_k = float(dx[k]), float(dy[k])
+        i = line.index[lo + k]
+        seg_len = math.sqrt(float(line.length_sq[lo + k]))
+        ux, uy = dx_k / seg_len, dy_k / seg_len
+        h = heading_rad[i]
         if ux * math.cos(h) + uy * math.sin(h) < 0.0:  # reverse: the path runs against the body heading
             ux, uy = -ux, -uy
-        ex, ey = qx - float(foot[k, 0]), qy - float(foot[k, 1])
-        s_along = float(s_m[i]) + float(t[k]) * float(s_m[i + 1] - s_m[i])
-        return _Projection(i, float(np.clip(t[k], 0.0, 1.0)), s_along, ux * ey - uy * ex)
-    i = 0 if n == 1 else int(np.argmin(np.sum((points - np.array([qx, qy])) ** 2, axis=1)))
-    h = float(heading_rad[i])
-    ex, ey = qx - float(points[i, 0]), qy - float(points[i, 1])
+        s_along = s_m[i] + tk * (s_m[i + 1] - s_m[i])
+        return _Projection(i, min(max(tk, 0.0), 1.0), s_along, ux * ey - uy * ex)
+    if len(heading_rad) == 1:
+        i = 0
+    else:
+        off_x, off_y = line.x - qx, line.y - qy
+        i = int((off_x * off_x + off_y * off_y).argmin())
+    h = heading_rad[i]
+    ex, ey = qx - float(line.x[i]), qy - float(line.y[i])
     along_m = direction * (ex * math.cos(h) + ey * math.sin(h))
-    return _Projection(i, 0.0, float(s_m[i]) + along_m, math.cos(h) * ey - math.sin(h) * ex)
+    return _Projection(i, 0.0, s_m[i] + along_m, math.cos(h) * ey - math.sin(h) * ex)
 
 
-def _lerp(values: FloatArray, p: _Projection) -> float:
-    j = min(p.index + 1, len(values) - 1)
-    return float(values[p.index] + p.fraction * (values[j] - values[p.index]))
+def _lerp(values: list[float], p: _Projection) -> float:
+    i = p.segment
+    j = min(i + 1, len(values) - 1)
+    return values[i] + p.fraction * (values[j] - values[i])
 
 
-def _lerp_angle(values: FloatArray, p: _Projection) -> float:
-    j = min(p.index + 1, len(values) - 1)
-    a = float(values[p.index])
-    return a + p.fraction * _wrap(float(values[j]) - a)
+def _lerp_angle(values: list[float], p: _Projection) -> float:
+    i = p.segment
+    j = min(i + 1, len(values) - 1)
+    a = values[i]
+    return a + p.fraction * _wrap(values[j] - a)
 
 
 def _wrap(angle_rad: float) -> float:
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _clip(value: float, low: float, high: float) -> float:
+    """``np.clip`` for one Python float (NaN passes through, as there), without numpy's per-call cost."""
+    return min(max(value, low), high)
+
+
+def _interp(x: float, xp: list[float], fp: list[float]) -> float:
+    """``np.interp(x, xp, fp)`` for one x on Python lists (the same formula, so the same result)."""
+    j = bisect_right(xp, x) - 1
+    if j < 0:
+        return fp[0]
+    if j >= len(xp) - 1 or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    return slope * (x - xp[j]) + fp[j]
 
 
 class TrajectoryController:
@@ -247,8 +336,8 @@ class TrajectoryController:
 
     def reset(self, steering_rad: float = 0.0) -> None:
         """Forget the previous trajectory, time, gear and integrator (a new episode or a re-engagement)."""
-        self._steering_rad = float(np.clip(steering_rad, -self.params.max_steering_rad, self.params.max_steering_rad)) \
-            if math.isfinite(steering_rad) else 0.0
+        limit = self.params.max_steering_rad
+        self._steering_rad = float(_clip(steering_rad, -limit, limit)) if math.isfinite(steering_rad) else 0.0
         self._last_time_s: float | None = None
         self._gear: Gear | None = None
         self._path: _Path | None = None
@@ -301,13 +390,14 @@ class TrajectoryController:
         if not isinstance(ego, EgoState):
             return "ego state missing"
         pose = ego.pose
-        values = (pose.x_m, pose.y_m, pose.yaw_rad, ego.speed_mps)
-        if not all(isinstance(v, int | float) and math.isfinite(v) for v in values):
+        x, y, yaw, v = pose.x_m, pose.y_m, pose.yaw_rad, ego.speed_mps
+        if not (isinstance(x, _NUMBER) and isinstance(y, _NUMBER) and isinstance(yaw, _NUMBER)
+                and isinstance(v, _NUMBER) and math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)
+                and math.isfinite(v)):
             return "ego state not finite"
-        if max(abs(pose.x_m), abs(pose.y_m)) > p.max_abs_coordinate_m or abs(ego.speed_mps) > p.max_abs_speed_mps \
-                or abs(pose.yaw_rad) > 1e6:
+        if max(abs(x), abs(y)) > p.max_abs_coordinate_m or abs(v) > p.max_abs_speed_mps or abs(yaw) > 1e6:
             return "ego state implausible"
-        if ego.gear not in tuple(Gear):
+        if ego.gear not in _GEARS:
             return f"ego gear invalid: {ego.gear!r}"
         return None
 
@@ -331,25 +421,30 @@ class TrajectoryController:
         return None
 
     def _validate_arrays(self, trajectory: Trajectory) -> str | None:
+        """Re-check a new trajectory (it may have been built around the constructor or altered since).
+
+        Once per trajectory, on the seven arrays laid end to end: one pass each for finiteness and
+        for the per-field magnitudes instead of a few numpy calls per field.
+        """
         p = self.params
         try:
-            arrays = [np.asarray(getattr(trajectory, n), dtype=np.float64)
-                      for n in ("t_s", "x_m", "y_m", "yaw_rad", "v_mps", "a_mps2", "curvature_1pm")]
+            arrays = [np.asarray(getattr(trajectory, n), dtype=np.float64) for n in _TRAJECTORY_FIELDS]
         except (AttributeError, TypeError, ValueError):
             return "trajectory malformed"
         n = arrays[0].shape
         if any(a.ndim != 1 or a.shape != n for a in arrays) or arrays[0].size == 0:
             return "trajectory empty or ragged"
-        if not all(bool(np.all(np.isfinite(a))) for a in arrays) or not math.isfinite(trajectory.start_time_s):
+        flat = np.concatenate(arrays)
+        if not np.isfinite(flat).all() or not math.isfinite(trajectory.start_time_s):
             return "trajectory not finite"
-        t, x, y, yaw, v, a, k = arrays
-        if t.size > 1 and not bool(np.all(np.diff(t) > 0)):
+        t, v = arrays[0], arrays[4]
+        if t.size > 1 and not (t[1:] > t[:-1]).all():  # for finite values the same as diff > 0
             return "trajectory time not increasing"
-        if (np.max(np.abs(np.concatenate([x, y]))) > p.max_abs_coordinate_m or np.max(np.abs(t)) > 1e7
-                or np.max(np.abs(yaw)) > 1e6 or np.any(v < 0) or np.max(v) > p.max_abs_speed_mps
-                or np.max(np.abs(a)) > p.max_abs_accel_mps2 or np.max(np.abs(k)) > 1e3):
+        t_max, x_max, y_max, yaw_max, v_max, a_max, k_max = np.abs(flat.reshape(7, -1)).max(axis=1).tolist()
+        if (max(x_max, y_max) > p.max_abs_coordinate_m or t_max > 1e7 or yaw_max > 1e6 or float(v.min()) < 0.0
+                or v_max > p.max_abs_speed_mps or a_max > p.max_abs_accel_mps2 or k_max > 1e3):
             return "trajectory implausible"
-        if trajectory.gear not in tuple(Gear):
+        if trajectory.gear not in _GEARS:
             return f"trajectory gear invalid: {trajectory.gear!r}"
         return None
 
@@ -373,7 +468,7 @@ class TrajectoryController:
                 self._brake_accel(v, p.gear_change_decel_mps2, dt_s), signal
 
         path = self._prepare(trajectory)
-        centre = _project(path.centre, path.heading_rad, path.s_m, ego.pose.x_m, ego.pose.y_m,
+        centre = _project(path.centre, path.heading_rad, path.s_m, float(ego.pose.x_m), float(ego.pose.y_m),
                           self._window(v), direction)
         self._s_prev_m = centre.s_m
         steering_rad = self._lateral(ego, path, centre, direction)
@@ -407,7 +502,7 @@ class TrajectoryController:
         """
         p = self.params
         lr = p.ref_from_rear_axle_m
-        x, y, yaw = ego.pose.x_m, ego.pose.y_m, ego.pose.yaw_rad
+        x, y, yaw = float(ego.pose.x_m), float(ego.pose.y_m), float(ego.pose.yaw_rad)
         cos_y, sin_y = math.cos(yaw), math.sin(yaw)
         window = (centre.s_m - 2.0 * p.wheelbase_m - 2.0, centre.s_m + 2.0 * p.wheelbase_m + 2.0)
         v = abs(float(ego.speed_mps))
@@ -429,25 +524,23 @@ class TrajectoryController:
         """Acceleration along the travel direction: feed-forward + PI on speed + P on the scheduled position."""
         p = self.params
         t = path.t_s
-        traj = path.trajectory
-        exhausted = age_s > float(t[-1])
-        if exhausted:
-            v_ref, a_ref, s_ref, stop_index = 0.0, 0.0, float(path.s_m[-1]), len(t) - 1
+        if age_s > t[-1]:  # exhausted: hold at the last point
+            v_ref, a_ref, s_ref, stop_index = 0.0, 0.0, path.s_m[-1], len(t) - 1
         else:
-            tau = max(age_s, float(t[0]))
-            v_ref = float(np.interp(tau, t, traj.v_mps))
-            a_ref = float(np.interp(tau, t, traj.a_mps2))
-            s_ref = float(np.interp(tau, t, path.s_m))
-            ahead = np.flatnonzero(path.stop[int(np.searchsorted(t, tau, side="left")):])
-            stop_index = int(np.searchsorted(t, tau, side="left") + ahead[0]) if ahead.size else -1
-        d_stop_m = float(path.s_m[stop_index]) - s_ego_m if stop_index >= 0 else math.inf
+            tau = max(age_s, t[0])
+            v_ref = _interp(tau, t, path.v_mps)
+            a_ref = _interp(tau, t, path.a_mps2)
+            s_ref = _interp(tau, t, path.s_m)
+            k = bisect_left(path.stops, bisect_left(t, tau))  # the first stop at or after the scheduled sample
+            stop_index = path.stops[k] if k < len(path.stops) else -1
+        d_stop_m = path.s_m[stop_index] - s_ego_m if stop_index >= 0 else math.inf
         standstill = abs(v_travel_mps) < p.standstill_speed_mps
         at_stop = d_stop_m < p.stop_tolerance_m and v_ref <= _STOP_SPEED_EPS_MPS and a_ref <= 0.0
         if standstill and at_stop:
             self._integral_mps2 = 0.0
             return self._hold_accel(v_travel_mps, dt_s)
 
-        position_error_m = float(np.clip(s_ref - s_ego_m, -p.position_error_limit_m, p.position_error_limit_m))
+        position_error_m = _clip(s_ref - s_ego_m, -p.position_error_limit_m, p.position_error_limit_m)
         v_target = max(v_ref + p.position_gain_1ps * position_error_m, 0.0)
         a_ff = a_ref
         v_cap = math.sqrt(2.0 * p.stop_decel_mps2 * max(d_stop_m, 0.0))
@@ -457,10 +550,10 @@ class TrajectoryController:
             self._integral_mps2 = 0.0
             return self._hold_accel(v_travel_mps, dt_s)
         error = v_target - v_travel_mps
-        self._integral_mps2 = float(np.clip(self._integral_mps2 + p.speed_integral_gain_1ps2 * error * dt_s,
-                                            -p.speed_integral_limit_mps2, p.speed_integral_limit_mps2))
+        self._integral_mps2 = _clip(self._integral_mps2 + p.speed_integral_gain_1ps2 * error * dt_s,
+                                    -p.speed_integral_limit_mps2, p.speed_integral_limit_mps2)
         accel = a_ff + p.speed_gain_1ps * error + self._integral_mps2
-        accel = float(np.clip(accel, -p.max_decel_mps2, p.max_accel_mps2))
+        accel = _clip(accel, -p.max_decel_mps2, p.max_accel_mps2)
         if v_travel_mps >= 0.0 and dt_s > 0.0:
             accel = max(accel, -v_travel_mps / dt_s)  # brake to zero, never through it
         return accel
@@ -486,9 +579,9 @@ class TrajectoryController:
         if not (math.isfinite(steering_rad) and math.isfinite(accel_mps2)):
             raise FloatingPointError("non-finite command")
         step_rad = p.max_steering_rate_rps * dt_s
-        steering_rad = float(np.clip(steering_rad, self._steering_rad - step_rad, self._steering_rad + step_rad))
-        steering_rad = float(np.clip(steering_rad, -p.max_steering_rad, p.max_steering_rad))
-        accel_mps2 = float(np.clip(accel_mps2, -p.max_decel_mps2, p.max_accel_mps2))
+        steering_rad = float(_clip(steering_rad, self._steering_rad - step_rad, self._steering_rad + step_rad))
+        steering_rad = _clip(steering_rad, -p.max_steering_rad, p.max_steering_rad)
+        accel_mps2 = float(_clip(accel_mps2, -p.max_decel_mps2, p.max_accel_mps2))
         gear = self._gear if self._gear is not None else Gear.DRIVE
         if gear_direction(gear) == 0:
             accel_mps2 = min(accel_mps2, 0.0)
@@ -506,10 +599,10 @@ class TrajectoryController:
             self._last_speed_mps = float(speed)
         if self._gear is None:
             gear = getattr(ego, "gear", Gear.DRIVE)
-            self._gear = gear if gear in tuple(Gear) else Gear.DRIVE
+            self._gear = gear if gear in _GEARS else Gear.DRIVE
         try:
             accel = self._brake_accel(self._last_speed_mps, p.emergency_decel_mps2, dt_s)
-            accel = float(np.clip(accel, -p.max_decel_mps2, p.max_accel_mps2))
+            accel = float(_clip(accel, -p.max_decel_mps2, p.max_accel_mps2))
             if gear_direction(self._gear) == 0:
                 accel = min(accel, 0.0)
             return ControlCommand(self._steering_rad, math.tan(self._steering_rad) / p.wheelbase_m, accel,

@@ -11,7 +11,7 @@ import enum
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NoReturn
 
 import numpy as np
 import numpy.typing as npt
@@ -177,6 +177,9 @@ class EpisodeInit:
     start_pose: Pose2D
 
 
+_TRAJECTORY_FIELDS = ("t_s", "x_m", "y_m", "yaw_rad", "v_mps", "a_mps2", "curvature_1pm")
+
+
 @dataclass(frozen=True)
 class Trajectory:
     """Sampled states over time that the controller tracks; what the planner emits every cycle.
@@ -198,21 +201,35 @@ class Trajectory:
     start_time_s: float = 0.0
 
     def __post_init__(self) -> None:
-        names = ("t_s", "x_m", "y_m", "yaw_rad", "v_mps", "a_mps2", "curvature_1pm")
-        arrays = [np.asarray(getattr(self, n), dtype=np.float64) for n in names]
+        # Every planner cycle builds one, so the checks are batched: one finiteness pass over the
+        # arrays laid end to end, and no copies of arrays that already are float64. Only a failing
+        # trajectory takes the field-by-field path, which names the first bad field.
+        arrays = [np.asarray(getattr(self, n), dtype=np.float64) for n in _TRAJECTORY_FIELDS]
         n = arrays[0].shape
-        for name, arr in zip(names, arrays, strict=True):
+        if len(n) != 1 or n[0] == 0 or any(a.shape != n for a in arrays) \
+                or not np.isfinite(np.concatenate(arrays)).all():
+            self._reject(arrays)
+        for name, arr in zip(_TRAJECTORY_FIELDS, arrays, strict=True):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        t = arrays[0]
+        if t.size > 1 and not (t[1:] > t[:-1]).all():  # for finite values the same as diff > 0
+            raise ContractError("trajectory t_s must be strictly increasing")
+        if arrays[4].min() < 0:
+            raise ContractError("trajectory v_mps must be >= 0 (driving direction is the gear)")
+        _require_finite("trajectory start_time_s", self.start_time_s)
+
+    def _reject(self, arrays: list[FloatArray]) -> NoReturn:
+        """Raise for the first field, in field order, that is not a finite 1-D array of the common length."""
+        n = arrays[0].shape
+        for name, arr in zip(_TRAJECTORY_FIELDS, arrays, strict=True):
             if arr.ndim != 1 or arr.shape != n or arr.size == 0:
                 raise ContractError(f"trajectory field {name} must be a 1-D array of length {n}, got {arr.shape}")
             if not np.all(np.isfinite(arr)):
                 raise ContractError(f"trajectory field {name} contains NaN or inf")
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
-        if arrays[0].size > 1 and not np.all(np.diff(arrays[0]) > 0):
-            raise ContractError("trajectory t_s must be strictly increasing")
-        if np.any(arrays[4] < 0):
-            raise ContractError("trajectory v_mps must be >= 0 (driving direction is the gear)")
-        _require_finite("trajectory start_time_s", self.start_time_s)
+        raise AssertionError("unreachable: _reject is called only for a bad trajectory")  # pragma: no cover
 
     def __len__(self) -> int:
         return int(self.t_s.size)
