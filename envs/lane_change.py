@@ -55,7 +55,7 @@ class LaneChangeEnv(AnnieAbstractEnv):
     def default_config(cls) -> dict:
         config = super().default_config()
         config.update({"road": "multi_lane", "obstacle": "slow_lead", "obstacle_distance_m": 60.0,
-                       "neighbour_traffic": 3, "oncoming_traffic": 3, "vehicles_count": 0, "duration": 75.0})
+                       "neighbour_traffic": 3, "oncoming_traffic": 3, "vehicles_count": 0, "duration": 100.0})
         return config
 
     def _check_scene_config(self) -> None:

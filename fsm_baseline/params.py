@@ -108,7 +108,7 @@ class PlannerParams:
     # zones
     zone_parked_s: float = 5.0  # ZoneParked
     checkpoint_reached_m: float = 1.5
-    goal_overrun_m: float = 1.0  # stop with the front bumper this far past the last checkpoint
+    goal_overrun_m: float = 0.2  # stop with the front bumper this far past the last checkpoint (it must cross it)
 
     # free-space manoeuvres (zone, K-turn, recoveries): the ego's kinematics as the planners see them
     free_space_wheelbase_m: float = 5.0  # rear axle to front axle of the tracked bicycle (highway-env: 5 m)

@@ -323,7 +323,14 @@ class LaneChangePrepare(_InLaneChange):
                 end = max(end, d_start + merging)
             if next_intersection < end + 5.0:
                 continue  # the change would run into an intersection
-            plan = self._make(kind, base, target, d_start, ramp, back, edge.width_m, gap)
+            ramp_k, start_k = ramp, d_start
+            if kind is not ChangeKind.OPPOSITE:
+                # a change to a same-direction lane keeps its lateral acceleration comfortable:
+                # smoothstep peak ~ 5.8 x offset x v^2 / L^2, so L grows with speed
+                comfortable = 3.3 * max(abs(ego.speed_mps), p.turn_speed_mps)
+                ramp_k = float(np.clip(comfortable, p.lane_change_length_m, 2.0 * p.lane_change_length_m))
+                start_k = max(gap - p.pass_fore_gap_m - ramp_k, 0.0) if self.lc.cause == "blocked" else 0.0
+            plan = self._make(kind, base, target, start_k, ramp_k, back, edge.width_m, gap)
             if plan is not None and self._long_enough(plan, target):
                 return plan
         return None
