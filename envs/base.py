@@ -231,15 +231,15 @@ class AnnieAbstractEnv(AbstractEnv):
         self._last_world: WorldSnapshot | None = None
 
     def _make_judge(self) -> Any:
+        """The episode's judge; if it cannot be built the reason goes into every step's info."""
+        self.judge_error: str | None = None
         if not self.config["judge"]:
             return None
         try:
             module = importlib.import_module("envs.judge")
-        except ImportError:
-            return None
-        try:
             return module.EpisodeJudge(self.graph, self.mission, self.route)
-        except Exception:  # a judge under construction must not break the env
+        except Exception as exc:  # reported in info["judge_error"], never hidden
+            self.judge_error = f"{type(exc).__name__}: {exc}"
             return None
 
     # --- step ---------------------------------------------------------------------------------
@@ -262,6 +262,8 @@ class AnnieAbstractEnv(AbstractEnv):
         truncated = self._is_truncated()
         info = self._info(obs, action)
         info["rewards"] = rewards
+        if self.judge is None and self.judge_error is not None:
+            info["judge_error"] = self.judge_error
         if self.judge is not None:
             try:
                 self.judge.add_frame(info["world"], self._judge_collisions())
