@@ -101,6 +101,7 @@ class LaneChange(PlannerState):
         self.plan: LaneChangePlan | None = None
         self.progress = ProgressMonitor(p.lane_change_progress_timeout_s, p.recovery_progress_m)
         self.aborts = 0
+        self.abort_target: FloatArray | None = None
 
     @reacts(EvProcess, targets=(("DriveRecover", "no progress"),))
     def on_process(self, ev: EvProcess) -> Result:
@@ -139,7 +140,8 @@ class _InLaneChange(PlannerState):
         fy = ego.pose.y_m + 0.5 * ego.length_m * s
         return plan.station_of(fx, fy)[0]
 
-    def follow_plan(self, stop_at_station_m: float | None = None, signal: TurnSignal | None = None) -> None:
+    def follow_plan(self, stop_at_station_m: float | None = None, signal: TurnSignal | None = None,
+                    lead: ObjectOnRoute | str | None = "path") -> None:
         """Drive along the plan's path (stations are front-bumper stations on it)."""
         ctx = self.ctx
         plan = self.lc.plan
@@ -153,8 +155,9 @@ class _InLaneChange(PlannerState):
             halt = max(blocked - ctx.params.pass_fore_gap_m, 0.0)
             stop_at = halt if stop_at is None else min(stop_at, halt)
         cap = ctx.params.overtake_speed_mps if plan.kind is ChangeKind.OPPOSITE else None
+        leader = self.lead_on_path() if isinstance(lead, str) else lead
         ctx.output = ctx.drive(speed_cap_mps=cap, stop_at_m=stop_at, path=plan.path, path_station_m=centre,
-                               lead=self.lead_on_path(), turn_signal=plan.signal if signal is None else signal)
+                               lead=leader, turn_signal=plan.signal if signal is None else signal)
 
     def obstacle_on_path(self) -> float | None:
         """Front-bumper gap to the nearest static obstacle reaching into the plan's path, or None."""
@@ -239,9 +242,10 @@ class LaneChangePrepare(_InLaneChange):
             target = {ChangeKind.LEFT: "ChangeToLeftLane", ChangeKind.RIGHT: "ChangeToRightLane",
                       ChangeKind.OPPOSITE: "ChangeToLeftOppositeLane"}[plan.kind]
             return self.transit(target, reason=f"change point reached, {self.check.reason}")
-        # approach the change point; stop there while the check fails
+        # approach the change point; stop there while the check fails, and never closer than the
+        # standstill gap behind what is in front in our own lane (DARPA: 5-10 m behind a stopped car)
         self.follow_plan(stop_at_station_m=None if self.check.clear else plan.start_m,
-                         signal=plan.signal)
+                         signal=plan.signal, lead=scene.lead)
         if not self.check.clear:
             ctx.say(f"waiting at the change point: {self.check.reason}")
         return self.forward()
@@ -528,6 +532,7 @@ class LaneChangeAbort(_InLaneChange):
         assert plan is not None
         ego = ctx.ego
         lc.aborts += 1
+        lc.abort_target = plan.target_line  # the lane that was not free: retry once it is
         base = plan.base_line
         s, off = _station_on(base, ego.pose.x_m, ego.pose.y_m)
         length = float(np.clip(abs(ego.speed_mps) * 2.5, 8.0, 20.0))
@@ -552,6 +557,14 @@ class LaneChangeRecover(_InLaneChange):
 
     parent = LaneChange
 
+    def _abandoned_lane_free(self) -> bool:
+        lc = self.lc
+        plan = lc.plan
+        if lc.abort_target is None or plan is None:
+            return True
+        p = self.ctx.params
+        return _free_for(self.ctx, lc.abort_target, plan.lane_width_m, p.overtake_min_free_s, p.lane_change_safety_m)
+
     @reacts(EvProcess, targets=(("LaneChangePrepare", "back on the lane, retry"),))
     def on_process(self, ev: EvProcess) -> Result:
         lc = self.lc
@@ -560,11 +573,22 @@ class LaneChangeRecover(_InLaneChange):
         front = self.front_station()
         ctx = self.ctx
         held = abs(ctx.ego.speed_mps) < ctx.params.stopped_speed_mps and self.in_state_s() > 1.0
-        if front >= plan.ramp_end_m or (held and self.danger() is None):
+        if front >= plan.ramp_end_m or (held and self._abandoned_lane_free()):
             lc.plan = None  # plan afresh from where we are
             return self.transit("LaneChangePrepare", reason="at the retreat point: retry when the lane is free")
         self.follow_plan()
         return self.forward()
+
+
+def _free_for(ctx: object, line: FloatArray, lane_width_m: float, horizon_s: float, safety_m: float) -> bool:
+    """No vehicle on ``line`` comes within ``safety_m`` of the ego during ``horizon_s`` (ego standing)."""
+    snap = getattr(ctx, "snapshot", None)
+    if snap is None:
+        return True
+    ego = snap.ego
+    check = check_lane_change(line, lane_width_m, snap.objects, (ego.pose.x_m, ego.pose.y_m), 0.0, ego.length_m,
+                              0.0, horizon_s, horizon_s, safety_m)
+    return check.clear
 
 
 def _shift_line(line: FloatArray, offset_m: float) -> FloatArray:
