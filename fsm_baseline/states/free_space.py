@@ -131,7 +131,10 @@ class PathFollower:
     Each cycle it projects the rear axle on the current segment (never backwards), re-times the
     rest of the segment from the current speed, and converts it to the centre reference. A
     segment is done when the car stands within ``segment_end_m`` of its end; then the next one
-    (the other gear) starts. ``finished`` is true once the last segment is done.
+    (the other gear) starts. ``finished`` is true once the last segment is done. ``off_end`` is
+    true while the car has no path left on its segment but stands away from the segment's end (a
+    tracking error larger than the end tolerance): the follower only holds there, the caller
+    must plan again from where the car is.
     """
 
     def __init__(self, plan: ZonePlan, speed: SpeedParams, ref_from_rear_axle_m: float,
@@ -144,6 +147,7 @@ class PathFollower:
         self.k = 0
         self.j = 0
         self.finished = not self.segments
+        self.off_end = False
         self.gear_changes = 0
 
     @property
@@ -198,12 +202,14 @@ class PathFollower:
             if at_end and abs(ego.speed_mps) < 0.1:
                 self.k += 1
                 self.j = 0
+                self.off_end = False
                 if self.k >= len(self.segments):
                     self.finished = True
                 else:
                     self.gear_changes += int(self.segments[self.k].gear != seg.gear)
                 continue
             rest = seg.poses[self.j:]
+            self.off_end = not at_end and rest_m <= self.segment_end_m and abs(ego.speed_mps) < 0.1
             if rest.shape[0] < 3 or at_end:  # at the end but still rolling: hold at the end point
                 return self._hold(Pose2D(float(end[0]), float(end[1]), float(end[2])), seg.gear, now_s, turn_signal)
             moving_right_way = (ego.speed_mps >= 0.0) == (seg.direction > 0) and ego.gear == seg.gear

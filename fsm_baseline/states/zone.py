@@ -2,19 +2,23 @@
 
 The state machine only controls the zone planner and watches its progress. ``Zone`` reads the
 zone part of the route (the spots to park in, then the exit) into a list of targets and builds
-the planner on the zone's perimeter joined with the lane strips at its entry and exit (so that a
-car still half on the entry lane can plan, and the exit goal lies on the outbound lane).
+the planner on the zone's perimeter joined with the route's connectors into and out of it and the
+lane strips at their ends (so that a car still half on the entry lane can plan, and the exit goal
+lies on the outbound lane however far the lane starts from the perimeter).
 
 ``ZoneApproach`` slows down and stops just inside the entry; ``ZoneEntering`` stops and gives the
 planner the next checkpoint; ``ZoneParking`` / ``ZoneDriveToExit`` follow the planner's path until
 the checkpoint is reached; ``ZoneParked`` stands 5 s in the spot, then gives the next checkpoint
-(reversing out first); ``ZoneRecover`` skips a checkpoint the planner cannot reach. The normal
-drive safety mechanisms are not active in a zone; the planner replans around what it sees.
+(reversing out first); ``ZoneRecover`` skips a checkpoint the planner cannot reach. A path that
+ends (or a segment the car stops beside) away from its goal is planned again from where the car
+stands. The normal drive safety mechanisms are not active in a zone; the planner replans around
+what it sees.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -22,10 +26,11 @@ import shapely
 from shapely.geometry import Point
 from shapely.geometry.base import BaseGeometry
 
-from annieway_gym.types import Gear, Pose2D, StaticObstacle, TrackedObject, Trajectory
+from annieway_gym.types import EgoState, Gear, Pose2D, StaticObstacle, TrackedObject, Trajectory
 from annieway_gym.world.road_graph import EdgeKind, NodeKind, RoadGraph
 from fsm_baseline.hsm.engine import Result, reacts
 from fsm_baseline.hsm.events import EvProcess
+from fsm_baseline.params import PlannerParams
 from fsm_baseline.planning.costmap import PlanningInputError
 from fsm_baseline.planning.params import VehicleParams, ZonePlannerParams
 from fsm_baseline.planning.zone_map import ZoneMap, build_zone_map
@@ -41,6 +46,16 @@ from fsm_baseline.states.free_space import (
 from fsm_baseline.states.top import Active, PlannerState
 
 OBSTACLE_RADIUS_M = 80.0
+MAX_OFF_PATH_REPLANS = 5  # plans from where the car stands after a path ended away from its goal
+# weighted A* in zones: at weight 1 the search through a lot to a narrow exit 70-100 m away (NQE
+# zones 43 and 44) runs out of its budget; at 1.5 every entry, spot and exit there plans in < 0.5 s
+ZONE_SEARCH_WEIGHT = 1.5
+
+
+def zone_planner_params(params: PlannerParams, ego: EgoState) -> ZonePlannerParams:
+    """The zone planner's parameters for the ego in a zone (weighted search, zone speed)."""
+    base = ZonePlannerParams()
+    return planner_params(params, ego, replace(base, search=replace(base.search, heuristic_weight=ZONE_SEARCH_WEIGHT)))
 
 
 @dataclass(frozen=True)
@@ -81,6 +96,89 @@ def _exit_pose(graph: RoadGraph, lane_edge: int, clearance_m: float) -> Pose2D:
     if at + 0.5 > s[-1]:
         x2, y2 = float(line[-1, 0]) + (float(line[-1, 0]) - x), float(line[-1, 1]) + (float(line[-1, 1]) - y)
     return Pose2D(x, y, math.atan2(y2 - y, x2 - x))
+
+
+def _connector_width(edge_width_m: float) -> float:
+    """The width a perimeter connector is given (RNDF zone links carry no real lane width)."""
+    return min(max(edge_width_m, 4.0), 6.0)
+
+
+@dataclass(frozen=True)
+class ZoneProblem:
+    """A zone as the states drive it: the targets along the route and the area the planner may use."""
+
+    zone_id: int
+    zone_map: ZoneMap
+    targets: tuple[ZoneTarget, ...]
+    drivable: BaseGeometry
+
+
+def zone_problem(graph: RoadGraph, route_edges: Sequence[int], enter_index: int,
+                 checkpoint_edge_index: Sequence[int], params: PlannerParams, vehicle: VehicleParams) -> ZoneProblem:
+    """Read the zone part of a route (from ``enter_index``) into targets and build the drivable area.
+
+    The area is the perimeter, the route's connectors into and out of it in full (in the NQE RNDF
+    a perimeter point and its lane waypoint are some 22 m apart), and the lanes within
+    ``zone_port_reach_m`` of either end of those connectors, so that the exit goal on the
+    outbound lane lies inside it whatever the connector's length.
+    """
+    zone_id = graph.nodes[graph.edges[route_edges[enter_index]].dst].waypoint_id[0]
+    zone_map = build_zone_map(graph.rndf, zone_id)
+    cp_pos = {idx: k for k, idx in enumerate(checkpoint_edge_index)}
+    targets: list[ZoneTarget] = []
+    ports: list[tuple[float, float]] = []
+    connectors: list[int] = []
+    reverse_next = False
+    left_spot: tuple[int, int] | None = None
+    for i in range(enter_index, len(route_edges)):
+        edge = graph.edges[route_edges[i]]
+        src, dst = graph.nodes[edge.src], graph.nodes[edge.dst]
+        if i == enter_index:
+            ports.append(dst.xy)
+            if src.kind is NodeKind.LANE and dst.kind is not NodeKind.LANE:
+                connectors.append(route_edges[i])
+                ports.append(src.xy)
+        via = None
+        if reverse_next and left_spot is not None:
+            via = ZoneGoal(ZoneGoalKind.POSE, _backed_out_pose(graph, *left_spot, vehicle, 1.0), final_direction=-1,
+                           start_direction=-1, label="reverse out")
+        if edge.kind is EdgeKind.SPOT and dst.kind is NodeKind.SPOT and dst.waypoint_id[2] == 2:
+            goal = ZoneGoal(ZoneGoalKind.SPOT, _spot_pose(graph, edge.src, edge.dst, vehicle), final_direction=1,
+                            start_direction=-1 if reverse_next else None, label=dst.name)
+            targets.append(ZoneTarget(goal, True, dst.name, i + 1, cp_pos.get(i), via))
+            reverse_next = False
+        elif edge.kind is EdgeKind.SPOT:
+            reverse_next = True  # leaving a spot: in reverse (DARPA: forward in, reverse out)
+            left_spot = (edge.dst, edge.src)
+        elif src.kind is not NodeKind.LANE and dst.kind is NodeKind.LANE:
+            connectors.append(route_edges[i])
+            ports.extend((src.xy, dst.xy))
+            lane_edge = next(iter(route_edges[i + 1: i + 2]), None)
+            if lane_edge is None:
+                lane_edge = next((e for e in graph.out_edges[edge.dst] if graph.edges[e].kind is EdgeKind.LANE),
+                                 None)
+            pose = _exit_pose(graph, lane_edge, params.zone_exit_clearance_m) if lane_edge is not None \
+                else Pose2D(dst.x_m, dst.y_m, dst.heading_rad)
+            ports.append((pose.x_m, pose.y_m))
+            kind = ZoneGoalKind.LEAVE_SPOT if reverse_next else ZoneGoalKind.EXIT
+            goal = ZoneGoal(kind, pose, final_direction=1, start_direction=-1 if reverse_next else None,
+                            label=f"exit {src.name}")
+            targets.append(ZoneTarget(goal, False, f"exit {src.name}", i + 1, None, via))
+            break
+    # round caps close the slivers where a connector meets the perimeter or its lane at an angle
+    strips: list[BaseGeometry] = [lane_strip(graph.edges[e].polyline, _connector_width(graph.edges[e].width_m),
+                                             round_caps=True) for e in connectors]
+    near = [Point(p).buffer(params.zone_port_reach_m) for p in ports]
+    for e in graph.edges:
+        if e.kind not in (EdgeKind.LANE, EdgeKind.ZONE) or len(e.polyline) < 2:
+            continue
+        if graph.nodes[e.src].kind is not NodeKind.LANE and graph.nodes[e.dst].kind is not NodeKind.LANE:
+            continue  # inside the zone: the perimeter covers it
+        strip = lane_strip(e.polyline, e.width_m if e.kind is EdgeKind.LANE else _connector_width(e.width_m),
+                           round_caps=True)
+        strips.extend(strip.intersection(disc) for disc in near if strip.intersects(disc))
+    drivable = shapely.union_all([zone_map.perimeter, *strips]).buffer(1e-3).buffer(-1e-3)
+    return ZoneProblem(zone_id, zone_map, tuple(targets), drivable)
 
 
 class Zone(PlannerState):
@@ -126,70 +224,15 @@ class Zone(PlannerState):
         zone_ev = scene.next_event(EventKind.ZONE)
         if route is None:
             raise ValueError("no route")
-        if zone_ev is not None:
-            i0 = zone_ev.route_index
-        else:  # already inside: start from the edge the car is on
-            i0 = scene.progress.route_index
-        self.enter_index = i0
-        zone_id = graph.nodes[graph.edges[route.edges[i0]].dst].waypoint_id[0]
-        self.params = planner_params(ctx.params, ctx.ego)
-        vehicle = self.params.vehicle
-        zone_map = build_zone_map(graph.rndf, zone_id)
-        self.zone_map = zone_map
-        cp_pos = {idx: k for k, idx in enumerate(route.checkpoint_edge_index)}
-        ports: list[tuple[float, float]] = []
-        strips: list[BaseGeometry] = []
-        reverse_next = False
-        left_spot: tuple[int, int] | None = None
-        i = i0
-        while i < len(route.edges):
-            edge = graph.edges[route.edges[i]]
-            src, dst = graph.nodes[edge.src], graph.nodes[edge.dst]
-            if i == i0:
-                ports.append(dst.xy)
-            via = None
-            if reverse_next and left_spot is not None:
-                via = ZoneGoal(ZoneGoalKind.POSE, _backed_out_pose(graph, *left_spot, vehicle, 1.0), final_direction=-1,
-                               start_direction=-1, label="reverse out")
-            if edge.kind is EdgeKind.SPOT and dst.kind is NodeKind.SPOT and dst.waypoint_id[2] == 2:
-                goal = ZoneGoal(ZoneGoalKind.SPOT, _spot_pose(graph, edge.src, edge.dst, vehicle), final_direction=1,
-                                start_direction=-1 if reverse_next else None, label=dst.name)
-                self.targets.append(ZoneTarget(goal, True, dst.name, i + 1, cp_pos.get(i), via))
-                reverse_next = False
-            elif edge.kind is EdgeKind.SPOT:
-                reverse_next = True  # leaving a spot: in reverse (DARPA: forward in, reverse out)
-                left_spot = (edge.dst, edge.src)
-            elif src.kind is not NodeKind.LANE and dst.kind is NodeKind.LANE:
-                ports.append(src.xy)
-                lane_edge = next((e for e in route.edges[i + 1: i + 2]), None)
-                if lane_edge is None:
-                    lane_edge = next((e for e in graph.out_edges[edge.dst] if graph.edges[e].kind is EdgeKind.LANE),
-                                     None)
-                pose = _exit_pose(graph, lane_edge, ctx.params.zone_exit_clearance_m) if lane_edge is not None \
-                    else Pose2D(dst.x_m, dst.y_m, dst.heading_rad)
-                kind = ZoneGoalKind.LEAVE_SPOT if reverse_next else ZoneGoalKind.EXIT
-                goal = ZoneGoal(kind, pose, final_direction=1, start_direction=-1 if reverse_next else None,
-                                label=f"exit {src.name}")
-                self.targets.append(ZoneTarget(goal, False, f"exit {src.name}", i + 1, None, via))
-                break
-            i += 1
-        # the drivable area: the perimeter, and the lanes next to the entry and the exit
-        reach = ctx.params.zone_port_reach_m
-        for e in graph.edges:
-            if e.kind not in (EdgeKind.LANE, EdgeKind.ZONE) or len(e.polyline) < 2:
-                continue
-            if graph.nodes[e.src].kind is not NodeKind.LANE and graph.nodes[e.dst].kind is not NodeKind.LANE:
-                continue  # inside the zone: the perimeter covers it
-            near = [Point(p).buffer(reach) for p in ports]
-            # round caps close the slivers where a connector meets the perimeter at an angle
-            strip = lane_strip(e.polyline, e.width_m if e.kind is EdgeKind.LANE else min(max(e.width_m, 4.0), 6.0),
-                               round_caps=True)
-            for disc in near:
-                if strip.intersects(disc):
-                    strips.append(strip.intersection(disc))
-        drivable = shapely.union_all([zone_map.perimeter, *strips]).buffer(1e-3).buffer(-1e-3)
-        self.planner = ZonePlanner(drivable, zone_map.obstacles, self.params)
-        ctx.say(f"zone {zone_id}: targets {[t.label for t in self.targets]}")
+        # already inside (no zone entry ahead): start from the edge the car is on
+        self.enter_index = zone_ev.route_index if zone_ev is not None else scene.progress.route_index
+        self.params = zone_planner_params(ctx.params, ctx.ego)
+        problem = zone_problem(graph, route.edges, self.enter_index, route.checkpoint_edge_index, ctx.params,
+                               self.params.vehicle)
+        self.zone_map = problem.zone_map
+        self.targets = list(problem.targets)
+        self.planner = ZonePlanner(problem.drivable, problem.zone_map.obstacles, self.params)
+        ctx.say(f"zone {problem.zone_id}: targets {[t.label for t in self.targets]}")
 
     # -- helpers for the children ----------------------------------------------------------------
     @property
@@ -351,6 +394,7 @@ class _FollowsZonePlanner(PlannerState):
         super().on_entry()
         self.best_distance_m = math.inf
         self.last_progress_s = self.ctx.time_s
+        self.off_path_replans = 0
 
     def follow(self) -> str:
         """One cycle; returns ``"reached"``, ``"stuck"`` or ``"driving"``."""
@@ -380,9 +424,19 @@ class _FollowsZonePlanner(PlannerState):
                 self.best_distance_m = math.inf
                 return "driving"
             return "reached"
-        if follower is not None and follower.finished and standing and not close:
-            zone.follower = None  # ended away from the goal: plan again from here
+        if follower is not None and standing and ((follower.finished and not close) or follower.off_end):
+            # the path ended away from the goal, or the car stands off the end of a segment (it
+            # could not track the path closely enough): plan again from here
+            self.off_path_replans += 1
+            if self.off_path_replans > MAX_OFF_PATH_REPLANS:
+                ctx.say(f"zone: stuck on {target.label} (still off the path after {MAX_OFF_PATH_REPLANS} replans)")
+                return "stuck"
+            gap = rear.distance_to(follower.end_pose) if follower.finished and follower.end_pose is not None else 0.0
+            ctx.say(f"zone: off the path ({'finished' if follower.finished else 'off a segment end'}"
+                    f"{f', {gap:.1f} m from its end' if gap else ''}), planning again")
+            zone.follower = None
             zone.start_target()
+            return "driving"
         if progress.distance_to_goal_m < self.best_distance_m - p.recovery_progress_m \
                 or (follower is not None and not follower.finished and abs(ctx.ego.speed_mps) > 0.2):
             self.best_distance_m = min(self.best_distance_m, progress.distance_to_goal_m)
