@@ -45,13 +45,17 @@ class PlannerContext:
     output: Trajectory | None = None
     status: str = ""
     error_message: str | None = None
-    blockades: BlockadeManager = field(default_factory=BlockadeManager)
+    blockades: BlockadeManager = field(init=False)
     handled_stops: set[int] = field(default_factory=set)  # route indices of stop lines already stopped at
     recover_failures: int = 0
     log: list[str] = field(default_factory=list)
     pause_pose: Pose2D | None = None
     scene_stale: bool = False
     extras: dict[str, object] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        p = self.params
+        self.blockades = BlockadeManager(p.blockade_standstill_s, p.blockade_distance_m, p.stopped_speed_mps)
 
     # -- route -------------------------------------------------------------------------------
     def set_route(self, route: Route, first_checkpoint: int = 0) -> None:

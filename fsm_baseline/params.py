@@ -27,7 +27,8 @@ class PlannerParams:
     """The planner's parameters. Field docstrings are the comments beside each field."""
 
     # cycle
-    cycle_hz: float = 10.0  # EvProcess frequency (the paper's fixed cycle)
+    cycle_hz: float = 10.0  # EvProcess frequency the planner is built for (the paper's fixed cycle)
+    optional_change_cooldown_s: float = 10.0  # after finding no lane for an optional change, wait this long
     trajectory_horizon_s: float = 6.0  # length of each emitted trajectory
     trajectory_dt_s: float = 0.2  # sample spacing of emitted trajectories
 
@@ -58,11 +59,9 @@ class PlannerParams:
     intersection_trigger_m: float = 55.0
     lane_change_trigger_m: float = 15.0
     kturn_trigger_m: float = 20.0
-    goal_trigger_m: float = 50.0
     zone_trigger_m: float = 30.0
 
     # stopping
-    stop_line_tolerance_m: float = 0.5  # stopped when the front bumper is this close to the line
     stopped_speed_mps: float = 0.15
     min_wait_stopline_s: float = 0.5  # AnnieWAY MIN_WAIT_STOPLINE
     drive_stop_wait_s: float = 1.0  # DriveStop: stop point outside an intersection
@@ -76,7 +75,6 @@ class PlannerParams:
     stopline_register_radius_m: float = 4.0  # a vehicle this close to another stop line waits there
     intersection_through_m: float = 25.0  # a lane crossing an intersection straight on: its extent
     max_intersection_wait_s: float = 180.0  # AnnieWAY INTERSECTION_MAX_WAIT_TIME
-    congestion_timeout_s: float = 15.0  # AnnieWAY CONGESTION_TIMEOUT
 
     # blockades and lane changes
     blockade_standstill_s: float = 10.0  # AnnieWAY VEHICLE_STAND_TILL_BLOCKADE_TIME
@@ -97,6 +95,7 @@ class PlannerParams:
     # progress monitoring and recovery
     recovery_progress_m: float = 0.5  # AnnieWAY RECOVERY_PROGRESS_INDICATOR
     drive_progress_timeout_s: float = 25.0  # short: DriveOnLane assumes a clear passage
+    drive_stop_progress_timeout_s: float = 30.0  # DriveStop: stopping, waiting, going on
     lane_change_progress_timeout_s: float = 40.0
     intersection_progress_timeout_s: float = 60.0
     zone_progress_timeout_s: float = 90.0

@@ -125,7 +125,8 @@ class DriveOnLane(PlannerState):
             return self.transit("LaneChange", reason=f"lane blocked: {blockade.reason}")
         lead = scene.lead
         slow = lead is not None and 0.5 < lead.along_speed_mps < p.slow_lead_ratio * scene.speed_limit_mps
-        if lead is not None and slow and lead.gap_m < 40.0:
+        cooldown = ctx.extras.get("lane_change_cooldown_until", -math.inf)
+        if lead is not None and slow and lead.gap_m < 40.0 and t >= float(cooldown):  # type: ignore[arg-type]
             self.slow_since = t if self.slow_since is None else self.slow_since
             if t - self.slow_since >= p.slow_lead_duration_s:
                 ctx.extras["lane_change_cause"] = "slow lead"
@@ -152,11 +153,14 @@ class DriveStop(PlannerState):
         self.stopped_at: float | None = None
         self.node: int | None = None
 
-    @reacts(EvProcess, targets=(("DriveOnLane", "stopped and waited"), ("DriveOnLane", "stop gone")))
+    @reacts(EvProcess, targets=(("DriveOnLane", "stopped and waited"), ("DriveOnLane", "stop gone"),
+                                ("DriveRecover", "no progress")))
     def on_process(self, ev: EvProcess) -> Result:
         ctx = self.ctx
         scene = ctx.require_scene()
         p = ctx.params
+        if self.in_state_s() > p.drive_stop_progress_timeout_s:
+            return self.transit("DriveRecover", reason="stuck before a stop point")
         stop = pending_stop(scene, ctx.handled_stops)
         if stop is None:
             return self.transit("DriveOnLane", reason="stop gone")

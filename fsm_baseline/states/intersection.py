@@ -344,8 +344,7 @@ class IntersectionPrioStop(_InIntersection):
     parent = Intersection
 
 
-    @reacts(EvProcess, targets=(("IntersectionPrioWait", "stopped at the line of sight"),
-                                ("IntersectionPrioDriveInside", "traffic cleared while stopping")))
+    @reacts(EvProcess, targets=(("IntersectionPrioWait", "stopped at the line of sight"),))
     def on_process(self, ev: EvProcess) -> Result:
         if not self.has_crossing():
             return self.forward()

@@ -231,7 +231,7 @@ class LaneChangePrepare(_InLaneChange):
                     self._mark_blocked(scene)
                     ctx.extras["replan_reason"] = "lane blocked, no lane to change to"
                     return self.transit("Replan", reason="no applicable lane and the change is mandatory")
-                ctx.extras["lane_change_cooldown_until"] = ctx.time_s + 10.0
+                ctx.extras["lane_change_cooldown_until"] = ctx.time_s + ctx.params.optional_change_cooldown_s
                 return self.transit("DriveOnLane", reason="no applicable lane")
             ctx.say(f"lane change {lc.plan.kind.value} planned ({lc.cause})")
         plan = lc.plan

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+from annieway_gym.routing import RouteError
 from annieway_gym.types import TurnSignal
 from fsm_baseline.context import PlannerContext
 from fsm_baseline.hsm.engine import Result, State, reacts
@@ -61,9 +62,18 @@ class Pause(PlannerState):
 
     @reacts(EvMovedWhilePaused, targets=())
     def on_moved(self, ev: EvMovedWhilePaused) -> Result:
+        """Reinitialise: forget where in the chart we were and route again from where the car is now."""
         self.clear_history("Active")
-        self.ctx.extras["reinitialise"] = True
-        self.ctx.say(f"moved {ev.distance_m:.1f} m while paused: mission state discarded")
+        ctx = self.ctx
+        ctx.say(f"moved {ev.distance_m:.1f} m while paused: mission state discarded")
+        if ctx.mission_planner is not None and ctx.mission is not None and ctx.snapshot is not None:
+            try:
+                route = ctx.mission_planner.plan(ctx.mission, ctx.snapshot.ego.pose,
+                                                 first_checkpoint=ctx.next_checkpoint)
+            except RouteError as exc:
+                ctx.say(f"no route from the new position yet: {exc}")
+            else:
+                ctx.set_route(route, first_checkpoint=ctx.next_checkpoint)
         return self.discard()
 
     @reacts(EvProcess, targets=())
