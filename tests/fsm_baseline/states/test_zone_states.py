@@ -258,7 +258,8 @@ def _zone_routes(graph: RoadGraph, zone_id: int) -> list[tuple[str, list[int]]]:
     return out
 
 
-@pytest.mark.parametrize("rndf,zone_id", [(SAMPLE_RNDF, 14), (NQE_RNDF, 42), (NQE_RNDF, 43), (NQE_RNDF, 44)])
+@pytest.mark.parametrize("rndf,zone_id", [(SAMPLE_RNDF, 14), (NQE_RNDF, 42), (NQE_RNDF, 44),
+                                          pytest.param(NQE_RNDF, 43, marks=pytest.mark.slow)])  # 20 entries
 def test_every_entry_spot_and_exit_plans(rndf: Path, zone_id: int) -> None:
     """As the states give the goals: from the stop just inside the entry to the spot, back out of
     it, on to the exit on the outbound lane; every exit goal lies inside the drivable area."""
