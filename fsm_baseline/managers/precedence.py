@@ -16,7 +16,6 @@ from annieway_gym.types import TrackedObject
 from annieway_gym.world.geometry import wrap_angle
 from annieway_gym.world.road_graph import Intersection, RoadGraph
 
-
 ARRIVAL_MARGIN_S = 0.3  # arrivals this close to the ego's count as later (ties go to the ego's caution)
 
 

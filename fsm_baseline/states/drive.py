@@ -36,6 +36,18 @@ def pending_stop(scene: Scene, handled: set[int]) -> RouteEvent | None:
     return None
 
 
+def kturn_or_stop_ahead(ctx: PlannerContext, scene: Scene) -> tuple[str, str] | None:
+    """(state, reason) when a K-turn or a stop point outside intersections is within its trigger."""
+    p = ctx.params
+    uturn = scene.next_event(EventKind.UTURN)
+    if uturn is not None and uturn.distance_m <= p.kturn_trigger_m:
+        return "DriveKTurn", "K-turn on the route"
+    stop = pending_stop(scene, ctx.handled_stops)
+    if stop is not None and stop.distance_m <= p.stopline_trigger_m:
+        return "DriveStop", "stop point ahead"
+    return None
+
+
 def on_target_lane(ctx: PlannerContext, change: RouteEvent) -> bool:
     """The mission's lane change is done already: the ego is on the lane the change edge leads to."""
     graph = ctx.require_graph()
@@ -71,13 +83,9 @@ class DriveStart(PlannerState):
     def on_process(self, ev: EvProcess) -> Result:
         ctx = self.ctx
         scene = ctx.require_scene()
-        p = ctx.params
-        uturn = scene.next_event(EventKind.UTURN)
-        if uturn is not None and uturn.distance_m <= p.kturn_trigger_m:
-            return self.transit("DriveKTurn", reason="K-turn on the route")
-        stop = pending_stop(scene, ctx.handled_stops)
-        if stop is not None and stop.distance_m <= p.stopline_trigger_m:
-            return self.transit("DriveStop", reason="stop point ahead")
+        special = kturn_or_stop_ahead(ctx, scene)
+        if special is not None:
+            return self.transit(special[0], reason=special[1])
         return self.transit("DriveOnLane", reason="normal driving")
 
 
@@ -108,12 +116,9 @@ class DriveOnLane(PlannerState):
         inter = scene.next_event(EventKind.INTERSECTION)
         if inter is not None and inter.distance_m <= p.intersection_trigger_m:
             return self.transit("Intersection", reason="intersection ahead")
-        uturn = scene.next_event(EventKind.UTURN)
-        if uturn is not None and uturn.distance_m <= p.kturn_trigger_m:
-            return self.transit("DriveKTurn", reason="K-turn ahead")
-        stop = pending_stop(scene, ctx.handled_stops)
-        if stop is not None and stop.distance_m <= p.stopline_trigger_m:
-            return self.transit("DriveStop", reason="stop point ahead")
+        special = kturn_or_stop_ahead(ctx, scene)
+        if special is not None:
+            return self.transit(special[0], reason=special[1])
         change = scene.next_event(EventKind.LANE_CHANGE)
         if change is not None and change.distance_m <= p.lane_change_trigger_m and not on_target_lane(ctx, change):
             ctx.extras["lane_change_cause"] = "mission"

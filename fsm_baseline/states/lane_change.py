@@ -450,8 +450,8 @@ class _Changing(_InLaneChange):
         ctx.set_route(route, first_checkpoint=ctx.next_checkpoint)
 
 
-class ChangeToLeftLane(_Changing):
-    parent = LaneChange
+class _ChangeToNeighbour(_Changing):
+    """A change onto a same-direction lane: afterwards the route is adjusted from the new lane."""
 
     @reacts(EvProcess, targets=(("LaneChangeAbort", "acute danger"), ("Drive", "on the new lane")))
     def on_process(self, ev: EvProcess) -> Result:
@@ -462,16 +462,12 @@ class ChangeToLeftLane(_Changing):
         return super().finished()
 
 
-class ChangeToRightLane(_Changing):
+class ChangeToLeftLane(_ChangeToNeighbour):
     parent = LaneChange
 
-    @reacts(EvProcess, targets=(("LaneChangeAbort", "acute danger"), ("Drive", "on the new lane")))
-    def on_process(self, ev: EvProcess) -> Result:
-        return self.step()
 
-    def finished(self) -> Result:
-        self.reroute_from_here()
-        return super().finished()
+class ChangeToRightLane(_ChangeToNeighbour):
+    parent = LaneChange
 
 
 class ChangeToLeftOppositeLane(_Changing):
