@@ -67,6 +67,11 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+# Mission-v0's default mission (NQE area A, 81 checkpoints) takes over half an hour of simulated
+# driving; the demo drives the shorter area C mission (9 checkpoints, about 7 minutes).
+DEMO_CONFIG: dict[str, dict[str, object]] = {"annieway/Mission-v0": {"mdf": str(DARPA_DIR / "nqe_area_c_mdf.txt")}}
+
+
 def evaluation_table(out: Path, episodes: int, seed: int) -> Table:
     """The FSM policy on every registered env: ``episodes`` seeded episodes each."""
     seeds = f"seeds {seed}..{seed + episodes - 1}"
@@ -76,7 +81,8 @@ def evaluation_table(out: Path, episodes: int, seed: int) -> Table:
                 "mean planner cycle (ms)"):
         table.add_column(col, justify="right")
     for env_id in ENVS:
-        s = evaluate("fsm", env_id, episodes, seed, {}, out / env_id.split("/")[-1], progress=True)
+        config = DEMO_CONFIG.get(env_id, {})
+        s = evaluate("fsm", env_id, episodes, seed, config, out / env_id.split("/")[-1], progress=True)
         table.add_row(env_id, str(s.episodes), fmt(s.success_rate, ".0%"), fmt(s.mean_route_completion, ".0%"),
                       str(s.at_fault_collisions), fmt(s.criteria_pass_rate, ".0%"), fmt(s.mean_cycle_time_ms))
     return table
