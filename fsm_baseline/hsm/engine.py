@@ -22,6 +22,7 @@ idle cycle is a short loop over the active states' reaction tables.
 from __future__ import annotations
 
 import enum
+import inspect
 import math
 import traceback
 from collections import Counter, deque
@@ -271,6 +272,21 @@ class DeclaredTransition:
 # ---------------------------------------------------------------------------------------------
 
 
+def _source_key(cls: type) -> tuple[str, int]:
+    """Where a class is defined (module, line): an order that does not depend on import order."""
+    try:
+        line = inspect.getsourcelines(cls)[1]
+    except (OSError, TypeError):  # defined where no source is available (e.g. interactively)
+        line = 0
+    return (cls.__module__, line)
+
+
+def _in_source_order(classes: list[type[State]]) -> list[type[State]]:
+    """Substates in definition order, so charts (and their diagrams) are the same however the
+    state modules happened to be imported."""
+    return sorted(classes, key=_source_key)
+
+
 class Chart:
     """The machine definition rooted at ``root``; built once, shared by any number of machines.
 
@@ -309,7 +325,7 @@ class Chart:
         if name in self.by_name:
             raise ChartError(f"two states are named {name}; state names must be unique in a chart")
         self.by_name[name] = cls
-        for child in cls._hsm_children:
+        for child in _in_source_order(cls._hsm_children):
             self._collect(child)
 
     def resolve(self, ref: type[State] | str) -> type[State]:
@@ -332,7 +348,7 @@ class Chart:
             raise ChartError(f"{cls.__name__} declares both initial and regions")
         inits = tuple(self.resolve(r) for r in (regions or ((initial,) if initial is not None else ())))
         n = len(inits)
-        kids = cls._hsm_children
+        kids = _in_source_order(cls._hsm_children)
         if kids and not n:
             raise ChartError(f"{cls.__name__} has substates but no initial (or regions)")
         by_region: list[list[type[State]]] = [[] for _ in range(n)]
