@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
-from shapely.geometry import MultiPoint, Point, Polygon
+from shapely.geometry import LineString, MultiPoint, Point, Polygon
 
 from annieway_gym.routing import Route
 from annieway_gym.types import Mission
@@ -279,6 +279,10 @@ class MapIndex:
         for zone in g.zones.values():  # the abstract zone connections start and end on the perimeter
             for n in zone.entry_nodes + zone.exit_nodes:
                 polys.append(Point(g.nodes[n].xy).buffer(2 * DEFAULT_HALF_WIDTH_M))
+        lane_nodes = {n.index for n in g.nodes if n.kind is NodeKind.LANE}
+        for e in g.edges:  # the way from a lane to a zone's perimeter point and back out is road too
+            if e.kind is EdgeKind.ZONE and {e.src, e.dst} & lane_nodes:
+                polys.append(LineString(e.polyline).buffer(2 * DEFAULT_HALF_WIDTH_M))
         self.area = shapely.union_all([p.buffer(tol) for p in polys]) if polys else None
         if self.area is not None:
             shapely.prepare(self.area)
