@@ -33,6 +33,15 @@ def no_world(_t: float) -> tuple[Sequence[TrackedObject], Sequence[StaticObstacl
     return (), (), None
 
 
+def collapse_repeats(states: Sequence[str]) -> list[str]:
+    """``[a, a, b, a]`` -> ``[a, b, a]``: the order in which states were visited."""
+    out: list[str] = []
+    for s in states:
+        if not out or out[-1] != s:
+            out.append(s)
+    return out
+
+
 @dataclass
 class Run:
     """What a closed-loop run produced, one entry per planner cycle."""
@@ -46,11 +55,7 @@ class Run:
 
     def sequence(self) -> list[str]:
         """Leaf states in the order visited, consecutive repeats collapsed."""
-        out: list[str] = []
-        for s in self.leaf:
-            if not out or out[-1] != s:
-                out.append(s)
-        return out
+        return collapse_repeats(self.leaf)
 
     def first_time_in(self, state: str) -> float:
         return next(t for t, s in zip(self.t_s, self.leaf, strict=True) if s == state)

@@ -18,6 +18,7 @@ from annieway_gym.vehicle_model import KinematicBicycle
 from annieway_gym.world.road_graph import RoadGraph
 from fsm_baseline.params import PlannerParams
 from fsm_baseline.planner import AnnieWayPlanner
+from tests.fsm_baseline.planner_loop import collapse_repeats
 
 
 @dataclass
@@ -40,11 +41,7 @@ class Trace:
     planner: AnnieWayPlanner | None = None
 
     def sequence(self) -> list[str]:
-        out: list[str] = []
-        for s in self.leaf:
-            if not out or out[-1] != s:
-                out.append(s)
-        return out
+        return collapse_repeats(self.leaf)
 
     def indices(self, state: str) -> list[int]:
         return [i for i, s in enumerate(self.leaf) if s == state]
