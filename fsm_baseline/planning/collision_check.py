@@ -113,13 +113,23 @@ class LowLevelCollisionCheck:
         """(time relative to the trajectory start, object id) of the first predicted overlap."""
         if not objects:
             return None
+        return self._first_conflict(traj, objects, self._object_boxes(objects, lanes), shift_m)
+
+    def _times(self) -> FloatArray:
         p = self.params
-        times = np.arange(0.0, p.horizon_s + 1e-9, p.time_step_s)
-        ego = self._ego_boxes(traj, times, shift_m)
-        pred = predict_objects(objects, times + traj.start_time_s * 0.0, lanes)
+        return np.arange(0.0, p.horizon_s + 1e-9, p.time_step_s)
+
+    def _object_boxes(self, objects: Sequence[TrackedObject], lanes: Mapping[int, FloatArray] | None) -> FloatArray:
+        """Predicted object footprints (T, M, 4, 2): they do not depend on the ego's trajectory."""
+        pred = predict_objects(objects, self._times(), lanes)
         hl = np.array([0.5 * o.length_m for o in objects])
         hw = np.array([0.5 * o.width_m for o in objects])
-        obj = _boxes(pred[..., 0], pred[..., 1], pred[..., 2], hl[None, :], hw[None, :])
+        return _boxes(pred[..., 0], pred[..., 1], pred[..., 2], hl[None, :], hw[None, :])
+
+    def _first_conflict(self, traj: Trajectory, objects: Sequence[TrackedObject], obj: FloatArray,
+                        shift_m: float = 0.0) -> tuple[float, int] | None:
+        times = self._times()
+        ego = self._ego_boxes(traj, times, shift_m)
         hit = boxes_overlap(ego[:, None], obj)
         if not hit.any():
             return None
@@ -144,21 +154,29 @@ class LowLevelCollisionCheck:
 
     def check(self, traj: Trajectory, objects: Sequence[TrackedObject],
               lanes: Mapping[int, FloatArray] | None = None) -> CheckResult:
-        """Keep a safe trajectory; else return a lateral shift or a stop profile short of the conflict."""
+        """Keep a safe trajectory; else return a lateral shift or a stop profile short of the conflict.
+
+        The objects' predicted footprints are computed once and shared by every candidate.
+        """
+        boxes = self._object_boxes(objects, lanes) if objects else None
+
+        def conflict_of(candidate: Trajectory, shift_m: float = 0.0) -> tuple[float, int] | None:
+            return None if boxes is None else self._first_conflict(candidate, objects, boxes, shift_m)
+
         inside = self._inside(traj, self.drivable)
         if not inside.all():
             leave = int(np.argmin(inside))
             stop = self.stop_profile(traj, float(traj.t_s[leave]) if leave > 0 else 0.0)
-            return CheckResult(self.first_conflict(stop, objects, lanes) is None, "stop_drivable", stop)
-        conflict = self.first_conflict(traj, objects, lanes)
+            return CheckResult(conflict_of(stop) is None, "stop_drivable", stop)
+        conflict = conflict_of(traj)
         if conflict is None:
             return CheckResult(True, "keep", traj)
         for shift in self.params.lateral_shifts_m:
             in_lane = self._inside(traj, self.lane_area, shift).all()
-            if in_lane and self.first_conflict(traj, objects, lanes, shift) is None:
+            if in_lane and conflict_of(traj, shift) is None:
                 return CheckResult(True, "shift", shifted(traj, shift), conflict[0], conflict[1])
         stop = self.stop_profile(traj, conflict[0])
-        return CheckResult(self.first_conflict(stop, objects, lanes) is None, "stop", stop, conflict[0], conflict[1])
+        return CheckResult(conflict_of(stop) is None, "stop", stop, conflict[0], conflict[1])
 
     def stop_profile(self, traj: Trajectory, conflict_time_s: float) -> Trajectory:
         """The same path, braking to stand ``stop_distance_m`` before where the car would be at the
