@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from annieway_gym.types import TrackedObject, Trajectory, WorldSnapshot
-from annieway_gym.world.geometry import FloatArray
+from annieway_gym.world.geometry import FloatArray, cumulative_length, project_on_polyline
 from fsm_baseline.context import PlannerContext
 from fsm_baseline.managers.traffic import predicted_path
 from fsm_baseline.planning.collision_check import LowLevelCollisionCheck
@@ -26,6 +26,9 @@ FREE_SPACE_STATES = frozenset({"Zone", "DriveKTurn", "DriveRecover", "GetBackOnT
 
 
 STOP_LINE_RADIUS_M = 2.5
+LANE_REUSE_M = 0.5  # an object this close to its last predicted lane path is still on it
+LANE_REUSE_AHEAD_M = 30.0  # predict this much further than needed, so the path lasts a few cycles
+MAX_TRACKED_LANES = 64
 PATH_FILTER_STEP_M = 2.0  # predicted paths are sampled at least this densely for the reach filter
 
 
@@ -59,6 +62,7 @@ class CollisionCheckStage:
         self.params = params or LowLevelCheckParams()
         self._checker: LowLevelCollisionCheck | None = None
         self._stops: FloatArray | None = None
+        self._lanes: dict[int, tuple[FloatArray, FloatArray]] = {}  # object id -> (path, stations)
         self._stops_graph: object | None = None
         self.last_action = "keep"
 
@@ -112,6 +116,28 @@ class CollisionCheckStage:
                     f"in {result.conflict_time_s if result.conflict_time_s is not None else 0.0:.1f} s")
         return result.trajectory
 
+    def _lane_of(self, ctx: PlannerContext, obj: TrackedObject, reach_m: float, stops: FloatArray) -> FloatArray:
+        """The object's predicted lane path, reused from an earlier cycle while it still follows it.
+
+        A lane search per object per cycle dominated the cycle; an object that is still within
+        ``LANE_REUSE_M`` of the path it was predicted on, heading along it, with enough path left,
+        keeps that path (the prediction projects the object onto it each time anyway).
+        """
+        assert ctx.graph is not None
+        cached = self._lanes.get(obj.object_id)
+        if cached is not None:
+            path, stations = cached
+            if len(path) >= 2:
+                dist, station, heading, _ = project_on_polyline(path, obj.pose.x_m, obj.pose.y_m)
+                aligned = math.cos(obj.pose.yaw_rad - heading) > 0.9
+                if dist <= LANE_REUSE_M and aligned and stations[-1] - station >= reach_m:
+                    return path
+        path = _until_stop_line(predicted_path(ctx.graph, obj, reach_m + LANE_REUSE_AHEAD_M), stops)
+        self._lanes[obj.object_id] = (path, cumulative_length(path))
+        if len(self._lanes) > 4 * MAX_TRACKED_LANES:
+            self._lanes.clear()
+        return path
+
     def _in_reach(self, traj: Trajectory, near: list[TrackedObject], checker: LowLevelCollisionCheck,
                   ctx: PlannerContext) -> tuple[list[TrackedObject], dict[int, FloatArray]]:
         """The objects whose predicted motion can reach the ego's footprint at all, and their lanes.
@@ -143,8 +169,7 @@ class CollisionCheckStage:
                 continue
             path: FloatArray | None = None
             if obj.speed_mps > 0.3:
-                path = _until_stop_line(predicted_path(ctx.graph, obj, max(obj.speed_mps * p.horizon_s, 5.0)),
-                                        stops)
+                path = self._lane_of(ctx, obj, max(obj.speed_mps * p.horizon_s, 5.0), stops)
                 lanes[obj.object_id] = path
             if path is None or len(path) < 2:  # straight on along its heading (either way for a negative speed)
                 c, s = math.cos(obj.pose.yaw_rad), math.sin(obj.pose.yaw_rad)
