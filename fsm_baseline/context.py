@@ -145,13 +145,31 @@ class PlannerContext:
             else np.zeros(1)
         path_end = float(stations[-1] - start - 0.5 * self.ego.length_m)
         curvature = path_curvature(line)
-        curve_v = curve_speed_limits(curvature, stations, p.curve_lateral_accel_mps2, p.comfort_decel_mps2,
-                                     max(target, 0.1))
+        cap: float | np.ndarray = max(target, 0.1)
+        if path is None:  # slow down before a lane with a lower limit, not on it
+            cap = np.minimum(cap, self._limits_ahead(scene))
+        curve_v = curve_speed_limits(curvature, stations, p.curve_lateral_accel_mps2, p.comfort_decel_mps2, cap)
         plan = SpeedPlan(target, stop_at_m, lead_gap, lead_speed or 0.0,
                          path_end_m=path_end if path_end < p.lead_search_distance_m else None)
         profile = integrate_profile(abs(self.ego.speed_mps), plan, self.limits, p.trajectory_horizon_s,
                                     p.trajectory_dt_s, stations - start, curve_v)
         return trajectory_along(line, start, profile, self.time_s, Gear.DRIVE, turn_signal)
+
+    def _limits_ahead(self, scene: Scene) -> np.ndarray:
+        """The speed limit (less the margin) at each vertex of the route-ahead polyline."""
+        graph, route, p = self.require_graph(), self.route, self.params
+        if route is None:
+            return np.full(len(scene.ahead.polyline), scene.speed_limit_mps)
+        by_index: dict[int, float] = {}
+        out = np.empty(len(scene.ahead.vertex_route_index))
+        for k, i in enumerate(scene.ahead.vertex_route_index.tolist()):
+            limit = by_index.get(i)
+            if limit is None:
+                edge = graph.edges[route.edges[i]]
+                mps = edge.max_speed_mps if edge.max_speed_mps is not None else p.default_speed_mps
+                limit = by_index[i] = max(mps - p.speed_limit_margin_mps, 0.5)
+            out[k] = limit
+        return out
 
     def stop_now(self, decel_mps2: float | None = None, turn_signal: TurnSignal = TurnSignal.NONE) -> Trajectory:
         """Brake to a standstill straight ahead with a bounded deceleration (Pause, Error, Goal)."""

@@ -53,8 +53,9 @@ class Profile:
 
 
 def curve_speed_limits(curvature_1pm: FloatArray, stations_m: FloatArray, lateral_accel_mps2: float,
-                       decel_mps2: float, cap_mps: float) -> FloatArray:
-    """Allowed speed at each station: the curve limit, braked back to earlier stations."""
+                       decel_mps2: float, cap_mps: float | FloatArray) -> FloatArray:
+    """Allowed speed at each station: the curve limit (and a per-station cap such as the speed
+    limit of each lane ahead), braked back to earlier stations."""
     v = np.minimum(np.sqrt(lateral_accel_mps2 / np.maximum(np.abs(curvature_1pm), 1e-6)), cap_mps)
     vl: list[float] = v.tolist()  # the pass is sequential: Python floats, not numpy scalars
     sl: list[float] = np.asarray(stations_m, dtype=np.float64).tolist()
