@@ -528,6 +528,12 @@ class TrafficManager:
                 across_e = 0.5 * (abs(math.sin(rel)) * elen + abs(math.cos(rel)) * ewid)
                 if not abs(lat) < wi / 2 + across_e + 0.3:
                     continue
+                # the straight box ahead points off a curving path (the end of a turn): the ego
+                # only leads if it is also beside the NPC's own path ahead
+                veh = self.vehicles[i]
+                s_e, lat_path = veh.path.project(ex, ey, hint_m=float(self.s[i]) + lon)
+                if s_e > float(self.s[i]) and abs(lat_path) >= wi / 2 + across_e + 0.3:
+                    continue
                 g = lon - li / 2 - elen / 2
                 if g < gap[i]:
                     gap[i] = g
