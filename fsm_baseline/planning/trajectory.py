@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from annieway_gym.types import FloatArray, Gear, Trajectory
 from fsm_baseline.planning.footprint import FootprintChecker
@@ -77,35 +78,67 @@ def _headings(xy: FloatArray, direction: int, yaw_start: float, yaw_end: float) 
     return np.unwrap(mid)
 
 
+def smoothing_levels(iterations: int) -> list[int]:
+    """The pass counts tried by :func:`smooth_segment`, smallest first: ``iterations`` halved
+    down to one pass (60 -> 1, 3, 7, 15, 30, 60)."""
+    levels: list[int] = []
+    while iterations > 0:
+        levels.append(iterations)
+        iterations //= 2
+    return levels[::-1]
+
+
 def smooth_segment(seg: PathSegment, checker: FootprintChecker | None, iterations: int,
                    weight: float, max_curvature_1pm: float = math.inf) -> PathSegment:
     """Fourth-difference smoothing: it evens out curvature jumps between primitives but leaves
     constant-curvature arcs (and so the turning limit) alone, unlike Laplacian smoothing, which
-    tightens arcs. The ends are held (ramped weight); undone where it would collide."""
+    tightens arcs. The ends are held (ramped weight); undone where it would collide.
+
+    The passes run once, keeping the positions after 1, 3, 7, 15, 30 and ``iterations`` passes
+    (see :func:`smoothing_levels`); the largest level whose result keeps the curvature within 2 %
+    of the limit (or no worse than the unsmoothed segment's) and is collision-free is returned,
+    the segment itself when none is. This is what smoothing from scratch at each level, largest
+    first, gives, for about half the passes.
+    """
     n = seg.poses.shape[0]
     if n < 6 or iterations <= 0:
         return seg
     # the weight ramps up from zero over the first and last metre, so the end poses and their
     # headings (cusps, the goal) stay as searched and no curvature kink appears next to them
     rank = np.minimum(np.arange(n), np.arange(n)[::-1]).astype(np.float64)
-    ramp = np.clip((rank - 1.0) / SMOOTHING_RAMP_SAMPLES, 0.0, 1.0)[2:-2, None] * min(weight, 1.0 / 16.0)
-    ramp_c = ramp[:, 0]
-    tries = iterations
-    while tries > 0:
-        # x + iy as one complex array: one C-level convolution per pass instead of ten slices
-        z = seg.poses[:, 0] + 1j * seg.poses[:, 1]
-        for _ in range(tries):
+    ramp_c = np.clip((rank - 1.0) / SMOOTHING_RAMP_SAMPLES, 0.0, 1.0)[2:-2] * min(weight, 1.0 / 16.0)
+    kappa_limit = max(max_curvature_1pm * 1.02, float(np.max(_seg_curvature(seg))))
+    yaw0, yaw1 = float(seg.poses[0, 2]), float(seg.poses[-1, 2])
+    # x + iy as one complex array: one C-level convolution per pass instead of ten slices
+    z = seg.poses[:, 0] + 1j * seg.poses[:, 1]
+    snapshots: list[npt.NDArray[np.complex128]] = []
+    done = 0
+    for level in smoothing_levels(iterations):
+        for _ in range(level - done):
             z[2:-2] -= ramp_c * np.convolve(z, _FOURTH_DIFFERENCE, mode="valid")
-        xy = np.column_stack([z.real, z.imag])
-        yaw = _headings(xy, seg.direction, float(seg.poses[0, 2]), float(seg.poses[-1, 2]))
-        poses = np.column_stack([xy, yaw])
-        ds = np.hypot(np.diff(xy[:, 0]), np.diff(xy[:, 1]))
-        kappa = np.abs(np.diff(yaw)) / np.maximum(ds, 1e-9)
-        if float(np.max(kappa)) <= max(max_curvature_1pm * 1.02, float(np.max(_seg_curvature(seg))))\
-                and (checker is None or checker.all_free(poses)):
-            return PathSegment(poses, seg.direction)
-        tries //= 2
+        done = level
+        snapshots.append(z.copy())
+    for zs in reversed(snapshots):
+        candidate = _smoothed(zs, seg.direction, yaw0, yaw1, kappa_limit, checker)
+        if candidate is not None:
+            return candidate
     return seg
+
+
+def _smoothed(z: npt.NDArray[np.complex128], direction: int, yaw0: float, yaw1: float, kappa_limit: float,
+              checker: FootprintChecker | None) -> PathSegment | None:
+    """The segment with positions ``z`` (x + iy) and headings from them, or None when it breaks the
+    curvature limit or collides."""
+    xy = np.column_stack([z.real, z.imag])
+    yaw = _headings(xy, direction, yaw0, yaw1)
+    ds = np.hypot(np.diff(xy[:, 0]), np.diff(xy[:, 1]))
+    kappa = np.abs(np.diff(yaw)) / np.maximum(ds, 1e-9)
+    if float(np.max(kappa)) > kappa_limit:
+        return None
+    poses = np.column_stack([xy, yaw])
+    if checker is not None and not checker.all_free(poses):
+        return None
+    return PathSegment(poses, direction)
 
 
 def _seg_curvature(seg: PathSegment) -> FloatArray:

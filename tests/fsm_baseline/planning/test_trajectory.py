@@ -1,0 +1,87 @@
+"""Smoothing of gear segments: one run of passes gives what smoothing from scratch at every level gives."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fsm_baseline.planning.footprint import FootprintChecker
+from fsm_baseline.planning.params import ZonePlannerParams
+from fsm_baseline.planning.trajectory import (
+    _FOURTH_DIFFERENCE,
+    SMOOTHING_RAMP_SAMPLES,
+    PathSegment,
+    _headings,
+    _seg_curvature,
+    smooth_segment,
+    smoothing_levels,
+    split_at_cusps,
+)
+from fsm_baseline.planning.zone_map import ZoneMap, port_pose
+from fsm_baseline.planning.zone_planner import ZoneGoal, ZonePlanner
+
+
+def _largest_accepted_level(seg: PathSegment, checker: FootprintChecker, iterations: int, weight: float,
+                            kmax: float) -> PathSegment:
+    """Reference: every level from the largest down, each from the unsmoothed segment."""
+    n = seg.poses.shape[0]
+    rank = np.minimum(np.arange(n), np.arange(n)[::-1]).astype(np.float64)
+    ramp = np.clip((rank - 1.0) / SMOOTHING_RAMP_SAMPLES, 0.0, 1.0)[2:-2] * min(weight, 1.0 / 16.0)
+    for level in reversed(smoothing_levels(iterations)):
+        z = seg.poses[:, 0] + 1j * seg.poses[:, 1]
+        for _ in range(level):
+            z[2:-2] -= ramp * np.convolve(z, _FOURTH_DIFFERENCE, mode="valid")
+        xy = np.column_stack([z.real, z.imag])
+        yaw = _headings(xy, seg.direction, float(seg.poses[0, 2]), float(seg.poses[-1, 2]))
+        kappa = np.abs(np.diff(yaw)) / np.maximum(np.hypot(np.diff(xy[:, 0]), np.diff(xy[:, 1])), 1e-9)
+        poses = np.column_stack([xy, yaw])
+        if float(np.max(kappa)) <= max(kmax * 1.02, float(np.max(_seg_curvature(seg)))) and checker.all_free(poses):
+            return PathSegment(poses, seg.direction)
+    return seg
+
+
+def test_smoothing_levels() -> None:
+    assert smoothing_levels(60) == [1, 3, 7, 15, 30, 60]
+    assert smoothing_levels(1) == [1]
+    assert smoothing_levels(0) == []
+
+
+@pytest.mark.parametrize("spot_id", ["14.1", "14.3", "14.5"])
+def test_smoothing_equals_smoothing_from_scratch_at_every_level(sample_zone: ZoneMap, params: ZonePlannerParams,
+                                                                spot_id: str) -> None:
+    zone = sample_zone.with_parked_cars(sample_zone.neighbour_spots(spot_id), params.vehicle)
+    planner = ZonePlanner.from_zone_map(zone, params)
+    checker = planner.base_checker
+    spot = zone.spot(spot_id)
+    entry = port_pose(zone.entries[0], checker, params.vehicle, entering=True)
+    exit_pose = port_pose(zone.exits[0], checker, params.vehicle, entering=False)
+    assert entry is not None and exit_pose is not None
+    kmax = params.vehicle.max_curvature_1pm
+    for start, goal in ((entry, ZoneGoal.park(spot, params.vehicle)),
+                        (spot.parked_pose(params.vehicle), ZoneGoal.leave_spot(exit_pose))):
+        plan = planner.plan(start, goal)
+        assert plan.found
+        for seg in split_at_cusps(plan.poses, plan.directions):
+            # a wiggled copy, so that smoothing has something to do
+            wiggle = seg.poses.copy()
+            wiggle[3:-3, 1] += 0.02 * np.sin(np.arange(wiggle.shape[0] - 6))
+            for s in (seg, PathSegment(wiggle, seg.direction)):
+                got = smooth_segment(s, checker, params.smoothing_iterations, params.smoothing_weight, kmax)
+                want = _largest_accepted_level(s, checker, params.smoothing_iterations, params.smoothing_weight,
+                                               kmax)
+                np.testing.assert_allclose(got.poses, want.poses, atol=1e-12)
+
+
+def test_smoothing_evens_a_kink_and_keeps_the_ends(params: ZonePlannerParams) -> None:
+    s = np.linspace(0.0, 10.0, 101)
+    yaw = np.where(s < 5.0, 0.0, 0.05)
+    x = np.concatenate([[0.0], np.cumsum(0.1 * np.cos(yaw[:-1]))])
+    y = np.concatenate([[0.0], np.cumsum(0.1 * np.sin(yaw[:-1]))])
+    seg = PathSegment(np.column_stack([x, y, yaw]), 1)
+    out = smooth_segment(seg, None, 60, 0.05, params.vehicle.max_curvature_1pm)
+    assert out is not seg
+    np.testing.assert_allclose(out.poses[[0, -1]], seg.poses[[0, -1]], atol=1e-12)
+    assert float(np.max(_seg_curvature(out))) < float(np.max(_seg_curvature(seg)))
+    assert math.isclose(out.poses[-1, 2], seg.poses[-1, 2])
