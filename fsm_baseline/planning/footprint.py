@@ -128,6 +128,24 @@ class FootprintChecker:
                 return False
         return bool(np.all(self.free(poses)))
 
+    def first_free_path(self, paths: list[FloatArray], coarse_stride: int = 8) -> int | None:
+        """The index of the first of ``paths`` (each densely sampled, (N_k, 3)) that is entirely
+        free, or None: the poses :meth:`path_free` checks first (every ``coarse_stride``-th) of
+        all paths in one batch, then the rest of each path that passed, in order. The answer is
+        the one :meth:`path_free` on each path in turn would give."""
+        if not paths:
+            return None
+        coarse = [np.asarray(p, dtype=np.float64).reshape(-1, 3) for p in paths]
+        picks = [p[coarse_stride // 2::coarse_stride] if p.shape[0] > 2 * coarse_stride else p[:0] for p in coarse]
+        sizes = np.array([q.shape[0] for q in picks])
+        ok = self.free(np.concatenate(picks)) if sizes.sum() else np.ones(0, dtype=bool)
+        bad = np.add.reduceat(~ok, np.concatenate([[0], np.cumsum(sizes)[:-1]])) if ok.size else np.zeros(len(paths))
+        bad = np.where(sizes > 0, bad, 0)
+        for k, p in enumerate(coarse):
+            if bad[k] == 0 and self.all_free(p):
+                return k
+        return None
+
     def _circles_clear(self, poses: FloatArray) -> BoolArray:
         c = np.cos(poses[:, 2])[:, None]
         s = np.sin(poses[:, 2])[:, None]

@@ -293,21 +293,43 @@ def sample_path(start: Sequence[float], path: ReedsSheppPath, spacing_m: float) 
     """Poses along ``path`` every ``spacing_m`` or less (segment ends included).
 
     Returns ``(poses (N, 3), direction (N,))`` where ``direction[i]`` is +1/-1, the gear used to
-    arrive at pose i (``direction[0]`` is the gear of the first segment).
+    arrive at pose i (``direction[0]`` is the gear of the first segment). The segment start poses
+    are chained in scalar arithmetic and all samples computed in one vectorised pass.
     """
     x, y, yaw = float(start[0]), float(start[1]), float(start[2])
-    parts: list[FloatArray] = [np.array([[x, y, yaw]])]
-    dir_parts: list[FloatArray] = []
-    for kind, length in path.segments:
-        kappa = 0.0 if kind == "S" else (1.0 / path.radius_m if kind == "L" else -1.0 / path.radius_m)
-        n = max(1, math.ceil(abs(length) / spacing_m - 1e-9))
-        seg = arc_poses(x, y, yaw, kappa, np.linspace(0.0, length, n + 1)[1:])
-        parts.append(seg)
-        dir_parts.append(np.full(n, 1.0 if length > 0 else -1.0))
-        x, y, yaw = float(seg[-1, 0]), float(seg[-1, 1]), float(seg[-1, 2])
-    poses = np.concatenate(parts)
-    first = dir_parts[0][:1] if dir_parts else np.ones(1)
-    direction = np.concatenate([first, *dir_parts])
+    segs = path.segments
+    if not segs:
+        return np.array([[x, y, yaw]]), np.ones(1)
+    m = len(segs)
+    rows: list[tuple[float, float, float, float, float]] = []
+    ns: list[int] = []
+    for kind, ln in segs:
+        kap = 0.0 if kind == "S" else (1.0 / path.radius_m if kind == "L" else -1.0 / path.radius_m)
+        rows.append((x, y, yaw, kap, ln))
+        ns.append(max(1, math.ceil(abs(ln) / spacing_m - 1e-9)))
+        if kap == 0.0:
+            x, y = x + ln * math.cos(yaw), y + ln * math.sin(yaw)
+        else:
+            heading = yaw + kap * ln
+            x, y = x + (math.sin(heading) - math.sin(yaw)) / kap, y - (math.cos(heading) - math.cos(yaw)) / kap
+            yaw = heading
+    x0, y0, yaw0, kappa, length = np.array(rows).T
+    counts = np.array(ns, dtype=np.intp)
+    seg = np.repeat(np.arange(m), counts)
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    step = np.arange(seg.size) - first[seg] + 1
+    s = length[seg] * step / counts[seg]
+    k_s, yaw_s = kappa[seg], yaw0[seg]
+    straight = k_s == 0.0
+    safe = np.where(straight, 1.0, k_s)
+    heading = yaw_s + k_s * s
+    poses = np.empty((seg.size + 1, 3))
+    poses[0] = (float(start[0]), float(start[1]), float(start[2]))
+    poses[1:, 0] = x0[seg] + np.where(straight, s * np.cos(yaw_s), (np.sin(heading) - np.sin(yaw_s)) / safe)
+    poses[1:, 1] = y0[seg] + np.where(straight, s * np.sin(yaw_s), -(np.cos(heading) - np.cos(yaw_s)) / safe)
+    poses[1:, 2] = heading
+    gear = np.where(length > 0, 1.0, -1.0)
+    direction = np.concatenate([gear[:1], gear[seg]])
     return poses, direction
 
 
@@ -322,3 +344,242 @@ def arc_poses(x: float, y: float, yaw: float, curvature_1pm: float, s_m: FloatAr
         y - (np.cos(heading) - math.cos(yaw)) / curvature_1pm,
         heading,
     ])
+
+
+# --- many start/goal pairs at once ------------------------------------------------------------
+# The same 48 words as :func:`_candidates`, in the same order, evaluated with numpy for N pairs:
+# the candidates before the search and the shortcut pass ask for the words between one pose and
+# many others, where one vectorised evaluation replaces dozens of scalar ones.
+
+_BoolArr = np.ndarray
+_VecSolver = Callable[[FloatArray, FloatArray, FloatArray], "tuple[_BoolArr, tuple[FloatArray, ...]]"]
+
+
+def _vmod2pi(angle: FloatArray) -> FloatArray:
+    wrapped = np.fmod(angle, _TWO_PI)
+    wrapped = np.where(wrapped <= -_PI, wrapped + _TWO_PI, wrapped)
+    return np.asarray(np.where(wrapped > _PI, wrapped - _TWO_PI, wrapped))
+
+
+def _vtau_omega(u: FloatArray, v: FloatArray, xi: FloatArray, eta: FloatArray,
+                phi: FloatArray) -> tuple[FloatArray, FloatArray]:
+    delta = _vmod2pi(u - v)
+    a = np.sin(u) - np.sin(delta)
+    b = np.cos(u) - np.cos(delta) - 1.0
+    t1 = np.arctan2(eta * a - xi * b, xi * a + eta * b)
+    t2 = 2.0 * (np.cos(delta) - np.cos(v) - np.cos(u)) + 3.0
+    tau = np.where(t2 < 0, _vmod2pi(t1 + _PI), _vmod2pi(t1))
+    return tau, _vmod2pi(tau - u + v - phi)
+
+
+def _v_lp_sp_lp(x: FloatArray, y: FloatArray, phi: FloatArray) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
+    dx, dy = x - np.sin(phi), y - 1.0 + np.cos(phi)
+    u, t = np.hypot(dx, dy), np.arctan2(dy, dx)
+    v = _vmod2pi(phi - t)
+    return (t >= -_EPS) & (v >= -_EPS), (t, u, v)
+
+
+def _v_lp_sp_rp(x: FloatArray, y: FloatArray, phi: FloatArray) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
+    dx, dy = x + np.sin(phi), y - 1.0 - np.cos(phi)
+    u1 = np.hypot(dx, dy) ** 2
+    t1 = np.arctan2(dy, dx)
+    ok = u1 >= 4.0
+    u = np.sqrt(np.where(ok, u1 - 4.0, 0.0))
+    t = _vmod2pi(t1 + np.arctan2(2.0, u))
+    v = _vmod2pi(t - phi)
+    return ok & (t >= -_EPS) & (v >= -_EPS), (t, u, v)
+
+
+def _v_lp_rm_l(x: FloatArray, y: FloatArray, phi: FloatArray) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
+    xi, eta = x - np.sin(phi), y - 1.0 + np.cos(phi)
+    u1, theta = np.hypot(xi, eta), np.arctan2(eta, xi)
+    ok = u1 <= 4.0
+    u = -2.0 * np.arcsin(0.25 * np.minimum(u1, 4.0))
+    t = _vmod2pi(theta + 0.5 * u + _PI)
+    v = _vmod2pi(phi - t + u)
+    return ok & (t >= -_EPS) & (u <= _EPS), (t, u, v)
+
+
+def _v_lp_rup_lum_rm(x: FloatArray, y: FloatArray, phi: FloatArray) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
+    xi, eta = x + np.sin(phi), y - 1.0 - np.cos(phi)
+    rho = 0.25 * (2.0 + np.hypot(xi, eta))
+    ok = rho <= 1.0
+    u = np.arccos(np.minimum(rho, 1.0))
+    t, v = _vtau_omega(u, -u, xi, eta, phi)
+    return ok & (t >= -_EPS) & (v <= _EPS), (t, u, -u, v)
+
+
+def _v_lp_rum_lum_rp(x: FloatArray, y: FloatArray, phi: FloatArray) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
+    xi, eta = x + np.sin(phi), y - 1.0 - np.cos(phi)
+    rho = (20.0 - xi * xi - eta * eta) / 16.0
+    ok = (rho >= 0.0) & (rho <= 1.0)
+    u = -np.arccos(np.clip(rho, 0.0, 1.0))
+    ok &= u >= -_HALF_PI
+    t, v = _vtau_omega(u, u, xi, eta, phi)
+    return ok & (t >= -_EPS) & (v >= -_EPS), (t, u, u, v)
+
+
+def _v_lp_rm_sm_lm(x: FloatArray, y: FloatArray, phi: FloatArray) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
+    xi, eta = x - np.sin(phi), y - 1.0 + np.cos(phi)
+    rho, theta = np.hypot(xi, eta), np.arctan2(eta, xi)
+    ok = rho >= 2.0
+    r = np.sqrt(np.where(ok, rho * rho - 4.0, 0.0))
+    u = 2.0 - r
+    t = _vmod2pi(theta + np.arctan2(r, -2.0))
+    v = _vmod2pi(phi - _HALF_PI - t)
+    return ok & (t >= -_EPS) & (u <= _EPS) & (v <= _EPS), (t, np.full_like(t, -_HALF_PI), u, v)
+
+
+def _v_lp_rm_sm_rm(x: FloatArray, y: FloatArray, phi: FloatArray) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
+    xi, eta = x + np.sin(phi), y - 1.0 - np.cos(phi)
+    rho, t = np.hypot(-eta, xi), np.arctan2(xi, -eta)
+    u = 2.0 - rho
+    v = _vmod2pi(t + _HALF_PI - phi)
+    return (rho >= 2.0) & (t >= -_EPS) & (u <= _EPS) & (v <= _EPS), (t, np.full_like(t, -_HALF_PI), u, v)
+
+
+def _v_lp_rm_slm_rp(x: FloatArray, y: FloatArray, phi: FloatArray) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
+    xi, eta = x + np.sin(phi), y - 1.0 - np.cos(phi)
+    rho = np.hypot(xi, eta)
+    ok = rho >= 2.0
+    u = 4.0 - np.sqrt(np.where(ok, rho * rho - 4.0, 0.0))
+    ok &= u <= _EPS
+    t = _vmod2pi(np.arctan2((4.0 - u) * xi - 2.0 * eta, -2.0 * xi + (u - 4.0) * eta))
+    v = _vmod2pi(t - phi)
+    half = np.full_like(t, -_HALF_PI)
+    return ok & (t >= -_EPS) & (v >= -_EPS), (t, half, u, half, v)
+
+
+_VBASE: tuple[_VecSolver, ...] = (_v_lp_sp_lp, _v_lp_sp_rp, _v_lp_rm_l, _v_lp_rup_lum_rm, _v_lp_rum_lum_rp,
+                                  _v_lp_rm_sm_lm, _v_lp_rm_sm_rm, _v_lp_rm_slm_rp)
+MAX_SEGMENTS = 5
+_VARIANT_SIGN = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+
+
+def _word_layout() -> list[tuple[int, int, float, bool, bool, tuple[str, ...]]]:
+    """(base index, variant index, sign, reflect, reverse, kinds in driving order) per word, in
+    the order of :func:`_candidates`."""
+    out = []
+    for b, (_solver, word, backwards) in enumerate(_BASE):
+        variants = [(1.0, False, False), (-1.0, False, False), (1.0, True, False), (-1.0, True, False)]
+        if backwards:
+            variants += [(1.0, False, True), (-1.0, False, True), (1.0, True, True), (-1.0, True, True)]
+        for v, (sign, reflect, reverse) in enumerate(variants):
+            kinds = tuple(_SWAP[k] if reflect else k for k in word)
+            out.append((b, v, sign, reflect, reverse, kinds[::-1] if reverse else kinds))
+    return out
+
+
+WORDS = _word_layout()
+WORD_KINDS: tuple[tuple[str, ...], ...] = tuple(w[5] for w in WORDS)
+
+
+@dataclass(frozen=True)
+class WordTable:
+    """Every Reeds-Shepp word for N start/goal pairs: ``segments[n, w, k]`` is the signed length in
+    metres of segment k of word w (in driving order, 0 past the word's end and where the word does
+    not exist), ``lengths[n, w]`` its total (``inf`` where the word cannot reach the goal);
+    ``WORD_KINDS[w]`` names the segments."""
+
+    segments: FloatArray
+    lengths: FloatArray
+    radius_m: float
+
+    @property
+    def shortest_m(self) -> FloatArray:
+        return np.asarray(np.min(self.lengths, axis=1))
+
+    def paths(self, n: int, max_length_m: float = math.inf, allowed: _BoolArr | None = None) -> list[ReedsSheppPath]:
+        """The words of pair ``n`` shorter than ``max_length_m`` (and ``allowed[w]``), as
+        :func:`reeds_shepp_paths` gives them (shortest first, zero-length segments and duplicates
+        dropped)."""
+        lengths = self.lengths[n] if allowed is None else np.where(allowed, self.lengths[n], np.inf)
+        order = np.argsort(lengths, kind="stable")
+        out: list[ReedsSheppPath] = []
+        seen: set[tuple[tuple[str, int], ...]] = set()
+        scale = 1e-9 * self.radius_m
+        for w in order.tolist():
+            if not lengths[w] < max_length_m:
+                break
+            segs = self.segments[n, w].tolist()
+            kept = tuple((k, ln) for k, ln in zip(WORD_KINDS[w], segs, strict=False) if abs(ln) > scale)
+            key = tuple((k, round(ln / self.radius_m * 1e4)) for k, ln in kept)
+            if kept and key not in seen:
+                seen.add(key)
+                out.append(ReedsSheppPath(segments=kept, radius_m=self.radius_m))
+        return out
+
+
+def reeds_shepp_table(starts: FloatArray, goals: FloatArray, radius_m: float) -> WordTable:
+    """All 48 words between ``starts[n]`` and ``goals[n]`` (both (N, 3) or broadcastable)."""
+    s = np.atleast_2d(np.asarray(starts, dtype=np.float64))
+    g = np.atleast_2d(np.asarray(goals, dtype=np.float64))
+    s, g = np.broadcast_arrays(s, g)
+    dx, dy = g[:, 0] - s[:, 0], g[:, 1] - s[:, 1]
+    c, sn = np.cos(s[:, 2]), np.sin(s[:, 2])
+    x = (c * dx + sn * dy) / radius_m
+    y = (-sn * dx + c * dy) / radius_m
+    phi = _vmod2pi(g[:, 2] - s[:, 2])
+    xb = x * np.cos(phi) + y * np.sin(phi)
+    yb = x * np.sin(phi) - y * np.cos(phi)
+    # the 8 variants of the goal (4 reflections, and the same of the time-reversed goal), stacked
+    gx = np.concatenate([x, -x, x, -x, xb, -xb, xb, -xb])
+    gy = np.concatenate([y, y, -y, -y, yb, yb, -yb, -yb])
+    gp = np.concatenate([phi, -phi, -phi, phi, phi, -phi, -phi, phi])
+    n = x.shape[0]
+    segments = np.zeros((n, len(WORDS), MAX_SEGMENTS))
+    lengths = np.empty((n, len(WORDS)))
+    w0 = 0
+    for b, (_solver, _word, backwards) in enumerate(_BASE):
+        k = 8 if backwards else 4
+        ok, parts = _VBASE[b](gx[: k * n], gy[: k * n], gp[: k * n])
+        m = len(parts)
+        signed = np.stack(parts, axis=-1).reshape(k, n, m) * (_VARIANT_SIGN[:k, None, None] * radius_m)
+        if backwards:
+            signed[4:] = signed[4:, :, ::-1]
+        ok = ok.reshape(k, n)
+        signed = np.where(ok[:, :, None], signed, 0.0)
+        segments[:, w0: w0 + k, :m] = signed.transpose(1, 0, 2)
+        lengths[:, w0: w0 + k] = np.where(ok, np.sum(np.abs(signed), axis=2), np.inf).T
+        w0 += k
+    return WordTable(segments, lengths, radius_m)
+
+
+def reeds_shepp_lengths(starts: FloatArray, goals: FloatArray, radius_m: float) -> FloatArray:
+    """:func:`reeds_shepp_length` for N pairs at once."""
+    return reeds_shepp_table(starts, goals, radius_m).shortest_m
+
+
+def _signs(table: WordTable) -> FloatArray:
+    """+1 / -1 per segment of every word, 0 for the zero-length segments a path drops."""
+    seg = table.segments
+    return np.asarray(np.where(np.abs(seg) > 1e-9 * table.radius_m, np.sign(seg), 0.0))
+
+
+def first_run_ok(table: WordTable, wanted: int, min_run_m: float, from_end: bool = False) -> _BoolArr:
+    """:meth:`ReedsSheppPath.obeys` for one end and every word of ``table``: whether the first
+    (``from_end``: last) run is driven in gear ``wanted`` for at least ``min_run_m``."""
+    signs = _signs(table)
+    order = range(MAX_SEGMENTS - 1, -1, -1) if from_end else range(MAX_SEGMENTS)
+    going = np.ones(table.lengths.shape, dtype=bool)
+    run = np.zeros(table.lengths.shape)
+    for k in order:
+        s = signs[:, :, k]
+        going &= (s == 0.0) | (s == wanted)
+        run += np.where(going, np.abs(table.segments[:, :, k]), 0.0)
+    return np.asarray((run >= min_run_m) & (run > 0.0))
+
+
+def gear_changes(table: WordTable, before: FloatArray, after: FloatArray) -> FloatArray:
+    """Direction changes of every word of ``table``, counting a change from gear ``before[n]`` at
+    its start and to gear ``after[n]`` at its end (0: none)."""
+    signs = _signs(table)
+    prev = np.broadcast_to(np.asarray(before, dtype=np.float64)[:, None], table.lengths.shape).copy()
+    changes = np.zeros(table.lengths.shape)
+    for k in range(MAX_SEGMENTS):
+        s = signs[:, :, k]
+        changes += (s != 0.0) & (prev != 0.0) & (s != prev)
+        prev = np.where(s != 0.0, s, prev)
+    nxt = np.asarray(after, dtype=np.float64)[:, None]
+    changes += (nxt != 0.0) & (prev != 0.0) & (prev != nxt)
+    return changes

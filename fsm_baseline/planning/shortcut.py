@@ -10,20 +10,24 @@ radius (every word is made of full-lock arcs and straights) and the collision ch
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
 
 from annieway_gym.types import FloatArray
 from fsm_baseline.planning.footprint import FootprintChecker
-from fsm_baseline.planning.reeds_shepp import reeds_shepp_length, reeds_shepp_paths, sample_path
+from fsm_baseline.planning.reeds_shepp import (
+    first_run_ok,
+    gear_changes,
+    reeds_shepp_length,
+    reeds_shepp_paths,
+    reeds_shepp_table,
+    sample_path,
+)
 
 ANCHOR_SPACING_M = 1.0
 MIN_GAIN_M = 0.05
-
-
-def _cusps(directions: FloatArray) -> int:
-    return int(np.count_nonzero(np.diff(directions) != 0)) if directions.size > 1 else 0
 
 
 def shortcut_path(poses: FloatArray, directions: FloatArray, checker: FootprintChecker, radius_m: float,
@@ -32,14 +36,16 @@ def shortcut_path(poses: FloatArray, directions: FloatArray, checker: FootprintC
     """A path no longer than ``poses`` (N, 3) with gears ``directions`` (N,); see the module doc.
 
     A gear rule is only met by a first (last) run of at least ``min_gear_run_m`` in that gear.
-    ``max_evaluations`` bounds the Reeds-Shepp evaluations (about 50 µs each), so the pass costs
-    a few milliseconds at most.
+    ``max_evaluations`` bounds the stretches (start, end pairs) evaluated; the pairs from one start
+    are evaluated together (see :func:`_replacement`).
     """
     n = poses.shape[0]
     if n < 3:
         return poses, directions
     step = np.hypot(np.diff(poses[:, 0]), np.diff(poses[:, 1]))
     along = np.concatenate([[0.0], np.cumsum(step)])
+    # changes[b] - changes[a]: gear changes between poses a and b
+    changes = np.concatenate([[0], np.cumsum(np.diff(directions) != 0)])
     every = max(1, round(ANCHOR_SPACING_M / spacing_m))
     cusp_idx = np.flatnonzero(np.diff(directions[1:]) != 0) + 1
     anchors = np.unique(np.concatenate([np.arange(0, n, every), cusp_idx, [n - 1]]))
@@ -49,48 +55,113 @@ def shortcut_path(poses: FloatArray, directions: FloatArray, checker: FootprintC
     k = 0
     while k < anchors.size - 1:
         i = int(anchors[k])
-        replaced = False
+        # the pairs (i, j) worth a Reeds-Shepp evaluation, farthest first, as many as the budget allows
+        ends: list[tuple[int, int]] = []
         for m in range(anchors.size - 1, k + 1, -1):
-            if budget <= 0:
+            if len(ends) >= budget:
                 break
             j = int(anchors[m])
-            old_len = along[j] - along[i]
-            a, b = poses[i], poses[j]
-            if math.hypot(b[0] - a[0], b[1] - a[1]) >= old_len - MIN_GAIN_M:
-                continue
-            budget -= 1
-            if reeds_shepp_length(a, b, radius_m) >= old_len - MIN_GAIN_M:
-                continue
-            # gear changes at i, inside and at j (directions[k] is the gear arriving at pose k;
-            # the gear arriving at i is that of the output so far)
-            before = out_dirs[-1][-1:] if i > 0 else np.zeros(0)
-            after = directions[j + 1: j + 2]
-            old_cusps = _cusps(np.concatenate([before, directions[i + 1: j + 2]]))
-            for path in reeds_shepp_paths(tuple(a), tuple(b), radius_m):
-                if path.length_m >= old_len - MIN_GAIN_M:
-                    break
-                if not path.obeys(start_direction if i == 0 else None, final_direction if j == n - 1 else None,
-                                  min_gear_run_m):
-                    continue
-                new_poses, new_dirs = sample_path(tuple(a), path, spacing_m)
-                if _cusps(np.concatenate([before, new_dirs[1:], after])) > old_cusps:
-                    continue
-                if not checker.path_free(new_poses[1:]):
-                    continue
-                out_poses.append(new_poses[1:])
-                out_dirs.append(new_dirs[1:])
-                k = m
-                replaced = True
-                break
-            if replaced:
-                break
-        if not replaced:
-            nxt = int(anchors[k + 1])
-            out_poses.append(poses[i + 1: nxt + 1])
-            out_dirs.append(directions[i + 1: nxt + 1])
-            k += 1
+            if math.hypot(poses[j, 0] - poses[i, 0], poses[j, 1] - poses[i, 1]) < along[j] - along[i] - MIN_GAIN_M:
+                ends.append((m, j))
+        # the farthest pair alone first (scalar: on a searched path it is usually the answer),
+        # then the others in one vectorised evaluation
+        before = out_dirs[-1][-1] if i > 0 else 0.0
+        rules = (checker, radius_m, spacing_m, start_direction, final_direction, min_gear_run_m)
+        found = _replacement(poses, directions, along, changes, i, ends[:1], before, *rules)
+        if found is None and len(ends) > 1:
+            found = _replacement(poses, directions, along, changes, i, ends[1:], before, *rules)
+            if found is not None:
+                found = (found[0] + 1, found[1], found[2])
+        if found is not None:
+            r, new_poses, new_dirs = found
+            budget -= r + 1
+            out_poses.append(new_poses)
+            out_dirs.append(new_dirs)
+            k = ends[r][0]
+            continue
+        budget -= len(ends)
+        nxt = int(anchors[k + 1])
+        out_poses.append(poses[i + 1: nxt + 1])
+        out_dirs.append(directions[i + 1: nxt + 1])
+        k += 1
     new = np.concatenate(out_poses)
     dirs = np.concatenate(out_dirs)
     if dirs.size > 1:
         dirs[0] = dirs[1]
     return new, dirs
+
+
+def _replacement(poses: FloatArray, directions: FloatArray, along: FloatArray, changes: FloatArray, i: int,
+                 ends: list[tuple[int, int]], before: float, checker: FootprintChecker, radius_m: float,
+                 spacing_m: float, start_direction: int | None, final_direction: int | None,
+                 min_gear_run_m: float) -> tuple[int, FloatArray, FloatArray] | None:
+    """The first of ``ends`` (anchor index, pose index j) whose stretch i..j a shorter free
+    Reeds-Shepp word can replace without a new direction change or a broken gear rule, as
+    (position in ``ends``, poses, gears) of the shortest such word; None when there is none.
+
+    The words of every pair come from one vectorised evaluation; lengths, gear rules and
+    direction changes are masked for all of them at once, so only words that pass are sampled
+    and collision-checked.
+    """
+    if not ends:
+        return None
+    n = poses.shape[0]
+    js = np.array([j for _m, j in ends])
+    limit = along[js] - along[i] - MIN_GAIN_M
+    # direction changes of the stretch now (with the gear arriving at i) and with each word
+    after = np.where(js + 1 < n, directions[np.minimum(js + 1, n - 1)], 0.0)
+    old = changes[np.minimum(js + 1, n - 1)] - changes[i + 1]
+    old = old + float(before != 0.0 and before != directions[i + 1])
+    if len(ends) == 1:
+        return _single_replacement(poses, i, int(js[0]), float(limit[0]), before, float(after[0]), float(old[0]),
+                                   checker, radius_m, spacing_m, start_direction, final_direction, min_gear_run_m)
+    table = reeds_shepp_table(poses[i], poses[js], radius_m)
+    allowed = table.lengths < limit[:, None]
+    if i == 0 and start_direction is not None:
+        allowed &= first_run_ok(table, start_direction, min_gear_run_m)
+    last = js == n - 1
+    if final_direction is not None and np.any(last):
+        allowed &= ~last[:, None] | first_run_ok(table, final_direction, min_gear_run_m, from_end=True)
+    allowed &= gear_changes(table, np.full(js.size, before), after) <= old[:, None]
+    # words are collision-checked in batches of growing size (1, 2, 4, ... words): the first
+    # stretch usually succeeds on a searched path, and a candidate path often has none at all
+    batch: list[tuple[int, FloatArray, FloatArray]] = []
+    size = 1
+    rows = np.flatnonzero(np.any(allowed, axis=1)).tolist()
+    for q, r in enumerate(rows):
+        for path in table.paths(r, float(limit[r]), allowed[r]):
+            new_poses, new_dirs = sample_path(tuple(poses[i]), path, spacing_m)
+            batch.append((r, new_poses[1:], new_dirs[1:]))
+        if len(batch) >= size or q == len(rows) - 1:
+            first = checker.first_free_path([t[1] for t in batch])
+            if first is not None:
+                return batch[first]
+            batch = []
+            size *= 2
+    return None
+
+
+def _single_replacement(poses: FloatArray, i: int, j: int, limit_m: float, before: float, after: float,
+                        old_changes: float, checker: FootprintChecker, radius_m: float, spacing_m: float,
+                        start_direction: int | None, final_direction: int | None,
+                        min_gear_run_m: float) -> tuple[int, FloatArray, FloatArray] | None:
+    """:func:`_replacement` for one pair, with the scalar Reeds-Shepp functions (one vectorised
+    evaluation costs as much as a dozen scalar ones)."""
+    a, b = tuple(poses[i]), tuple(poses[j])
+    if reeds_shepp_length(a, b, radius_m) >= limit_m:
+        return None
+    first_rule = start_direction if i == 0 else None
+    final_rule = final_direction if j == poses.shape[0] - 1 else None
+    tried: list[tuple[int, FloatArray, FloatArray]] = []
+    for path in reeds_shepp_paths(a, b, radius_m):
+        if path.length_m >= limit_m:
+            break
+        if not path.obeys(first_rule, final_rule, min_gear_run_m):
+            continue
+        gears = [g for g in (before, *(math.copysign(1.0, ln) for _k, ln in path.segments), after) if g != 0.0]
+        if sum(1 for g, h in itertools.pairwise(gears) if g != h) > old_changes:
+            continue
+        new_poses, new_dirs = sample_path(a, path, spacing_m)
+        tried.append((0, new_poses[1:], new_dirs[1:]))
+    first = checker.first_free_path([t[1] for t in tried])
+    return tried[first] if first is not None else None
