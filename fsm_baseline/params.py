@@ -89,6 +89,9 @@ class PlannerParams:
     change_back_length_m: float = 12.0  # the ramp back from the oncoming lane
     pass_ramp_length_m: float = 12.0  # the ramp out when passing an obstacle (DARPA: the pass within 40 m)
     pass_fore_gap_m: float = 5.0  # the ramp out ends this far before the obstacle
+    pass_fore_separation_m: float = 8.5  # leave the lane at least this far behind it (DARPA: 8 m fore and aft)
+    backup_speed_mps: float = 1.5  # reversing along the lane to make room for a pass
+    backup_clearance_m: float = 5.0  # keep this far from whatever stands behind when reversing
     overtake_speed_mps: float = 4.0  # speed while passing on the oncoming lane
     lane_change_abort_ttc_s: float = 3.0  # acute danger: an oncoming vehicle this close in time
 

@@ -317,7 +317,8 @@ class FollowingJudge:
 
     Stopped behind: at each ego standstill onset with a standing lead within
     ``stopped_behind_range_m`` and not at a stop line, the gap is recorded for that lead; the last one
-    per lead (where the ego settled) is the event.
+    per lead (where the ego settled) is the event. A standstill reached in reverse (backing up to
+    make room for a pass) is not an approach and does not count.
     """
 
     def __init__(self, params: JudgeParams) -> None:
@@ -352,8 +353,8 @@ class FollowingJudge:
             if self._start_s is not None:
                 self._gaps.append(lead.gap_m)
                 self._last_s = f.t_s
-        if f.stop_onset and lead is not None and lead.speed_mps < p.stop_speed_mps and \
-                lead.gap_m <= p.stopped_behind_range_m and not at_stop_line:
+        if f.stop_onset and f.gear is not Gear.REVERSE and lead is not None and lead.speed_mps < p.stop_speed_mps \
+                and lead.gap_m <= p.stopped_behind_range_m and not at_stop_line:
             self.stopped_behind[lead.object_id] = {"lead": lead.object_id, "time_s": f.t_s, "gap_m": lead.gap_m}
 
     def results(self) -> dict[str, Criterion]:
@@ -410,12 +411,13 @@ class PassingJudge:
     The ego is *centred* while its centre is within ``pass_offset_m`` of its lane's centre line. When it
     leaves that band with a standing lead within ``pass_trigger_range_m`` (seen in the last centred
     frame), a pass starts; the lane ahead at that moment is frozen and everything is measured along it.
-    The pass ends when the ego is centred again with its rear ahead of the obstacle's front; going back
-    behind the obstacle aborts it. Distance = along-lane distance from the last centred frame to the
-    end. Fore separation = gap from the ego's front to the obstacle's rear when the ego's centre crosses
-    out of the lane (half a lane width); aft separation = gap from the obstacle's front to the ego's rear
-    when it crosses back in. An unfinished pass that already ran past the obstacle and further than
-    ``pass_max_distance_m`` fails.
+    The pass ends when the ego is centred again with its rear ahead of the obstacle's front, in its lane
+    or in another lane of its direction (a multi-lane road: that lane is a travel lane, and there is
+    no aft separation to keep); going back behind the obstacle aborts it. Distance = along-lane
+    distance from the last centred frame to the end. Fore separation = gap from the ego's front to
+    the obstacle's rear when the ego's centre crosses out of the lane (half a lane width); aft
+    separation = gap from the obstacle's front to the ego's rear when it crosses back in. An unfinished pass
+    that already ran past the obstacle and further than ``pass_max_distance_m`` fails.
     """
 
     def __init__(self, params: JudgeParams) -> None:
@@ -464,9 +466,15 @@ class PassingJudge:
         ps.passed = ps.passed or ego_rear > obs_front
         if ps.passed and ps.aft_m is None and abs(o_e) < hw:
             ps.aft_m = ego_rear - obs_front
+        fix = f.fix
         if abs(o_e) < p.pass_offset_m:
             if ps.passed:
                 self._finish(ps, s_e, complete=True)
+            self._pass = None
+        elif ps.passed and fix is not None and abs(o_e) >= hw and abs(fix.offset_m) < p.pass_offset_m and \
+                fix.heading_error_rad < math.radians(45):
+            # centred in another lane of our direction past the obstacle: that lane is the travel lane now
+            self._finish(ps, s_e, complete=True)
             self._pass = None
         elif s_e > ps.corridor.line.length_m - 1.0 or f.t_s - ps.start_s > 120.0:
             if ps.passed:

@@ -6,7 +6,9 @@ picks the lane (the mission's, else an adjacent lane that runs long enough, cros
 intersection during the change and is not blocked: left before right, the left oncoming lane
 last), computes the change point from the distance to the obstacle, the ramp and its end point
 (and for an overtake the change-back points), and checks every vehicle's predicted motion
-against the change area. It waits at the change point while a check fails, returns to ``Drive``
+against the change area. Standing close behind a stopped car (DARPA: stop 5-10 m behind it), it
+first backs up along the free lane behind, so that it leaves the lane with DARPA's 8 m fore
+separation. It waits at the change point while a check fails, returns to ``Drive``
 when the cause disappears, and goes to ``Replan`` when no lane is applicable and the change is
 mandatory. The change itself follows one fixed path in map coordinates, so the ego's progress is
 its station on that path. Acute danger (a vehicle out of a sight shadow on the oncoming lane, a
@@ -22,13 +24,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from annieway_gym.types import Maneuver, TurnSignal
+from annieway_gym.types import Gear, Maneuver, Trajectory, TurnSignal
 from annieway_gym.world.geometry import FloatArray, cumulative_length, resample_polyline
 from fsm_baseline.hsm.engine import Result, reacts
 from fsm_baseline.hsm.events import EvProcess
 from fsm_baseline.managers.lane_change import ChangeCheck, check_lane_change
 from fsm_baseline.managers.progress import ProgressMonitor
-from fsm_baseline.motion.paths import lane_change_path
+from fsm_baseline.motion.paths import lane_change_path, trajectory_along
+from fsm_baseline.motion.profile import SpeedPlan, integrate_profile
 from fsm_baseline.scene.objects import (
     ObjectOnRoute,
     lead_vehicle,
@@ -212,6 +215,8 @@ class LaneChangePrepare(_InLaneChange):
     def on_entry(self) -> None:
         super().on_entry()
         self.check: ChangeCheck | None = None
+        self.backup_goal_gap_m: float | None = None  # reversing until the obstacle is this far ahead
+        self.backup_done = False
 
     @reacts(EvProcess, targets=(("ChangeToLeftLane", "at the change point, left lane clear"),
                                 ("ChangeToRightLane", "at the change point, right lane clear"),
@@ -224,6 +229,8 @@ class LaneChangePrepare(_InLaneChange):
         lc = self.lc
         if lc.cause != "mission" and not self._cause_persists(scene):
             return self.transit("DriveOnLane", reason="the cause of the lane change disappeared")
+        if lc.plan is None and lc.cause == "blocked" and self._backing_up(scene):
+            return self.forward()
         if lc.plan is None:
             lc.plan = self._plan(scene)
             if lc.plan is None:
@@ -249,6 +256,94 @@ class LaneChangePrepare(_InLaneChange):
         if not self.check.clear:
             ctx.say(f"waiting at the change point: {self.check.reason}")
         return self.forward()
+
+    # -- making room for a pass ----------------------------------------------------------------
+    def _pass_gap_m(self) -> float:
+        """The gap to a standing obstacle from which a pass leaves the lane with DARPA's fore separation.
+
+        The ego's centre crosses the lane edge half-way along the ramp out; one metre more for the
+        controller's lag behind the ramp.
+        """
+        p = self.ctx.params
+        return p.pass_fore_separation_m + 0.5 * p.pass_ramp_length_m + 1.0
+
+    def _backing_up(self, scene: Scene) -> bool:
+        """Reverse along the lane until a pass of the standing obstacle keeps the fore separation.
+
+        The ego stops 5-10 m behind a stopped vehicle (DARPA), closer than a pass out of the lane
+        can start from; it backs up once, as far as the lane behind is free (never closer than
+        ``backup_clearance_m`` to what stands there). True while it is reversing (output set).
+        """
+        ctx = self.ctx
+        p = ctx.params
+        if self.backup_done:
+            return False
+        obstacle = self._obstacle(scene)
+        if obstacle is None:
+            self.backup_done = True
+            return False
+        gap = obstacle[0]
+        back = self._lane_behind(scene)
+        room = self._room_behind(back) if back is not None else 0.0
+        if self.backup_goal_gap_m is None:
+            short = self._pass_gap_m() - gap
+            if short <= 0.5 or abs(ctx.ego.speed_mps) > p.stopped_speed_mps:
+                self.backup_done = True
+                return False
+            if room < 1.0:
+                ctx.say(f"no room behind to back up for the pass ({room:.1f} m)")
+                self.backup_done = True
+                return False
+            self.backup_goal_gap_m = gap + min(short, room)
+            ctx.say(f"backing up {min(short, room):.1f} m to pass with {p.pass_fore_separation_m:.0f} m separation")
+        remaining = min(self.backup_goal_gap_m - gap, room)
+        if remaining <= 0.2 and abs(ctx.ego.speed_mps) < p.stopped_speed_mps:
+            self.backup_done = True
+            return False
+        assert back is not None or remaining <= 0.2
+        if back is None:
+            ctx.output = ctx.stop_now()
+            return True
+        ctx.output = self._reverse_along(back, max(remaining, 0.0))
+        return True
+
+    def _lane_behind(self, scene: Scene) -> FloatArray | None:
+        """The current lane's centre line from the ego's centre backwards (reversing direction), or None."""
+        edge = scene.edge
+        if edge.lane_id is None:
+            return None
+        line = self.ctx.require_graph().lane_polyline(edge.lane_id)
+        if len(line) < 2:
+            return None
+        ego = self.ctx.ego.pose
+        c, _ = _station_on(line, ego.x_m, ego.y_m)
+        behind = line[cumulative_length(line) < c - 0.5]
+        if len(behind) < 1:
+            return None
+        return resample_polyline(np.vstack([[ego.x_m, ego.y_m], behind[::-1]]), 1.0)
+
+    def _room_behind(self, back: FloatArray) -> float:
+        """How far the ego may reverse along ``back``: to the lane's start, or short of a vehicle there."""
+        ctx = self.ctx
+        p = ctx.params
+        half = 0.5 * ctx.ego.length_m
+        room = float(cumulative_length(back)[-1]) - half - 1.0
+        snap = ctx.snapshot
+        if snap is not None and snap.objects:
+            width = ctx.require_scene().edge.width_m
+            for o in objects_on_route(_view(back), snap.objects, width, half, p.lead_lateral_margin_m):
+                if o.in_lane and o.gap_m > -1.0:
+                    room = min(room, o.gap_m - p.backup_clearance_m)
+                    break
+        return max(room, 0.0)
+
+    def _reverse_along(self, back: FloatArray, distance_m: float) -> Trajectory:
+        ctx = self.ctx
+        p = ctx.params
+        plan = SpeedPlan(p.backup_speed_mps, stop_at_m=distance_m)
+        profile = integrate_profile(abs(ctx.ego.speed_mps) if ctx.ego.gear is Gear.REVERSE else 0.0, plan,
+                                    ctx.limits, p.trajectory_horizon_s, p.trajectory_dt_s)
+        return trajectory_along(back, 0.0, profile, ctx.time_s, Gear.REVERSE, TurnSignal.HAZARD)
 
     # -- decisions -----------------------------------------------------------------------------
     def _cause_persists(self, scene: Scene) -> bool:
@@ -317,9 +412,11 @@ class LaneChangePrepare(_InLaneChange):
             back: tuple[float, float] | None = None
             end = d_start + ramp
             if kind is ChangeKind.OPPOSITE:
-                # change back once the rear is change_back_gap past the obstacle (DARPA: 8 m aft); the
-                # whole pass should stay within DARPA's 40 m
-                d_back = max(gap + length + ego.length_m + p.change_back_gap_m, d_start + ramp + 2.0)
+                # the centre crosses back into our lane half-way along the ramp back: there the rear
+                # is change_back_gap past the obstacle (DARPA: 8 m aft), and the whole pass stays
+                # within DARPA's 40 m
+                d_back = max(gap + length + ego.length_m + p.change_back_gap_m - 0.5 * p.change_back_length_m,
+                             d_start + ramp + 2.0)
                 back = (d_back, p.change_back_length_m)
                 end = d_back + p.change_back_length_m
                 # AnnieWAY's merging length: that much of the oncoming lane must be free
@@ -333,6 +430,8 @@ class LaneChangePrepare(_InLaneChange):
                 # smoothstep peak ~ 5.8 x offset x v^2 / L^2, so L grows with speed
                 comfortable = 3.3 * max(abs(ego.speed_mps), p.turn_speed_mps)
                 ramp_k = float(np.clip(comfortable, p.lane_change_length_m, 2.0 * p.lane_change_length_m))
+                if self.lc.cause == "blocked" and abs(ego.speed_mps) < 1.0:
+                    ramp_k = p.pass_ramp_length_m  # passing a standing obstacle from (almost) a standstill
                 start_k = max(gap - p.pass_fore_gap_m - ramp_k, 0.0) if self.lc.cause == "blocked" else 0.0
             plan = self._make(kind, base, target, start_k, ramp_k, back, edge.width_m, gap)
             if plan is not None and self._long_enough(plan, target):

@@ -137,6 +137,59 @@ def test_stopped_behind_a_stopped_vehicle(gap_m: float, passes: bool) -> None:
     assert crit["value"] == pytest.approx(gap_m, abs=0.1)
 
 
+def test_backing_up_from_a_stopped_vehicle_keeps_the_approach_stop() -> None:
+    """A pass may need room: the ego stops 7 m behind, then reverses to 15 m; the approach stop counts."""
+    lead_front = 150.0
+    lead = Actor(Path.lane(LANE), Motion(lead_front, 0.0), object_id=4)
+    approach = stop_at(60.0, 8.0, lead_front - 4.8 - 7.0, wait_s=3.0)
+    t_stop = sum(d for d, _ in approach.pieces)
+    s_stop = approach.at(t_stop)[0]
+
+    class Back(Motion):
+        def at(self, t_s: float) -> tuple[float, float, float]:
+            if t_s <= t_stop:
+                return approach.at(t_s)
+            tau = min(t_s - t_stop, 8.0)  # 0.5 m/s^2 for 4 s, then -0.5 m/s^2 for 4 s: 8 m back
+            if tau <= 4.0:
+                return s_stop - 0.25 * tau * tau, 0.5 * tau, 0.5
+            u = tau - 4.0
+            return s_stop - 4.0 - 2.0 * u + 0.25 * u * u, 2.0 - 0.5 * u, -0.5
+
+    ego = Actor(Path.lane(LANE), Back(0.0, 0.0))
+    frames = episode(ego, (lead,), t_stop + 12.0, gear=lambda t: Gear.DRIVE if t <= t_stop else Gear.REVERSE)
+    crit = _crit(judge_episode(sample_graph(), sample_mission((1, 2)), None, frames), "stopped_behind_gap")
+    assert crit["value"] == pytest.approx(7.0, abs=0.1)
+    assert crit["pass"] is True
+
+
+def test_pass_into_a_same_direction_lane_ends_centred_there() -> None:
+    """Two eastbound lanes: the ego moves to the left lane past a stopped car and stays; complete, fore only."""
+    from annieway_gym.types import Mission
+    from envs.maps import graph_from_text, road_rndf
+
+    graph = graph_from_text(road_rndf(2, 0), "<road 2x0>")
+    lane = graph.lane_polyline((1, 1))
+    obstacle_centre = 200.0
+    s_out = obstacle_centre - 2.4 - 5.0 - 20.0
+    ramp = 10.0
+
+    def offset(s: float) -> float:  # +4 m: the left lane's centre
+        if s <= s_out:
+            return 0.0
+        return 4.0 if s >= s_out + ramp else 2.0 * (1 - math.cos(math.pi * (s - s_out) / ramp))
+
+    obstacle = Actor(Path(lane), Motion(obstacle_centre, 0.0), object_id=9, front=False)
+    ego = Actor(Path(lane, offset), Motion(150.0, 6.0), front=False)
+    frames = episode(ego, (obstacle,), 20.0)
+    report = judge_episode(graph, Mission((1,)), None, frames)
+    passes = report["darpa_events"]["passing"]  # type: ignore[index]
+    assert len(passes) == 1 and passes[0]["complete"] is True and passes[0]["aft_m"] is None
+    fore = (obstacle_centre - 2.4) - (s_out + ramp / 2 + 2.4)  # front bumper when the centre crosses 2 m
+    assert _crit(report, "passing_separation")["value"] == pytest.approx(fore, abs=0.8)
+    assert _crit(report, "passing_separation")["pass"] is True
+    assert _crit(report, "passing_distance")["pass"] is True
+
+
 def _pass_offset(s_out: float, s_back: float, ramp_m: float = 10.0, width_m: float = 3.66):
     def offset(s: float) -> float:
         if s <= s_out or s >= s_back + ramp_m:

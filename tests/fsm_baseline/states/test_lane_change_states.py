@@ -73,6 +73,29 @@ def test_blockade_is_passed_on_the_oncoming_lane_within_40_m(graph: RoadGraph) -
     assert min(gap_ok) > 3.0  # never touched the blockade
 
 
+def test_backs_up_behind_a_stopped_car_to_pass_it_with_8_m_fore_separation(graph: RoadGraph) -> None:
+    """Stopped 5-10 m behind a standing car (DARPA), the ego reverses before it leaves the lane."""
+    car = TrackedObject(7, pose_on_lane(graph, (3, 1), 70.0), 0.0)
+
+    def world(t: float) -> Scene:
+        return [car], [], None
+
+    r = run(graph, MISSION, pose_on_lane(graph, (3, 1), 30.0), world, duration_s=60.0,
+            stop_when=lambda run_: "DriveOnOppositeLane" in run_.leaf)
+    assert "DriveOnOppositeLane" in r.leaf
+    line = graph.lane_polyline((3, 1))
+    station = [project_on_polyline(line, x, y)[1] for x, y in zip(r.x_m, r.y_m, strict=True)]
+    car_rear = 70.0 - car.length_m / 2
+    ego_half = 2.5
+    i_lc = r.leaf.index("LaneChangePrepare")
+    stood = station[i_lc]
+    assert 5.0 <= car_rear - (stood + ego_half) <= 10.0  # the approach stop
+    assert min(station[i_lc:]) < stood - 4.0  # backed up
+    half_width = graph.edges[graph.lane_edges[(3, 1)][0]].width_m / 2
+    i_out = next(i for i in range(i_lc, len(r.t_s)) if lateral_m(graph, r, i) > half_width)
+    assert car_rear - (station[i_out] + ego_half) >= 8.0  # DARPA: 8 m fore separation when leaving the lane
+
+
 def test_waits_at_the_change_point_for_oncoming_traffic(graph: RoadGraph) -> None:
     block = blockade_at(graph, (3, 1), 70.0)
     car = oncoming(graph, lambda t: 160.0 - 8.0 * t, 8.0)
