@@ -8,12 +8,27 @@ OMPL's Reeds-Shepp state space, with *our* footprint checker as their state vali
 (motions checked every ``sample_spacing_m``), on the same problems, measured in the same run.
 Also: a K-turn on a 2-lane road of 7 m total width.
 
+What is timed, so that both sides do the same work from the same inputs: the per-zone set-up is
+outside the clock for both (ours: building the ``ZonePlanner`` — grid, distance field, footprint
+offsets; OMPL: the state space, bounds, validity checker, ``SimpleSetup.setup()``). Inside the
+clock: ours is the whole ``ZonePlanner.plan`` (problem checks, candidates / search, shortcut,
+smoothing and trajectories — more than the first path); RRT-Connect is ``SimpleSetup.solve`` until
+its first solution (no simplification). The warm-up runs on a separate planner, so no measured
+problem finds a cache filled by it. OMPL calls the checker once per state through Python; the
+summary prints the share of RRT-Connect's time spent in that callback.
+
+Gear rules: ours must park forward in and leave a spot in reverse first (each for at least one
+search step, 0.8 m); OMPL's Reeds-Shepp planners have no such rule. Each OMPL path is decomposed
+into its Reeds-Shepp words (ours, which match OMPL's lengths) and checked against the problem's
+rule; the length target is judged against RRT* paths that obey it, and the others are listed.
+
 Run: ``.venv/bin/python benchmarks/bench_zone_planner.py [--budget-s 2.0] [--quick]``
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import os
 import statistics
@@ -32,7 +47,7 @@ from annieway_gym.world.rndf import read_rndf
 from fsm_baseline.planning.footprint import FootprintChecker
 from fsm_baseline.planning.kturn import plan_kturn
 from fsm_baseline.planning.params import ZonePlannerParams
-from fsm_baseline.planning.reeds_shepp import reeds_shepp_length
+from fsm_baseline.planning.reeds_shepp import reeds_shepp_length, reeds_shepp_path
 from fsm_baseline.planning.zone_map import build_zone_map, port_pose
 from fsm_baseline.planning.zone_planner import ZoneGoal, ZonePlanner
 
@@ -53,6 +68,8 @@ class Outcome:
     found: bool
     time_s: float
     length_m: float
+    obeys: bool = True
+    callback_s: float = 0.0
 
 
 def problems(params: ZonePlannerParams) -> list[Problem]:
@@ -96,12 +113,17 @@ def run_ompl(p: Problem, planner_name: str, budget_s: float, seed: int) -> Outco
     space.setBounds(bounds)
     ss = og.SimpleSetup(space)
     buf = np.zeros((1, 3))
+    spent = [0.0]
+    clock = time.perf_counter
 
     def valid(state: object) -> bool:
+        t = clock()
         buf[0, 0] = state.getX()  # type: ignore[attr-defined]
         buf[0, 1] = state.getY()  # type: ignore[attr-defined]
         buf[0, 2] = state.getYaw()  # type: ignore[attr-defined]
-        return bool(checker.free(buf)[0])
+        ok = bool(checker.free(buf)[0])
+        spent[0] += clock() - t
+        return ok
 
     ss.setStateValidityChecker(valid)
     si = ss.getSpaceInformation()
@@ -117,12 +139,43 @@ def run_ompl(p: Problem, planner_name: str, budget_s: float, seed: int) -> Outco
     ss.setStartAndGoalStates(start, goal, params.search.goal_position_tolerance_m)
     planner = og.RRTConnect(si) if planner_name == "rrtconnect" else og.RRTstar(si)
     ss.setPlanner(planner)
+    ss.setup()  # per-zone set-up, outside the clock like building our ZonePlanner
+    spent[0] = 0.0
     t0 = time.perf_counter()
     ss.solve(budget_s)
     elapsed = time.perf_counter() - t0
     if not ss.haveExactSolutionPath():
-        return Outcome(False, elapsed, math.nan)
-    return Outcome(True, elapsed, float(ss.getSolutionPath().length()))
+        return Outcome(False, elapsed, math.nan, callback_s=spent[0])
+    path = ss.getSolutionPath()
+    states = [(s.getX(), s.getY(), s.getYaw()) for s in path.getStates()]
+    return Outcome(True, elapsed, float(path.length()), obeys_gear_rules(states, p.goal, params),
+                   callback_s=spent[0])
+
+
+def obeys_gear_rules(states: list[tuple[float, float, float]], goal: ZoneGoal, params: ZonePlannerParams) -> bool:
+    """Whether a path through ``states`` (joined by shortest Reeds-Shepp words, as OMPL joins them)
+    starts and ends in the gears the goal asks for, each for at least one search step."""
+    radius = params.vehicle.turning_radius_m
+    segments: list[float] = []
+    for a, b in itertools.pairwise(states):
+        segments.extend(ln for _k, ln in reeds_shepp_path(a, b, radius).segments)
+    runs: list[list[float]] = []  # [gear, length] of each run of equal gear
+    for ln in segments:
+        gear = 1.0 if ln > 0 else -1.0
+        if runs and runs[-1][0] == gear:
+            runs[-1][1] += abs(ln)
+        else:
+            runs.append([gear, abs(ln)])
+    step = params.search.step_m
+    for wanted, run in ((goal.start_direction, runs[0] if runs else None),
+                        (goal.final_direction, runs[-1] if runs else None)):
+        if wanted is not None and (run is None or run[0] != wanted or run[1] < step - 1e-9):
+            return False
+    return True
+
+
+def _yes(o: Outcome) -> str:
+    return "-" if not o.found else ("yes" if o.obeys else "no")
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -139,10 +192,12 @@ def main(argv: list[str] | None = None) -> int:
     probs = problems(params)
     if args.quick:
         probs = probs[:4]
-    # warm up (imports, first numpy calls) so that no problem pays for them
-    run_ours(probs[0])
+    # warm up (imports, first numpy calls) so that no problem pays for them, on a planner of its
+    # own: the measured problems' planners start with empty caches
+    warm = probs[0]
+    run_ours(Problem(warm.name, ZonePlanner(warm.planner.base_grid.drivable, [], params), warm.start, warm.goal))
     print(f"{'problem':<12} {'ours s':>8} {'ours m':>8} {'RRTC s':>8} {'RRTC m':>8} {'RRT* m':>8} {'RS lb m':>8} "
-          f"{'RRTC/ours':>9} {'ours/RRT*':>9}")
+          f"{'RRTC/ours':>9} {'ours/RRT*':>9}  gear rule kept by RRTC / RRT*")
     rows = []
     for k, p in enumerate(probs):
         ours = run_ours(p)
@@ -153,8 +208,8 @@ def main(argv: list[str] | None = None) -> int:
                                 params.vehicle.turning_radius_m)
         rows.append((p, ours, rrtc, rrts))
         print(f"{p.name:<12} {ours.time_s:8.3f} {ours.length_m:8.1f} {rrtc.time_s:8.3f} {rrtc.length_m:8.1f} "
-              f"{rrts.length_m:8.1f} {lb:8.1f} {rrtc.time_s / ours.time_s:8.1f}x {ours.length_m / rrts.length_m:9.3f}",
-              flush=True)
+              f"{rrts.length_m:8.1f} {lb:8.1f} {rrtc.time_s / ours.time_s:8.1f}x {ours.length_m / rrts.length_m:9.3f}  "
+              f"{_yes(rrtc)} / {_yes(rrts)}", flush=True)
     ours_ok = [r for r in rows if r[1].found]
     times = [r[1].time_s for r in ours_ok]
     print()
@@ -172,6 +227,12 @@ def main(argv: list[str] | None = None) -> int:
               f"(target >= 5x on every problem: {sum(s >= 5 for s in speed)}/{len(speed)} met); "
               f"aggregate (total RRT-Connect time / total ours): "
               f"{sum(r[2].time_s for r in both_c) / sum(r[1].time_s for r in both_c):.1f}x")
+        share = sum(r[2].callback_s for r in both_c) / sum(r[2].time_s for r in both_c)
+        kept = [r for r in both_c if r[2].obeys]
+        print(f"RRT-Connect spent {100 * share:.0f}% of its time in the Python validity callback; its first path "
+              f"keeps the goal's gear rule on {len(kept)}/{len(both_c)} problems"
+              + (f" (on those, RRT-Connect / ours: median "
+                 f"{statistics.median([r[2].time_s / r[1].time_s for r in kept]):.1f}x)" if kept else ""))
     both_s = [r for r in rows if r[1].found and r[3].found]
     if both_s:
         ratio = [r[1].length_m / r[3].length_m for r in both_s]
@@ -180,6 +241,10 @@ def main(argv: list[str] | None = None) -> int:
               f"not met: {[r[0].name for r, x in zip(both_s, ratio, strict=True) if x > 1.0]}); aggregate "
               f"(total ours / total RRT*): "
               f"{sum(r[1].length_m for r in both_s) / sum(r[3].length_m for r in both_s):.3f}")
+        fair = [(r, x) for r, x in zip(both_s, ratio, strict=True) if r[3].obeys]
+        print(f"  against RRT* paths that keep the goal's gear rule ({len(fair)}/{len(both_s)}; breaking it: "
+              f"{[r[0].name for r in both_s if not r[3].obeys]}): ours <= RRT* on "
+              f"{sum(x <= 1.0 for _r, x in fair)}/{len(fair)} (not met: {[r[0].name for r, x in fair if x > 1.0]})")
     # K-turn
     lane = 3.5
     cur = np.array([[-40, -lane / 2], [40, -lane / 2]])
