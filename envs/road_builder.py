@@ -46,6 +46,10 @@ class GraphLane(AbstractLane):
         self._a = pts[:-1]
         self._seg = seg
         self._l2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12)
+        # the same vectors as contiguous columns, for :meth:`local_xy`
+        self._ax, self._ay = pts[:-1, 0].copy(), pts[:-1, 1].copy()
+        self._sx, self._sy = seg[:, 0].copy(), seg[:, 1].copy()
+        self._l2_list: list[float] = self._l2.tolist()
         self.seg_heading = np.arctan2(seg[:, 1], seg[:, 0])
         self.heading_list: list[float] = self.seg_heading.tolist()
         self.length = float(self.cum[-1])
@@ -74,17 +78,22 @@ class GraphLane(AbstractLane):
         return self.width
 
     def local_coordinates(self, position: np.ndarray) -> tuple[float, float]:
-        p = np.asarray(position, dtype=np.float64)
-        seg, l2 = self._seg, self._l2
-        rel = p - self._a
-        t = (rel[:, 0] * seg[:, 0] + rel[:, 1] * seg[:, 1]) / l2
+        return self.local_xy(float(position[0]), float(position[1]))
+
+    def local_xy(self, x_m: float, y_m: float) -> tuple[float, float]:
+        """(station, signed lateral offset) of a point: the first nearest segment, the end segments
+        extended. The ego locates itself every frame, so this is a short run of array calls on
+        precomputed columns."""
+        sx, sy = self._sx, self._sy
+        rx, ry = x_m - self._ax, y_m - self._ay
+        t = (rx * sx + ry * sy) / self._l2
         tc = np.minimum(np.maximum(t, 0.0), 1.0)
-        ex, ey = rel[:, 0] - seg[:, 0] * tc, rel[:, 1] - seg[:, 1] * tc
-        i = int(np.argmin(ex * ex + ey * ey))
-        ln = math.sqrt(l2[i])
-        ti = float(t[i]) if i in (0, len(l2) - 1) else float(tc[i])
+        ex, ey = rx - sx * tc, ry - sy * tc
+        i = int((ex * ex + ey * ey).argmin())
+        ln = math.sqrt(self._l2_list[i])
+        ti = float(t[i]) if i in (0, len(self._l2_list) - 1) else float(tc[i])
         lon = self.cum_list[i] + ti * ln
-        lat = float((seg[i, 0] * rel[i, 1] - seg[i, 1] * rel[i, 0]) / ln)
+        lat = (float(sx[i]) * float(ry[i]) - float(sy[i]) * float(rx[i])) / ln
         return lon, lat
 
     @classmethod
@@ -162,6 +171,28 @@ class RoutePath:
         for e, s in zip(self.edges, starts, strict=True):
             self.start_of.setdefault(e, s)
         self.start_station_m = start_station_m
+        self.cum_list: list[float] = self.cum.tolist()
+        # segment vectors and squared lengths, once: :meth:`project` slices them instead of
+        # recomputing them on every call (the same element-wise operations, so the same values)
+        pts = self.points
+        self._ax, self._ay = pts[:-1, 0], pts[:-1, 1]
+        self._sx, self._sy = pts[1:, 0] - pts[:-1, 0], pts[1:, 1] - pts[:-1, 1]
+        self._l2 = np.maximum(self._sx * self._sx + self._sy * self._sy, 1e-12)
+        self._l2_list: list[float] = self._l2.tolist()
+        self._pose_table: tuple[list[float], list[float], list[float], list[float], list[float]] | None = None
+
+    def pose_table(self) -> tuple[list[float], list[float], list[float], list[float], list[float]]:
+        """(x, y, heading, cos heading, sin heading) per vertex as Python lists, built on first use.
+
+        The heading of vertex i is that of segment i (the last vertex repeats the last segment's), so
+        a station in segment i is ``(x[i] + cos[i] * d, y[i] + sin[i] * d)`` with ``d`` from ``cum[i]``:
+        the NPCs' per-frame pose lookup runs on these floats (the cosines are numpy's, as before).
+        """
+        if self._pose_table is None:
+            h = np.append(self.seg_heading, self.seg_heading[-1])
+            self._pose_table = (self.points[:, 0].tolist(), self.points[:, 1].tolist(), h.tolist(),
+                                np.cos(h).tolist(), np.sin(h).tolist())
+        return self._pose_table
 
     def edge_at(self, station_m: float) -> tuple[int, int, float]:
         """(position in the route, edge, station on that edge) at a path station."""
@@ -177,25 +208,30 @@ class RoutePath:
 
     def project(self, x_m: float, y_m: float, hint_m: float | None = None, window_m: float = 30.0
                 ) -> tuple[float, float]:
-        """(station, signed lateral offset) of a point; searched around ``hint_m`` when given."""
-        pts, cum = self.points, self.cum
-        if hint_m is not None and len(pts) > 2:
-            lo = max(int(np.searchsorted(cum, hint_m - window_m)) - 1, 0)
-            hi = min(int(np.searchsorted(cum, hint_m + window_m)) + 1, len(pts) - 1)
+        """(station, signed lateral offset) of a point; searched around ``hint_m`` when given.
+
+        The nearest segment of the window (the first one on a tie); the segment vectors are
+        precomputed, and the window bounds come from ``bisect`` on the station list (what
+        ``searchsorted`` gives, without its per-call cost).
+        """
+        n = len(self.points)
+        if hint_m is not None and n > 2:
+            cum = self.cum_list
+            lo = max(bisect.bisect_left(cum, hint_m - window_m) - 1, 0)
+            hi = min(bisect.bisect_left(cum, hint_m + window_m) + 1, n - 1)
         else:
-            lo, hi = 0, len(pts) - 1
+            lo, hi = 0, n - 1
         if hi <= lo:
             return 0.0, 0.0
-        a = pts[lo:hi]
-        seg = pts[lo + 1:hi + 1] - a
-        l2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12)
-        rel = np.array([x_m, y_m]) - a
-        t = np.clip(np.einsum("ij,ij->i", rel, seg) / l2, 0.0, 1.0)
-        d2 = np.sum((rel - seg * t[:, None]) ** 2, axis=1)
-        i = int(np.argmin(d2))
-        ln = math.sqrt(l2[i])
-        lat = float((seg[i, 0] * rel[i, 1] - seg[i, 1] * rel[i, 0]) / ln)
-        return float(cum[lo + i] + t[i] * ln), lat
+        sx, sy, l2 = self._sx[lo:hi], self._sy[lo:hi], self._l2[lo:hi]
+        rx, ry = x_m - self._ax[lo:hi], y_m - self._ay[lo:hi]
+        t = np.minimum(np.maximum((rx * sx + ry * sy) / l2, 0.0), 1.0)
+        ex, ey = rx - sx * t, ry - sy * t
+        i = int((ex * ex + ey * ey).argmin())
+        ln = math.sqrt(self._l2_list[lo + i])
+        sxi, syi = float(sx[i]), float(sy[i])
+        lat = (sxi * float(ry[i]) - syi * float(rx[i])) / ln
+        return self.cum_list[lo + i] + float(t[i]) * ln, lat
 
 
 class LaneTracker:
@@ -225,14 +261,14 @@ class LaneTracker:
         best: tuple[float, int, float, float] | None = None
         if self.edge is not None:
             lane = self.lanes[self.edge]
-            lon, lat = lane.local_coordinates(np.array([x_m, y_m]))
+            lon, lat = lane.local_xy(x_m, y_m)
             if 0.0 <= lon <= lane.length and abs(lat) < 0.5 * lane.width and \
                     abs(wrap_angle(yaw_rad - lane.heading_at(lon))) < 0.5:
                 self.station_m, self.lateral_m = lon, lat
                 return self.edge
             for cand in self._candidates(self.edge):
                 lane = self.lanes[cand]
-                lon, lat = lane.local_coordinates(np.array([x_m, y_m]))
+                lon, lat = lane.local_xy(x_m, y_m)
                 overrun = max(-lon, lon - lane.length, 0.0)
                 err = abs(wrap_angle(yaw_rad - lane.heading_at(min(max(lon, 0.0), lane.length))))
                 score = abs(lat) + overrun + 2.0 * err + (0.0 if cand == self.edge else 0.05)

@@ -190,8 +190,32 @@ class TrafficManager:
         self._edge_speed = [self._speed_of_edge(e.index) for e in graph.edges]
         self._stop_inter = {n: i.index for i in reversed(graph.intersections) for n in i.stop_entries}
         self._dirty = True
-        self.xy = np.zeros((0, 2))
-        self.heading = np.zeros(0)
+        # per-NPC pose of the current frame as Python floats (see ``_positions``); ``xy`` and
+        # ``heading`` are numpy views of them, built when someone asks
+        self._x: list[float] = []
+        self._y: list[float] = []
+        self._h: list[float] = []
+        self._cos: list[float] = []
+        self._sin: list[float] = []
+        self._xy_arr: np.ndarray | None = None
+        self._heading_arr: np.ndarray | None = None
+        self._s_l: list[float] = []
+        self._v_l: list[float] = []
+        self._caps: list[list[float]] = []
+
+    @property
+    def xy(self) -> np.ndarray:
+        """(n, 2) NPC centre positions of the current frame."""
+        if self._xy_arr is None:
+            self._xy_arr = np.array([self._x, self._y], dtype=np.float64).T
+        return self._xy_arr
+
+    @property
+    def heading(self) -> np.ndarray:
+        """(n,) NPC headings of the current frame."""
+        if self._heading_arr is None:
+            self._heading_arr = np.array(self._h, dtype=np.float64)
+        return self._heading_arr
 
     # --- static tables ------------------------------------------------------------------------
     def _conflict_table(self) -> dict[int, set[int]]:
@@ -242,6 +266,7 @@ class TrafficManager:
         self.s = np.append(self.s, station_m)
         self.v = np.append(self.v, speed)
         self.crossings.append(self._crossings_of(path, params))
+        self._caps.append([self._cap(e, params) for e in path.edges])
         self.cursor.append(0)
         self._skip_passed(len(self.vehicles) - 1)
         self._dirty = True
@@ -280,6 +305,7 @@ class TrafficManager:
         keep = [i for i in range(len(self.vehicles)) if i not in drop]
         self.vehicles = [self.vehicles[i] for i in keep]
         self.crossings = [self.crossings[i] for i in keep]
+        self._caps = [self._caps[i] for i in keep]
         self.cursor = [self.cursor[i] for i in keep]
         self.s, self.v = self.s[keep], self.v[keep]
         self._dirty = True
@@ -297,123 +323,127 @@ class TrafficManager:
 
     # --- positions ----------------------------------------------------------------------------
     def _rebuild_bank(self) -> None:
-        pts, cum, head, lo, hi, off = [], [], [], [], [], []
-        base, n = 0.0, 0
+        """Per-NPC constants as Python lists, after a spawn, a removal or a stall.
+
+        Stations are laid end to end on one axis (each path starting 1 km after the previous one
+        ends), as the array form of the pose lookup did, so that a pose is computed from the same
+        floats: ``offset + station`` against the shifted vertex stations.
+        """
+        self._bank: list[tuple[float, list[float], int, float, tuple[list[float], ...]]] = []
+        base = 0.0
         for veh in self.vehicles:
             p = veh.path
-            pts.append(p.points)
-            cum.append(p.cum + base)
-            h = np.append(p.seg_heading, p.seg_heading[-1])
-            head.append(h)
-            off.append(base)
-            lo.append(n)
-            hi.append(n + max(len(p.points) - 2, 0))
-            n += len(p.points)
+            self._bank.append((base, [c + base for c in p.cum_list], max(len(p.points) - 2, 0), p.length_m,
+                               p.pose_table()))
             base += p.length_m + 1000.0
-        if self.vehicles:
-            self._bank_pts, self._bank_cum, self._bank_head = np.vstack(pts), np.concatenate(cum), np.concatenate(head)
-        self._off, self._lo, self._hi = np.array(off), np.array(lo), np.array(hi)
         self._len = np.array([veh.path.length_m for veh in self.vehicles])
         self._length = np.array([veh.LENGTH for veh in self.vehicles])
         self._width = np.array([veh.WIDTH for veh in self.vehicles])
+        self._len_l: list[float] = self._len.tolist()
+        self._length_l: list[float] = self._length.tolist()
+        self._width_l: list[float] = self._width.tolist()
+        self._half_l: list[float] = [w / 2 for w in self._length_l]
+        self._diag_l: list[float] = np.hypot(self._length, self._width).tolist()
         idms = [veh.idm for veh in self.vehicles]
-        self._a = np.array([q.max_accel_mps2 for q in idms])
-        self._b = np.array([q.comfort_decel_mps2 for q in idms])
-        self._T = np.array([q.time_headway_s for q in idms])
-        self._s0 = np.array([q.min_gap_m for q in idms])
-        self._delta = np.array([q.delta for q in idms])
-        self._a_l, self._b_l = self._a.tolist(), self._b.tolist()
-        self._T_l, self._s0_l = self._T.tolist(), self._s0.tolist()
-        self._root_l = (2.0 * np.sqrt(self._a * self._b)).tolist()
-        self._reach2 = (self._width[:, None] + self._width[None, :]) / 2 + 0.3
-        self._len2 = (self._length[:, None] + self._length[None, :]) / 2
-        self._diag = np.hypot(self._length, self._width)
-        self._diag2 = (self._diag[:, None] + self._diag[None, :]) / 2
+        self._a_l = [q.max_accel_mps2 for q in idms]
+        self._b_l = [q.comfort_decel_mps2 for q in idms]
+        self._T_l = [q.time_headway_s for q in idms]
+        self._s0_l = [q.min_gap_m for q in idms]
+        self._delta_l = [q.delta for q in idms]
+        self._root_l = (2.0 * np.sqrt(np.array(self._a_l) * np.array(self._b_l))).tolist()
+        # two NPCs further apart than this along x can neither touch nor lead one another: the
+        # corridor reaches 40 m ahead and a width across, a contact needs the half diagonals
+        self._pair_reach_m = max(40.0 + max(self._width_l, default=0.0) + 1.3, max(self._diag_l, default=0.0) + 1.0)
         self._dirty = False
 
     def _positions(self) -> None:
+        """Each NPC's pose from its station: the path vertex before it, plus the rest along its heading."""
         if self._dirty:
             self._rebuild_bank()
-        if not self.vehicles:
-            self.xy = np.zeros((0, 2))
-            self.heading = np.zeros(0)
-            return
-        g = self._off + np.minimum(np.maximum(self.s, 0.0), self._len)
-        idx = np.minimum(np.maximum(np.searchsorted(self._bank_cum, g, side="right") - 1, self._lo), self._hi)
-        h = self._bank_head[idx]
-        d = g - self._bank_cum[idx]
-        self.xy = self._bank_pts[idx] + np.column_stack([np.cos(h), np.sin(h)]) * d[:, None]
-        self.heading = h
+        xs, ys, hs, cs, sns = [], [], [], [], []
+        for (off, cum_b, hi, length, (px, py, ph, pc, ps)), si in zip(self._bank, self.s.tolist(), strict=True):
+            g = off + min(max(si, 0.0), length)
+            k = min(max(bisect.bisect_right(cum_b, g) - 1, 0), hi)
+            d = g - cum_b[k]
+            xs.append(px[k] + pc[k] * d)
+            ys.append(py[k] + ps[k] * d)
+            hs.append(ph[k])
+            cs.append(pc[k])
+            sns.append(ps[k])
+        self._x, self._y, self._h, self._cos, self._sin = xs, ys, hs, cs, sns
+        self._xy_arr = self._heading_arr = None
 
     # --- one frame ----------------------------------------------------------------------------
     def step(self, dt_s: float, ego: EgoView | None) -> list[int]:
-        """Advance all NPCs by ``dt_s``; returns the ids of NPCs the ego overlaps after the step."""
+        """Advance all NPCs by ``dt_s``; returns the ids of NPCs the ego overlaps after the step.
+
+        The frame runs on Python floats (``tolist`` once, ``np.array`` once at the end): with up to a
+        few tens of NPCs a numpy call costs more than the arithmetic it does.
+        """
         self.time_s += dt_s
         n = len(self.vehicles)
         if n == 0:
             self._update_ego_registry(ego)
             return []
-        if self._dirty or len(self.xy) != n:
+        if self._dirty or len(self._x) != n:
             self._positions()
         self._update_ego_registry(ego)
-        s, v = self.s, self.v
-        half = self._length / 2
-        gap, lead_v, lead_s = self._route_leaders(ego, half)
-        # speed: the edge's limit, slower through turns, braking ahead of a slower edge
-        v0 = np.empty(n)
-        speed_cap_accel = np.full(n, math.inf)
-        s_l, v_l, half_l = s.tolist(), v.tolist(), half.tolist()
-        for i, veh in enumerate(self.vehicles):
-            k0 = self._edge_k_list[i]
-            path, idm = veh.path, veh.idm
-            v0[i] = 0.0 if veh.stalled else min(idm.desired_speed_mps, self._cap(path.edges[k0], idm))
-            if k0 + 1 < len(path.edges):
-                nxt = self._cap(path.edges[k0 + 1], idm)
-                d = path.edge_starts[k0 + 1] - s_l[i] - half_l[i]
+        s_l, v_l = self.s.tolist(), self.v.tolist()
+        self._s_l, self._v_l = s_l, v_l
+        half_l = self._half_l
+        gap, lead_v, lead_s = self._route_leaders(ego, s_l, v_l)
+        # speed: the edge's limit, slower through turns, braking ahead of a slower edge (the caps of
+        # every route edge are fixed at spawn, see ``_caps``)
+        v0 = [0.0] * n
+        speed_cap_accel = [math.inf] * n
+        for i, (veh, k0, caps) in enumerate(zip(self.vehicles, self._edge_k_list, self._caps, strict=True)):
+            v0[i] = 0.0 if veh.stalled else min(veh.idm.desired_speed_mps, caps[k0])
+            if k0 + 1 < len(caps):
+                nxt = caps[k0 + 1]
                 vi = v_l[i]
-                if vi > nxt and d < 40.0:
-                    speed_cap_accel[i] = (nxt * nxt - vi * vi) / (2.0 * max(d, 0.5))
+                if vi > nxt:
+                    d = veh.path.edge_starts[k0 + 1] - s_l[i] - half_l[i]
+                    if d < 40.0:
+                        speed_cap_accel[i] = (nxt * nxt - vi * vi) / (2.0 * max(d, 0.5))
         # intersection rules, in vehicle order (a go reserves lanes for the vehicles after it); only
         # vehicles with a crossing in reach or under way can change any rule state this frame
-        stop_gap = np.full(n, 1e6)
-        for i in self._rule_candidates(half):
-            si = float(s[i])
-            line = self._rules(i, self.vehicles[i], si, float(lead_s[i]), ego)
+        stop_gap = [1e6] * n
+        for i in self._rule_candidates(s_l):
+            si = s_l[i]
+            line = self._rules(i, self.vehicles[i], si, lead_s[i], ego)
             if line is not None:
-                stop_gap[i] = line - si - float(half[i])
+                stop_gap[i] = line - si - half_l[i]
         self._corridor(gap, lead_v, ego)
-        self._integrate(gap, lead_v, v0, stop_gap, speed_cap_accel, dt_s)
+        s_new, v_new = self._integrate(s_l, v_l, gap, lead_v, v0, stop_gap, speed_cap_accel, dt_s)
+        self.s, self.v = np.array(s_new), np.array(v_new)
         self._positions()
-        done = np.nonzero(self.s >= self._len - 0.5)[0].tolist()
+        done = [i for i, (si, li) in enumerate(zip(s_new, self._len_l, strict=True)) if si >= li - 0.5]
         ego_hits = self._collisions(ego)
         if done:
             self.remove(done)
             self._positions()
         return ego_hits
 
-    def _integrate(self, gap: np.ndarray, lead_v: np.ndarray, v0: np.ndarray, stop_gap: np.ndarray,
-                   speed_cap_accel: np.ndarray, dt_s: float) -> None:
+    def _integrate(self, s: list[float], v: list[float], gap: list[float], lead_v: list[float], v0: list[float],
+                   stop_gap: list[float], speed_cap_accel: list[float], dt_s: float) -> tuple[list[float], list[float]]:
         """IDM acceleration (free road, leader, stop line as a virtual standing leader), the caps and the
-        ballistic update (no negative speeds), per NPC on Python floats.
+        ballistic update (no negative speeds), per NPC on Python floats: (new stations, new speeds).
 
-        The same IEEE operations as the array form (only the power stays an array call, so its
-        rounding is numpy's); for tens of NPCs a scalar loop is cheaper than ~25 array calls.
+        The same IEEE operations as the array form (the power is libm's ``pow`` either way).
         """
-        v = self.v.tolist()
-        v0l = v0.tolist()
-        ratio = [min(vi / max(v0i, 0.01), 10.0) for vi, v0i in zip(v, v0l, strict=True)]
-        power = np.power(np.array(ratio), self._delta).tolist()
         s_new, v_out = [], []
-        for vi, v0i, pw, gi, lvi, sgi, cap, si, a, b, t_h, s0, root in zip(
-                v, v0l, power, gap.tolist(), lead_v.tolist(), stop_gap.tolist(), speed_cap_accel.tolist(),
-                self.s.tolist(), self._a_l, self._b_l, self._T_l, self._s0_l, self._root_l, strict=True):
-            free = -b * min(vi, 1.0) * 2.0 if v0i <= 0.01 else a * (1.0 - pw)
+        for vi, v0i, dl, gi, lvi, sgi, cap, si, a, b, t_h, s0, root in zip(
+                v, v0, self._delta_l, gap, lead_v, stop_gap, speed_cap_accel, s, self._a_l, self._b_l, self._T_l,
+                self._s0_l, self._root_l, strict=True):
+            if v0i <= 0.01:
+                free = -b * min(vi, 1.0) * 2.0
+            else:
+                free = a * (1.0 - min(vi / v0i, 10.0) ** dl)
             s_star = s0 + max(0.0, vi * t_h + vi * (vi - lvi) / root)
             q = s_star / max(gi, 0.1)
             inter = a * (q * q)
-            s_line = 0.5 + max(0.0, vi * 1.0 + vi * vi / root)
             if sgi < 1e5:
-                ql = s_line / max(sgi, 0.05)
+                ql = (0.5 + max(0.0, vi * 1.0 + vi * vi / root)) / max(sgi, 0.05)
                 line = a * (ql * ql)
             else:
                 line = 0.0
@@ -427,20 +457,18 @@ class TrafficManager:
             ds = vi * vi / (2.0 * max(-acc, 1e-9)) if vn < 0.0 else 0.5 * (vi + vn) * dt_s
             s_new.append(si + max(ds, 0.0))
             v_out.append(max(vn, 0.0))
-        self.s = np.array(s_new)
-        self.v = np.array(v_out)
+        return s_new, v_out
 
-    def _route_leaders(self, ego: EgoView | None, half: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _route_leaders(self, ego: EgoView | None, s: list[float], v: list[float]
+                       ) -> tuple[list[float], list[float], list[float]]:
         """(gap, leader speed, leader rear station) of every NPC from the edges it is about to drive.
 
         Candidates are the other NPCs and the ego on those edges, and blockades on them; the first
         strictly nearest wins. A scan over Python floats: with tens of NPCs this beats an
         all-pairs array formulation, whose per-call overhead dominates at these sizes.
         """
-        s = self.s.tolist()
-        v = self.v.tolist()
-        lengths = self._length.tolist()
-        halves = half.tolist()
+        lengths = self._length_l
+        halves = self._half_l
         n = len(s)
         edge_k = [0] * n
         occ: dict[int, list[tuple[int, float, float, float]]] = {}
@@ -479,12 +507,12 @@ class TrafficManager:
                         if st > si - hi and st - si - hi < g:
                             g, lv, ls = st - si - hi, 0.0, st
             gap[i], lead_v[i], lead_s[i] = g, lv, ls
-        return np.array(gap), np.array(lead_v), np.array(lead_s)
+        return gap, lead_v, lead_s
 
-    def _rule_candidates(self, half: np.ndarray) -> list[int]:
+    def _rule_candidates(self, s: list[float]) -> list[int]:
         """NPCs whose crossing is under way or within the lookahead: the only ones :meth:`_rules` acts on."""
         out = []
-        s, h = self.s.tolist(), half.tolist()
+        h = self._half_l
         for i, (cr_list, k) in enumerate(zip(self.crossings, self.cursor, strict=True)):
             if k < len(cr_list):
                 cr = cr_list[k]
@@ -499,62 +527,99 @@ class TrafficManager:
             cap = min(cap, idm.turn_speed_mps)
         return cap
 
-    def _occupants(self, edge_k: list[int], ego: EgoView | None) -> dict[int, list[tuple[int, float, float, float]]]:
-        occ: dict[int, list[tuple[int, float, float, float]]] = {}
-        for i, veh in enumerate(self.vehicles):
-            k = edge_k[i]
-            e = veh.path.edges[k]
-            occ.setdefault(e, []).append((i, float(self.s[i]) - float(veh.path.edge_start_m[k]), float(self.v[i]),
-                                          veh.LENGTH))
-        if ego is not None and ego.edge is not None:
-            occ.setdefault(ego.edge, []).append((-1, ego.station_m, max(ego.speed_mps, 0.0), ego.length_m))
-        return occ
+    def _corridor(self, gap: list[float], lead_v: list[float], ego: EgoView | None) -> None:
+        """Leaders not on the route: the ego anywhere ahead, NPCs ahead heading the same way.
 
-    def _corridor(self, gap: np.ndarray, lead_v: np.ndarray, ego: EgoView | None) -> None:
-        """Leaders not on the route: the ego anywhere ahead, NPCs ahead heading the same way."""
-        xy, h = self.xy, self.heading
-        c, s = np.cos(h), np.sin(h)
-        if ego is not None:  # per NPC on Python floats (a handful of NPCs: cheaper than array calls)
-            ex, ey, elen, ewid = ego.x_m, ego.y_m, ego.length_m, ego.width_m
-            for i, (x, y, ci, si, hi, wi, li) in enumerate(zip(xy[:, 0].tolist(), xy[:, 1].tolist(), c.tolist(),
-                                                              s.tolist(), h.tolist(), self._width.tolist(),
-                                                              self._length.tolist(), strict=True)):
-                dx, dy = ex - x, ey - y
+        Also records overlapping NPC pairs (:meth:`_record_contacts`), from the same pairwise offsets.
+        """
+        if ego is not None:
+            self._ego_leads(gap, lead_v, ego)
+        if len(self._x) > 1:
+            self._pair_leaders(gap, lead_v)
+
+    def _ego_leads(self, gap: list[float], lead_v: list[float], ego: EgoView) -> None:
+        """The ego in the box 40 m ahead of an NPC (and beside its path) leads it, if nearer than its leader."""
+        ex, ey, elen, ewid = ego.x_m, ego.y_m, ego.length_m, ego.width_m
+        s_l = self._s_l
+        for i, (x, y, ci, si, hi, wi, li) in enumerate(zip(self._x, self._y, self._cos, self._sin, self._h,
+                                                          self._width_l, self._length_l, strict=True)):
+            dx, dy = ex - x, ey - y
+            lon = dx * ci + dy * si
+            if not 0 < lon < 40.0:
+                continue
+            lat = -dx * si + dy * ci
+            rel = ego.yaw_rad - hi  # the ego's half extent across this NPC's heading
+            across_e = 0.5 * (abs(math.sin(rel)) * elen + abs(math.cos(rel)) * ewid)
+            if not abs(lat) < wi / 2 + across_e + 0.3:
+                continue
+            g = lon - li / 2 - elen / 2
+            if not g < gap[i]:
+                continue  # a nearer leader already: the path check below cannot matter
+            # the straight box ahead points off a curving path (the end of a turn): the ego
+            # only leads if it is also beside the NPC's own path ahead
+            s_e, lat_path = self.vehicles[i].path.project(ex, ey, hint_m=s_l[i] + lon)
+            if s_e > s_l[i] and abs(lat_path) >= wi / 2 + across_e + 0.3:
+                continue
+            gap[i] = g
+            lead_v[i] = max(ego.speed_mps * math.cos(ego.yaw_rad - hi), 0.0)
+
+    def _pair_leaders(self, gap: list[float], lead_v: list[float]) -> None:
+        """The nearest NPC in the box 40 m ahead of each NPC heading within 40 degrees of it (the first
+        by index on a tie, as an argmin over all pairs), if nearer than its leader; and the contacts."""
+        xs, ys, cs, sns = self._x, self._y, self._cos, self._sin
+        widths, lengths = self._width_l, self._length_l
+        n = len(xs)
+        # pairs by a sweep along x: NPCs further apart than ``_pair_reach_m`` in x cannot matter
+        diag = self._diag_l
+        cut = self._pair_reach_m
+        cut2 = cut * cut
+        order = sorted(range(n), key=xs.__getitem__)
+        best_g = [1e6] * n
+        best_j = [-1] * n
+        contacts: list[tuple[int, int]] = []
+        for a in range(n - 1):
+            i = order[a]
+            xi, yi, ci, si = xs[i], ys[i], cs[i], sns[i]
+            for b in range(a + 1, n):
+                j = order[b]
+                xj = xs[j]
+                if xj - xi > cut:
+                    break
+                yj = ys[j]
+                dx, dy = xj - xi, yj - yi
+                if not -cut < dy < cut:
+                    continue
+                d2 = dx * dx + dy * dy
+                if d2 > cut2:
+                    continue
+                dd = (diag[i] + diag[j]) / 2
+                if d2 < dd * dd:
+                    contacts.append((i, j) if i < j else (j, i))
+                cj, sj = cs[j], sns[j]
+                if not ci * cj + si * sj > _COS_40:
+                    continue  # not heading the same way: neither leads the other
+                reach = (widths[i] + widths[j]) / 2 + 0.3
+                # j ahead of i
                 lon = dx * ci + dy * si
-                if not 0 < lon < 40.0:
-                    continue
-                lat = -dx * si + dy * ci
-                rel = ego.yaw_rad - hi  # the ego's half extent across this NPC's heading
-                across_e = 0.5 * (abs(math.sin(rel)) * elen + abs(math.cos(rel)) * ewid)
-                if not abs(lat) < wi / 2 + across_e + 0.3:
-                    continue
-                # the straight box ahead points off a curving path (the end of a turn): the ego
-                # only leads if it is also beside the NPC's own path ahead
-                veh = self.vehicles[i]
-                s_e, lat_path = veh.path.project(ex, ey, hint_m=float(self.s[i]) + lon)
-                if s_e > float(self.s[i]) and abs(lat_path) >= wi / 2 + across_e + 0.3:
-                    continue
-                g = lon - li / 2 - elen / 2
-                if g < gap[i]:
-                    gap[i] = g
-                    lead_v[i] = max(ego.speed_mps * math.cos(ego.yaw_rad - hi), 0.0)
-        n = len(h)
-        if n > 1:
-            dx = xy[None, :, 0] - xy[:, None, 0]
-            dy = xy[None, :, 1] - xy[:, None, 1]
-            self._npc_pair_collisions(dx, dy)
-            lon = dx * c[:, None] + dy * s[:, None]
-            lat = -dx * s[:, None] + dy * c[:, None]
-            same_way = c[:, None] * c[None, :] + s[:, None] * s[None, :] > _COS_40
-            reach = self._reach2
-            g = lon - self._len2
-            hit = (lon > 0) & (lon < 40.0) & (np.abs(lat) < reach) & same_way
-            g = np.where(hit, g, 1e6)
-            j = np.argmin(g, axis=1)
-            gj = g[np.arange(n), j]
-            better = gj < gap
-            gap[better] = gj[better]
-            lead_v[better] = self.v[j[better]]
+                if 0 < lon < 40.0 and abs(-dx * si + dy * ci) < reach:
+                    g = lon - (lengths[i] + lengths[j]) / 2
+                    if g < best_g[i] or (g == best_g[i] and j < best_j[i]):
+                        best_g[i], best_j[i] = g, j
+                # i ahead of j
+                rdx, rdy = xi - xj, yi - yj
+                lon = rdx * cj + rdy * sj
+                if 0 < lon < 40.0 and abs(-rdx * sj + rdy * cj) < reach:
+                    g = lon - (lengths[j] + lengths[i]) / 2
+                    if g < best_g[j] or (g == best_g[j] and i < best_j[j]):
+                        best_g[j], best_j[j] = g, i
+        v = self._v_l
+        for i in range(n):
+            j = best_j[i]
+            if j >= 0 and best_g[i] < gap[i]:
+                gap[i] = best_g[i]
+                lead_v[i] = v[j]
+        if contacts:
+            self._record_contacts(sorted(contacts))
 
     # --- intersection rules -------------------------------------------------------------------
     def _update_ego_registry(self, ego: EgoView | None) -> None:
@@ -615,7 +680,7 @@ class TrafficManager:
         to_line = cr.s_entry_m - si - half
         if to_line > LOOKAHEAD_M:
             return None
-        v = float(self.v[i])
+        v = self._v_l[i]
         if cr.stop:
             if cr.state == APPROACH and v < 0.1 and to_line < 1.0:
                 cr.state = WAITING
@@ -688,8 +753,8 @@ class TrafficManager:
                 continue
             if not self._has_priority(cr, oc):
                 continue
-            d = oc.s_entry_m - float(self.s[j]) - other.LENGTH / 2
-            if d < 60.0 and d / max(float(self.v[j]), 0.5) < gap_s:
+            d = oc.s_entry_m - self._s_l[j] - other.LENGTH / 2
+            if d < 60.0 and d / max(self._v_l[j], 0.5) < gap_s:
                 return False
         if ego is not None and ego.edge is not None and not self._ego_gap_ok(cr, conflicts, ego, gap_s):
             return False
@@ -717,33 +782,32 @@ class TrafficManager:
 
     # --- collisions ---------------------------------------------------------------------------
     def _collisions(self, ego: EgoView | None) -> list[int]:
-        n = len(self.vehicles)
-        xy, h = self.xy, self.heading
-        diag = self._diag
+        """Ids of the NPCs whose box overlaps the ego's (a circumcircle test first, then the boxes)."""
         hits: list[int] = []
-        n = len(h)
-        if ego is not None and n:
-            d = np.hypot(xy[:, 0] - ego.x_m, xy[:, 1] - ego.y_m)
-            near = np.nonzero(d < (diag + math.hypot(ego.length_m, ego.width_m)) / 2)[0]
-            if len(near):
-                eb = _box(ego.x_m, ego.y_m, ego.yaw_rad, ego.length_m, ego.width_m)
-                for i in near.tolist():
-                    if boxes_overlap(eb, _box(xy[i, 0], xy[i, 1], h[i], self._length[i], self._width[i])):
-                        hits.append(self.vehicles[i].vehicle_id)
+        if ego is None or not self._x:
+            return hits
+        ex, ey = ego.x_m, ego.y_m
+        e_diag = math.hypot(ego.length_m, ego.width_m)
+        eb = None
+        for i, (x, y, d) in enumerate(zip(self._x, self._y, self._diag_l, strict=True)):
+            # boxes can only overlap where their circumcircles do; the margin keeps this a superset of
+            # the distance test it replaces, the box test decides
+            r = (d + e_diag) / 2 * (1.0 + 1e-9)
+            dx, dy = x - ex, y - ey
+            if dx * dx + dy * dy < r * r:
+                if eb is None:
+                    eb = _box(ex, ey, ego.yaw_rad, ego.length_m, ego.width_m)
+                if boxes_overlap(eb, _box(x, y, self._h[i], self._length_l[i], self._width_l[i])):
+                    hits.append(self.vehicles[i].vehicle_id)
         return hits
 
-    def _npc_pair_collisions(self, dx: np.ndarray, dy: np.ndarray) -> None:
-        """Overlapping NPC pairs (from the frame's pairwise offsets), recorded for the tests and the info dict."""
-        near = dx * dx + dy * dy < self._diag2 * self._diag2
-        if np.count_nonzero(near) <= len(near):  # only the diagonal (each NPC with itself)
-            return
-        close = np.nonzero(np.triu(near, 1))
-        if not len(close[0]):
-            return
-        xy, h = self.xy, self.heading
-        for a, b in zip(close[0].tolist(), close[1].tolist(), strict=True):
-            if boxes_overlap(_box(xy[a, 0], xy[a, 1], h[a], self._length[a], self._width[a]),
-                             _box(xy[b, 0], xy[b, 1], h[b], self._length[b], self._width[b])):
+    def _record_contacts(self, pairs: list[tuple[int, int]]) -> None:
+        """Overlapping NPC pairs among ``pairs`` (index pairs whose circumcircles meet, in order),
+        recorded for the tests and the info dict."""
+        xs, ys, hs, lengths, widths = self._x, self._y, self._h, self._length_l, self._width_l
+        for a, b in pairs:
+            if boxes_overlap(_box(xs[a], ys[a], hs[a], lengths[a], widths[a]),
+                             _box(xs[b], ys[b], hs[b], lengths[b], widths[b])):
                 pair = CollisionPair(self.time_s, self.vehicles[a].vehicle_id, self.vehicles[b].vehicle_id)
                 if not any(p.a == pair.a and p.b == pair.b for p in self.npc_collisions[-20:]):
                     self.npc_collisions.append(pair)
@@ -752,10 +816,11 @@ class TrafficManager:
     def sync(self) -> None:
         """Copy the array state into the highway-env vehicle objects (for rendering and snapshots)."""
         self._positions()
-        for i, veh in enumerate(self.vehicles):
-            veh.position = self.xy[i].copy()
-            veh.heading = float(self.heading[i])
-            veh.speed = float(self.v[i])
+        for i, (veh, x, y, h, v) in enumerate(zip(self.vehicles, self._x, self._y, self._h, self.v.tolist(),
+                                                  strict=True)):
+            veh.position = np.array([x, y])
+            veh.heading = h
+            veh.speed = v
             k = bisect.bisect_right(veh.path.edge_starts, float(self.s[i])) - 1
             e = veh.path.edges[max(k, 0)]
             lane = self.index.lane_of_edge.get(e)

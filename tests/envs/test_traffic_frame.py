@@ -1,0 +1,118 @@
+"""The traffic frame's scalar parts against their all-pairs array definitions.
+
+The frame runs on Python floats (see ``envs.traffic.TrafficManager.step``); these tests pin it to the
+straightforward array formulation: the same leaders, gaps and contacts, bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from envs.intersection import IntersectionEnv
+from envs.road_builder import RoutePath
+from envs.traffic import _COS_40, TrafficManager, _box, boxes_overlap
+
+
+def _manager(n: int, seed: int) -> TrafficManager:
+    env = IntersectionEnv(config={"vehicles_count": 0, "traffic_density": 0.0, "judge": False})
+    env.reset(seed=seed)
+    tm = env.traffic
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        arm = int(rng.integers(4))
+        edges = env.npc_route(arm, (arm + 1 + int(rng.integers(3))) % 4)
+        tm.spawn(edges, rng, station_m=float(rng.uniform(0.0, 60.0)), clearance_m=0.0)
+    tm._positions()
+    return tm
+
+
+def _scatter(tm: TrafficManager, rng: np.random.Generator, spread_m: float) -> None:
+    """Random poses, clustered so that leaders, ties of direction and contacts all occur."""
+    n = len(tm.vehicles)
+    tm._x = rng.uniform(0.0, spread_m, n).round(1).tolist()
+    tm._y = rng.uniform(0.0, spread_m / 4, n).round(1).tolist()
+    tm._h = rng.choice([0.0, 0.3, math.pi / 2, math.pi, -0.2], n).tolist()
+    tm._cos, tm._sin = np.cos(tm._h).tolist(), np.sin(tm._h).tolist()
+    tm._v_l = rng.uniform(0.0, 10.0, n).tolist()
+
+
+def _reference(tm: TrafficManager, gap: np.ndarray, lead_v: np.ndarray) -> list[tuple[int, int]]:
+    """The all-pairs array form: leaders into ``gap``/``lead_v``, and the index pairs that touch."""
+    xy, h = np.column_stack([tm._x, tm._y]), np.array(tm._h)
+    c, s = np.cos(h), np.sin(h)
+    length, width = np.array(tm._length_l), np.array(tm._width_l)
+    diag = np.hypot(length, width)
+    n = len(h)
+    dx = xy[None, :, 0] - xy[:, None, 0]
+    dy = xy[None, :, 1] - xy[:, None, 1]
+    near = dx * dx + dy * dy < ((diag[:, None] + diag[None, :]) / 2) ** 2
+    close = np.nonzero(np.triu(near, 1))
+    touching = [(a, b) for a, b in zip(close[0].tolist(), close[1].tolist(), strict=True)
+                if boxes_overlap(_box(xy[a, 0], xy[a, 1], h[a], length[a], width[a]),
+                                 _box(xy[b, 0], xy[b, 1], h[b], length[b], width[b]))]
+    lon = dx * c[:, None] + dy * s[:, None]
+    lat = -dx * s[:, None] + dy * c[:, None]
+    same_way = c[:, None] * c[None, :] + s[:, None] * s[None, :] > _COS_40
+    reach = (width[:, None] + width[None, :]) / 2 + 0.3
+    g = lon - (length[:, None] + length[None, :]) / 2
+    hit = (lon > 0) & (lon < 40.0) & (np.abs(lat) < reach) & same_way
+    g = np.where(hit, g, 1e6)
+    j = np.argmin(g, axis=1)
+    gj = g[np.arange(n), j]
+    better = gj < gap
+    gap[better] = gj[better]
+    lead_v[better] = np.array(tm._v_l)[j[better]]
+    return touching
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_pair_leaders_and_contacts_match_the_all_pairs_form(seed: int) -> None:
+    tm = _manager(12, seed)
+    rng = np.random.default_rng(100 + seed)
+    for trial in range(40):
+        _scatter(tm, rng, spread_m=30.0 if trial % 2 else 120.0)
+        n = len(tm._x)
+        gap0 = rng.choice([1e6, 5.0, 20.0], n)
+        ref_gap, ref_v = gap0.copy(), np.zeros(n)
+        touching = _reference(tm, ref_gap, ref_v)
+        gap, lead_v = gap0.tolist(), [0.0] * n
+        tm.npc_collisions.clear()
+        tm._pair_leaders(gap, lead_v)
+        assert gap == ref_gap.tolist()
+        assert lead_v == ref_v.tolist()
+        ids = [(tm.vehicles[a].vehicle_id, tm.vehicles[b].vehicle_id) for a, b in touching]
+        assert [(p.a, p.b) for p in tm.npc_collisions] == ids
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_positions_match_the_path_pose(seed: int) -> None:
+    """The per-NPC pose lookup gives the path's own pose at the station (to rounding of the shifted axis)."""
+    tm = _manager(8, seed)
+    tm.s = np.array([float(s) + 7.3 * k for k, s in enumerate(tm.s.tolist())])
+    tm._dirty = True
+    tm._positions()
+    for i, veh in enumerate(tm.vehicles):
+        path: RoutePath = veh.path
+        x, y, h = path.pose_at(float(tm.s[i]))
+        assert tm.xy[i].tolist() == pytest.approx([x, y], abs=1e-6)
+        assert tm.heading[i] == pytest.approx(h)
+
+
+def test_path_projection_matches_a_global_search() -> None:
+    tm = _manager(4, 0)
+    rng = np.random.default_rng(0)
+    for veh in tm.vehicles:
+        path: RoutePath = veh.path
+        for _ in range(50):
+            s = float(rng.uniform(0.0, path.length_m))
+            x, y, h = path.pose_at(s)
+            off = float(rng.uniform(-2.0, 2.0))
+            px, py = x - math.sin(h) * off, y + math.cos(h) * off
+            s_hint, lat_hint = path.project(px, py, hint_m=s + float(rng.uniform(-5.0, 5.0)))
+            s_all, lat_all = path.project(px, py)
+            assert s_hint == pytest.approx(s_all, abs=1e-9)
+            assert lat_hint == pytest.approx(lat_all, abs=1e-9)
+            assert abs(lat_all) == pytest.approx(abs(off), abs=0.05)
