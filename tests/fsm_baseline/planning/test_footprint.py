@@ -48,3 +48,15 @@ def test_never_free_when_exact_footprint_intersects() -> None:
         assert not np.any(free & ~exact)
         # and the checker is not uselessly conservative: most exactly-free poses are accepted
         assert free.sum() >= 0.6 * exact.sum()
+
+
+def test_first_free_path_agrees_with_path_free() -> None:
+    grid = build_grid(box(0, 0, 40, 20), [box(18, 0, 22, 12)], 0.1)
+    checker = FootprintChecker(grid, VehicleParams())
+    xs = np.arange(3.0, 34.0, 0.1)
+    paths = [np.column_stack([xs, np.full_like(xs, y), np.zeros_like(xs)]) for y in (6.0, 10.0, 16.5, 17.0)]
+    want = next((k for k, p in enumerate(paths) if checker.path_free(p)), None)
+    assert want == 2
+    assert checker.first_free_path(paths) == want
+    assert checker.first_free_path(paths[:2]) is None
+    assert checker.first_free_path([]) is None

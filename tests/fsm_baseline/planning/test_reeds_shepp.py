@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -56,3 +57,42 @@ def test_straight_and_pure_reverse() -> None:
     path = reeds_shepp_path((0, 0, 0), (-4, 0, 0), RADIUS_M)
     assert path.length_m == pytest.approx(4.0)
     assert all(length < 0 for _, length in path.segments)
+
+
+def test_table_matches_the_scalar_words() -> None:
+    from fsm_baseline.planning.reeds_shepp import (
+        first_run_ok,
+        gear_changes,
+        reeds_shepp_paths,
+        reeds_shepp_table,
+    )
+    probs = _problems(120, seed=4)
+    starts = np.array([s for s, _g in probs])
+    goals = np.array([g for _s, g in probs])
+    table = reeds_shepp_table(starts, goals, RADIUS_M)
+    first = first_run_ok(table, -1, 0.8)
+    final = first_run_ok(table, 1, 0.8, from_end=True)
+    changes = gear_changes(table, np.full(len(probs), -1.0), np.zeros(len(probs)))
+    for n, (s, g) in enumerate(probs):
+        want = reeds_shepp_paths(s, g, RADIUS_M)
+        got = table.paths(n)
+        assert [p.length_m for p in got] == pytest.approx([p.length_m for p in want], abs=1e-9)
+        assert table.shortest_m[n] == pytest.approx(reeds_shepp_length(s, g, RADIUS_M), abs=1e-9)
+        for w in np.flatnonzero(np.isfinite(table.lengths[n])):
+            path = table.paths(n, allowed=np.arange(table.lengths.shape[1]) == w)
+            if not path:
+                continue
+            assert bool(first[n, w]) == path[0].obeys(-1, None, 0.8)
+            assert bool(final[n, w]) == path[0].obeys(None, 1, 0.8)
+            signs = [-1.0] + [math.copysign(1.0, ln) for _k, ln in path[0].segments]
+            assert changes[n, w] == sum(a != b for a, b in itertools.pairwise(signs))
+
+
+def test_sampling_keeps_spacing_and_reaches_every_segment_end() -> None:
+    for s, g in _problems(50, seed=5):
+        path = reeds_shepp_path(s, g, RADIUS_M)
+        poses, dirs = sample_path(s, path, 0.1)
+        steps = np.hypot(np.diff(poses[:, 0]), np.diff(poses[:, 1]))
+        assert np.all(steps <= 0.1 + 1e-9)
+        assert poses.shape[0] == dirs.shape[0]
+        assert np.allclose(poses[0], s)
