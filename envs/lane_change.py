@@ -40,7 +40,9 @@ class LaneChangeEnv(AnnieAbstractEnv):
     The ego drives at 8 m/s in the rightmost eastbound lane, 30 m after the road's start.
 
     ## Episode End
-    Terminated on a collision, at the end-of-road checkpoint, or off the road; truncated at ``duration``.
+    Terminated on a collision, at the end-of-road checkpoint, or off the road; truncated at ``duration``
+    (default 150 s: enough to follow the 3 m/s slow lead to the checkpoint on the ``two_way`` road,
+    where the double yellow centre line forbids overtaking a moving vehicle).
 
     ## Arguments
     ``road`` (``multi_lane`` | ``two_way``), ``obstacle`` (``slow_lead`` | ``stopped_vehicle`` |
@@ -55,7 +57,7 @@ class LaneChangeEnv(AnnieAbstractEnv):
     def default_config(cls) -> dict:
         config = super().default_config()
         config.update({"road": "multi_lane", "obstacle": "slow_lead", "obstacle_distance_m": 60.0,
-                       "neighbour_traffic": 3, "oncoming_traffic": 3, "vehicles_count": 0, "duration": 100.0})
+                       "neighbour_traffic": 3, "oncoming_traffic": 3, "vehicles_count": 0, "duration": 150.0})
         return config
 
     def _check_scene_config(self) -> None:
