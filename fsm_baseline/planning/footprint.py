@@ -17,6 +17,7 @@ checks returned paths against the exact polygons with shapely.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +27,7 @@ from shapely.geometry import Polygon
 from annieway_gym.types import FloatArray, Pose2D
 from fsm_baseline.planning.costmap import BoolArray, ObstacleGrid
 from fsm_baseline.planning.params import CollisionParams, VehicleParams
+from fsm_baseline.planning.reeds_shepp import ReedsSheppPath, WordSamples, path_words, sample_path
 
 
 def footprint_corners(x_m: float, y_m: float, yaw_rad: float, vehicle: VehicleParams,
@@ -145,6 +147,58 @@ class FootprintChecker:
             if bad[k] == 0 and self.all_free(p):
                 return k
         return None
+
+    def first_free_word(self, words: WordSamples, dense: Callable[[int], FloatArray], coarse_stride: int = 8,
+                        first_batch: int = 2) -> tuple[int, FloatArray] | None:
+        """The first of ``words`` (in their order) that is entirely free, with its dense poses
+        ``dense(k)`` (the samples after its start, as the caller will use them), or None.
+
+        The answer is the one :meth:`path_free` on ``dense(k)`` for each word in turn gives, but
+        the coarse poses (every ``coarse_stride``-th) come straight from ``words`` for batches of
+        growing size (``first_batch``, twice that, ...), so a word rejected there is never
+        sampled densely; only words whose coarse poses are free are sampled and checked in full.
+        """
+        sizes = words.sizes
+        n_words = sizes.size
+        half = coarse_stride // 2
+        lo, size = 0, max(1, first_batch)
+        while lo < n_words:
+            hi = min(n_words, lo + size)
+            # sample q (1-based) of word k is dense pose q - 1; path_free checks dense[half::stride]
+            n_coarse = np.where(sizes[lo:hi] > 2 * coarse_stride,
+                                (sizes[lo:hi] - half - 1) // coarse_stride + 1, 0)
+            total = int(n_coarse.sum())
+            bad = np.zeros(hi - lo, dtype=np.intp)
+            if total:
+                rows = np.repeat(np.arange(lo, hi), n_coarse)
+                first = np.concatenate([[0], np.cumsum(n_coarse)[:-1]])
+                rank = np.arange(total) - np.repeat(first, n_coarse)
+                ok = self.free(words.poses(rows, half + 1 + coarse_stride * rank))
+                bad = np.bincount(rows - lo, weights=~ok, minlength=hi - lo)
+            for k in np.flatnonzero(bad == 0).tolist():
+                poses = dense(lo + k)
+                if self.all_free(poses):
+                    return lo + k, poses
+            lo, size = hi, 2 * size
+        return None
+
+    def first_free_rs_path(self, start: Sequence[float], paths: Sequence[ReedsSheppPath],
+                           spacing_m: float) -> tuple[int, FloatArray, FloatArray] | None:
+        """The index of the first of ``paths`` (Reeds-Shepp paths from ``start``) that is entirely
+        free, with its :func:`sample_path` samples (poses from the start, gears), or None; see
+        :meth:`first_free_word`."""
+        if not paths:
+            return None
+        sampled: dict[int, tuple[FloatArray, FloatArray]] = {}
+
+        def dense(k: int) -> FloatArray:
+            sampled[k] = sample_path(start, paths[k], spacing_m)
+            return sampled[k][0][1:]
+
+        hit = self.first_free_word(path_words(start, paths, spacing_m), dense)
+        if hit is None:
+            return None
+        return hit[0], *sampled[hit[0]]
 
     def _circles_clear(self, poses: FloatArray) -> BoolArray:
         c = np.cos(poses[:, 2])[:, None]

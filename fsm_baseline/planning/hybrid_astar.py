@@ -31,9 +31,13 @@ from fsm_baseline.planning.params import HeuristicMode, SearchParams, VehiclePar
 from fsm_baseline.planning.reeds_shepp import (
     ReedsSheppPath,
     arc_poses,
+    first_run_ok,
     reeds_shepp_length,
     reeds_shepp_paths,
+    reeds_shepp_table,
     sample_path,
+    table_path,
+    table_words,
 )
 
 Clock = Callable[[], float]
@@ -300,13 +304,20 @@ class HybridAStar:
         way (leaving a spot forwards into the kerb), a slightly longer one often is the answer.
         """
         start = (x, y, yaw)
-        for path in reeds_shepp_paths(start, goal.target_for(x, y), self.vehicle.turning_radius_m):
-            if not path.obeys(first_dir if at_root else None, goal.final_direction, self.params.step_m):
-                continue
-            poses, directions = sample_path(start, path, self.params.sample_spacing_m)
-            if self.checker.path_free(poses[1:]):
-                return poses[1:], directions[1:], self._cost(poses, directions[1:], _signed_lengths(path), d)
-        return None
+        paths = [path for path in reeds_shepp_paths(start, goal.target_for(x, y), self.vehicle.turning_radius_m)
+                 if path.obeys(first_dir if at_root else None, goal.final_direction, self.params.step_m)]
+        found = self._first_free(start, paths)
+        if found is None:
+            return None
+        path, poses, directions = found
+        return poses[1:], directions[1:], self._cost(poses, directions[1:], _signed_lengths(path), d)
+
+    def _first_free(self, start: tuple[float, float, float],
+                    paths: list[ReedsSheppPath]) -> tuple[ReedsSheppPath, FloatArray, FloatArray] | None:
+        """The first collision-free path of ``paths`` (all from ``start``) and its samples
+        (poses from the start, gears), coarse poses of all of them checked before any is sampled."""
+        hit = self.checker.first_free_rs_path(start, paths, self.params.sample_spacing_m)
+        return None if hit is None else (paths[hit[0]], hit[1], hit[2])
 
     def _root_candidates(self, start: Pose2D, goal: SearchGoal, d0: float, first_dir: int | None) -> Tail | None:
         """What is tried from the start before the search: every Reeds-Shepp word, and with a gear
@@ -319,64 +330,92 @@ class HybridAStar:
         """The direct Reeds-Shepp curve, or straight out in the required first gear and/or straight
         in in the required final gear, joined by the shortest free Reeds-Shepp word: how a driver
         backs out of a parking spot or pulls into one. Tried before the search because it is the
-        answer in most parking lots and costs about a millisecond; the shortest free combination
-        (ordered by its obstacle-free lower bound, so most are never sampled) is returned."""
+        answer in most parking lots and costs about a millisecond.
+
+        The direct words come first (scalar functions); when the shortest free one is not the
+        obstacle-free shortest curve, the words of every lead-out / lead-in combination come from
+        one vectorised evaluation, and those shorter in total than the direct answer are checked
+        in order of their total length (coarse poses first, in batches): the first free one is
+        the shortest free combination."""
         final_dir = goal.final_direction
         p = self.params
         radius = self.vehicle.turning_radius_m
         reach = self.vehicle.length_m + STRAIGHT_REACH_EXTRA_M
         step = STRAIGHT_STEP_M if first_dir is None or final_dir is None else 2.0 * STRAIGHT_STEP_M
         gx, gy, gyaw = goal.target_for(start.x_m, start.y_m)
-        heads = self._lead(start.x_m, start.y_m, start.yaw_rad, first_dir, reach, step) if first_dir else []
-        tails = self._lead(gx, gy, gyaw, -final_dir, reach, step) if final_dir else []
-        heads = [(0.0, np.zeros((0, 3))), *heads]
-        tails = [(0.0, np.zeros((0, 3))), *tails]
         start_xyyaw = np.array([start.x_m, start.y_m, start.yaw_rad])
         goal_xyyaw = np.array([gx, gy, gyaw])
-        best: _Candidate | None = None
+        a0, b0 = tuple(start_xyyaw.tolist()), tuple(goal_xyyaw.tolist())
+        direct = self._first_free(a0, [path for path in reeds_shepp_paths(a0, b0, radius)
+                                       if path.obeys(first_dir, final_dir, p.step_m)])
+        best_m = direct[0].length_m if direct is not None else math.inf
+        if best_m <= reeds_shepp_length(a0, b0, radius) + 1e-6:
+            return self._candidate_tail(start_xyyaw, goal_xyyaw, direct, None, None, first_dir, final_dir, d0)
+        heads = self._lead(start.x_m, start.y_m, start.yaw_rad, first_dir, reach, step) if first_dir else []
+        tails = self._lead(gx, gy, gyaw, -final_dir, reach, step) if final_dir else []
+        heads = [(0.0, start_xyyaw[None, :]), *heads]
+        tails = [(0.0, goal_xyyaw[None, :]), *tails]
+        ii, jj = (g.ravel() for g in np.meshgrid(np.arange(len(heads)), np.arange(len(tails)), indexing="ij"))
+        ii, jj = ii[1:], jj[1:]  # (0, 0) is the direct curve
+        if ii.size == 0:
+            return self._candidate_tail(start_xyyaw, goal_xyyaw, direct, None, None, first_dir, final_dir, d0)
+        d1 = np.array([h[0] for h in heads])[ii]
+        d2 = np.array([t[0] for t in tails])[jj]
+        a = np.array([h[1][-1] for h in heads])[ii]
+        b = np.array([t[1][-1] for t in tails])[jj]
+        table = reeds_shepp_table(a, b, radius)
+        total = (d1 + d2)[:, None] + table.lengths
+        allowed = (total < best_m - 1e-9) & (table.lengths > 1e-9 * radius)
+        if first_dir is not None:
+            allowed &= (ii != 0)[:, None] | first_run_ok(table, first_dir, p.step_m)
+        if final_dir is not None:
+            allowed &= (jj != 0)[:, None] | first_run_ok(table, final_dir, p.step_m, from_end=True)
+        rows, words = np.nonzero(allowed)
+        if rows.size:
+            # by total length; ties by combination (the order of their lower bounds), then word
+            bound = d1 + d2 + table.shortest_m
+            rank = np.empty(ii.size, dtype=np.intp)
+            rank[np.lexsort((jj, ii, bound))] = np.arange(ii.size)
+            order = np.lexsort((words, table.lengths[rows, words], rank[rows], total[rows, words]))
+            rows, words = rows[order], words[order]
+            paths: dict[int, tuple[ReedsSheppPath, FloatArray, FloatArray]] = {}
 
-        def attempt(i: int, j: int, best: _Candidate | None) -> _Candidate | None:
-            """The shortest free word between lead-out ``i`` and lead-in ``j``, if it beats ``best``."""
-            d1, head = heads[i]
-            d2, tail = tails[j]
-            a = head[-1] if d1 > 0 else start_xyyaw
-            b = tail[-1] if d2 > 0 else goal_xyyaw
-            for path in reeds_shepp_paths(tuple(a), tuple(b), radius):
-                total = d1 + d2 + path.length_m
-                if best is not None and total >= best[0] - 1e-9:
-                    return best
-                if not path.obeys(first_dir if d1 == 0 else None, final_dir if d2 == 0 else None, p.step_m):
-                    continue
-                poses, dirs = sample_path(tuple(a), path, p.sample_spacing_m)
-                if not self.checker.path_free(poses[1:]):
-                    continue
-                lengths = _signed_lengths(path)
-                parts, dir_parts = [poses[1:]], [dirs[1:]]
-                if d1 > 0:
-                    parts.insert(0, head)
-                    dir_parts.insert(0, np.full(head.shape[0], float(first_dir or 1)))
-                    lengths.insert(0, d1 * float(first_dir or 1))
-                if d2 > 0:
-                    # the lead-in was sampled backwards from the goal: reverse it, end at the goal
-                    back = np.vstack([tail[-2::-1], goal_xyyaw[None, :]])
-                    parts.append(back)
-                    dir_parts.append(np.full(back.shape[0], float(final_dir or 1)))
-                    lengths.append(d2 * float(final_dir or 1))
-                return (total, np.concatenate(parts), np.concatenate(dir_parts), lengths)
-            return best
+            def dense(k: int) -> FloatArray:
+                path = table_path(table, int(rows[k]), int(words[k]))
+                poses, dirs = sample_path(tuple(a[rows[k]].tolist()), path, p.sample_spacing_m)
+                paths[k] = (path, poses, dirs)
+                return poses[1:]
 
-        best = attempt(0, 0, None)
-        lower = reeds_shepp_length(tuple(start_xyyaw), tuple(goal_xyyaw), radius)
-        if best is None or best[0] > lower + 1e-6:  # the direct curve is not the shortest possible
-            for _bound, i, j in _ordered_options(heads, tails, start_xyyaw, goal_xyyaw, radius, best):
-                if best is not None and _bound >= best[0] - 1e-9:
-                    break
-                best = attempt(i, j, best)
-        if best is None:
+            hit = self.checker.first_free_word(table_words(table, rows, words, a[rows], p.sample_spacing_m), dense)
+            if hit is not None:
+                c = int(rows[hit[0]])
+                return self._candidate_tail(start_xyyaw, goal_xyyaw, paths[hit[0]], heads[ii[c]], tails[jj[c]],
+                                            first_dir, final_dir, d0)
+        return self._candidate_tail(start_xyyaw, goal_xyyaw, direct, None, None, first_dir, final_dir, d0)
+
+    def _candidate_tail(self, start: FloatArray, goal: FloatArray,
+                        word: tuple[ReedsSheppPath, FloatArray, FloatArray] | None,
+                        head: tuple[float, FloatArray] | None, tail: tuple[float, FloatArray] | None,
+                        first_dir: int | None, final_dir: int | None, d0: float) -> Tail | None:
+        """Lead-out ``head`` (None or length 0: none), the word's samples, lead-in ``tail``, as the
+        search's tail from ``start`` with its cost."""
+        if word is None:
             return None
-        _total, poses, dirs, lengths = best
-        full = np.vstack([[start.x_m, start.y_m, start.yaw_rad], poses])
-        return poses, dirs, self._cost(full, dirs, lengths, d0)
+        path, word_poses, word_dirs = word
+        lengths = _signed_lengths(path)
+        parts, dir_parts = [word_poses[1:]], [word_dirs[1:]]
+        if head is not None and head[0] > 0:
+            parts.insert(0, head[1])
+            dir_parts.insert(0, np.full(head[1].shape[0], float(first_dir or 1)))
+            lengths.insert(0, head[0] * float(first_dir or 1))
+        if tail is not None and tail[0] > 0:
+            # the lead-in was sampled backwards from the goal: reverse it, end at the goal
+            back = np.vstack([tail[1][-2::-1], goal[None, :]])
+            parts.append(back)
+            dir_parts.append(np.full(back.shape[0], float(final_dir or 1)))
+            lengths.append(tail[0] * float(final_dir or 1))
+        poses, dirs = np.concatenate(parts), np.concatenate(dir_parts)
+        return poses, dirs, self._cost(np.vstack([start, poses]), dirs, lengths, d0)
 
     def _lead(self, x: float, y: float, yaw: float, direction: int, reach_m: float,
               step_m: float) -> list[tuple[float, FloatArray]]:
@@ -475,28 +514,6 @@ class _Store:
         self.samples.append(samples)
         self.evaluated.append(False)
         return len(self.xs) - 1
-
-
-_Candidate = tuple[float, FloatArray, FloatArray, list[float]]  # length, poses, directions, pieces
-
-
-def _ordered_options(heads: list[tuple[float, FloatArray]], tails: list[tuple[float, FloatArray]],
-                     start: FloatArray, goal: FloatArray, radius_m: float,
-                     best: _Candidate | None) -> list[tuple[float, int, int]]:
-    """(lower bound of the total length, lead-out index, lead-in index), smallest bound first; the
-    direct pair (0, 0) and pairs whose straight-line bound cannot beat ``best`` are left out."""
-    options: list[tuple[float, int, int]] = []
-    for i, (d1, head) in enumerate(heads):
-        a = head[-1] if d1 > 0 else start
-        for j, (d2, tail) in enumerate(tails):
-            if i == 0 and j == 0:
-                continue
-            b = tail[-1] if d2 > 0 else goal
-            if best is not None and d1 + d2 + math.hypot(b[0] - a[0], b[1] - a[1]) >= best[0]:
-                continue
-            options.append((d1 + d2 + reeds_shepp_length(tuple(a), tuple(b), radius_m), i, j))
-    options.sort()
-    return options
 
 
 def _signed_lengths(path: ReedsSheppPath) -> list[float]:

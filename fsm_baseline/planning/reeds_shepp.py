@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from annieway_gym.types import FloatArray
 
@@ -583,3 +584,105 @@ def gear_changes(table: WordTable, before: FloatArray, after: FloatArray) -> Flo
     nxt = np.asarray(after, dtype=np.float64)[:, None]
     changes += (nxt != 0.0) & (prev != 0.0) & (prev != nxt)
     return changes
+
+
+# --- many words sampled on demand ---------------------------------------------------------------
+# A collision check of a candidate word looks at every 8th sample first, and most candidates are
+# rejected there; sampling the whole word first would compute eight times the poses needed.
+# ``WordSamples`` holds the segment start poses of many words and computes any subset of the
+# samples ``sample_path`` would give, in one vectorised pass.
+
+_KIND_SIGN = {"L": 1.0, "R": -1.0, "S": 0.0}
+WORD_TURN = np.array([[_KIND_SIGN[k] for k in kinds] + [0.0] * (MAX_SEGMENTS - len(kinds))
+                      for kinds in WORD_KINDS])  # (48, MAX_SEGMENTS): +1 left, -1 right, 0 straight
+
+
+@dataclass(frozen=True)
+class WordSamples:
+    """K words from K start poses, sampled as :func:`sample_path` samples them.
+
+    ``sizes[k]`` is the number of samples of word k after its start; sample ``q`` (1 ..
+    ``sizes[k]``) is :func:`sample_path`'s pose ``q`` (up to rounding: segment starts are chained
+    with numpy instead of ``math``).
+    """
+
+    seg_start: FloatArray  # (K, M, 3) pose at the start of each segment
+    curvature: FloatArray  # (K, M) signed curvature of each segment (0 straight)
+    length: FloatArray  # (K, M) signed length in metres, 0 for a segment the path drops
+    counts: npt.NDArray[np.intp]  # (K, M) samples per segment (0 for a dropped one)
+    ends: npt.NDArray[np.intp]  # (K, M) cumulative counts
+
+    @property
+    def sizes(self) -> npt.NDArray[np.intp]:
+        return np.asarray(self.ends[:, -1])
+
+    def poses(self, rows: npt.NDArray[np.intp], q: npt.NDArray[np.intp]) -> FloatArray:
+        """Sample ``q[i]`` (1-based, after the start) of word ``rows[i]``, as an (len(rows), 3) array."""
+        ends = self.ends[rows]
+        seg = np.sum(ends < q[:, None], axis=1)
+        count = self.counts[rows, seg]
+        step = q - (ends[np.arange(rows.size), seg] - count)
+        s = self.length[rows, seg] * step / count
+        k = self.curvature[rows, seg]
+        x0, y0, yaw0 = (self.seg_start[rows, seg, c] for c in range(3))
+        straight = k == 0.0
+        safe = np.where(straight, 1.0, k)
+        heading = yaw0 + k * s
+        out = np.empty((rows.size, 3))
+        out[:, 0] = x0 + np.where(straight, s * np.cos(yaw0), (np.sin(heading) - np.sin(yaw0)) / safe)
+        out[:, 1] = y0 + np.where(straight, s * np.sin(yaw0), -(np.cos(heading) - np.cos(yaw0)) / safe)
+        out[:, 2] = heading
+        return out
+
+
+def sample_words(starts: FloatArray, segments: FloatArray, turns: FloatArray, radius_m: float,
+                 spacing_m: float) -> WordSamples:
+    """:class:`WordSamples` of K words: ``segments`` (K, M) signed lengths in metres, ``turns``
+    (K, M) +1 left, -1 right, 0 straight, from ``starts`` (K, 3) (or one (3,) start for all).
+    Segments of at most 1e-9 turning radii are dropped, as :meth:`WordTable.paths` drops them."""
+    length = np.asarray(segments, dtype=np.float64)
+    length = np.where(np.abs(length) > 1e-9 * radius_m, length, 0.0)
+    k_count, m = length.shape
+    curvature = np.asarray(turns, dtype=np.float64) / radius_m
+    start = np.broadcast_to(np.asarray(starts, dtype=np.float64), (k_count, 3))
+    x, y, yaw = start[:, 0].copy(), start[:, 1].copy(), start[:, 2].copy()
+    seg_start = np.empty((k_count, m, 3))
+    for j in range(m):
+        seg_start[:, j, 0], seg_start[:, j, 1], seg_start[:, j, 2] = x, y, yaw
+        ln, kap = length[:, j], curvature[:, j]
+        straight = kap == 0.0
+        safe = np.where(straight, 1.0, kap)
+        heading = yaw + kap * ln
+        x = x + np.where(straight, ln * np.cos(yaw), (np.sin(heading) - np.sin(yaw)) / safe)
+        y = y + np.where(straight, ln * np.sin(yaw), -(np.cos(heading) - np.cos(yaw)) / safe)
+        yaw = heading
+    counts = np.where(length != 0.0, np.maximum(1, np.ceil(np.abs(length) / spacing_m - 1e-9)), 0).astype(np.intp)
+    return WordSamples(seg_start, curvature, length, counts, np.cumsum(counts, axis=1))
+
+
+def table_words(table: WordTable, pairs: npt.NDArray[np.intp], words: npt.NDArray[np.intp], starts: FloatArray,
+                spacing_m: float) -> WordSamples:
+    """:class:`WordSamples` of words ``words[i]`` of pairs ``pairs[i]`` of ``table``, from ``starts``
+    ((len(pairs), 3) or one start)."""
+    return sample_words(starts, table.segments[pairs, words], WORD_TURN[words], table.radius_m, spacing_m)
+
+
+def table_path(table: WordTable, n: int, w: int) -> ReedsSheppPath:
+    """Word ``w`` of pair ``n`` as a :class:`ReedsSheppPath` (zero-length segments dropped, as
+    :meth:`WordTable.paths` gives it)."""
+    scale = 1e-9 * table.radius_m
+    segs = table.segments[n, w].tolist()
+    return ReedsSheppPath(tuple((k, ln) for k, ln in zip(WORD_KINDS[w], segs, strict=False) if abs(ln) > scale),
+                          table.radius_m)
+
+
+def path_words(start: Sequence[float], paths: Sequence[ReedsSheppPath], spacing_m: float) -> WordSamples:
+    """:class:`WordSamples` of ``paths`` (each from ``start``)."""
+    segments = np.zeros((len(paths), MAX_SEGMENTS))
+    turns = np.zeros((len(paths), MAX_SEGMENTS))
+    radius = paths[0].radius_m if paths else 1.0
+    for k, path in enumerate(paths):
+        for j, (kind, ln) in enumerate(path.segments):
+            segments[k, j] = ln
+            turns[k, j] = _KIND_SIGN[kind]
+    return sample_words(np.asarray(start, dtype=np.float64), segments, turns, radius, spacing_m)

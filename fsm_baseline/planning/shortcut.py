@@ -18,12 +18,15 @@ import numpy as np
 from annieway_gym.types import FloatArray
 from fsm_baseline.planning.footprint import FootprintChecker
 from fsm_baseline.planning.reeds_shepp import (
+    ReedsSheppPath,
     first_run_ok,
     gear_changes,
     reeds_shepp_length,
     reeds_shepp_paths,
     reeds_shepp_table,
     sample_path,
+    table_path,
+    table_words,
 )
 
 ANCHOR_SPACING_M = 1.0
@@ -123,22 +126,25 @@ def _replacement(poses: FloatArray, directions: FloatArray, along: FloatArray, c
     if final_direction is not None and np.any(last):
         allowed &= ~last[:, None] | first_run_ok(table, final_direction, min_gear_run_m, from_end=True)
     allowed &= gear_changes(table, np.full(js.size, before), after) <= old[:, None]
-    # words are collision-checked in batches of growing size (1, 2, 4, ... words): the first
-    # stretch usually succeeds on a searched path, and a candidate path often has none at all
-    batch: list[tuple[int, FloatArray, FloatArray]] = []
-    size = 1
-    rows = np.flatnonzero(np.any(allowed, axis=1)).tolist()
-    for q, r in enumerate(rows):
-        for path in table.paths(r, float(limit[r]), allowed[r]):
-            new_poses, new_dirs = sample_path(tuple(poses[i]), path, spacing_m)
-            batch.append((r, new_poses[1:], new_dirs[1:]))
-        if len(batch) >= size or q == len(rows) - 1:
-            first = checker.first_free_path([t[1] for t in batch])
-            if first is not None:
-                return batch[first]
-            batch = []
-            size *= 2
-    return None
+    # every allowed word, by stretch (farthest first) then length; coarse poses are checked
+    # before any word is sampled (FootprintChecker.first_free_word)
+    rows, words = np.nonzero(allowed & (table.lengths < limit[:, None]) & (table.lengths > 1e-9 * radius_m))
+    if rows.size == 0:
+        return None
+    order = np.lexsort((words, table.lengths[rows, words], rows))
+    rows, words = rows[order], words[order]
+    start = tuple(poses[i].tolist())
+    sampled: dict[int, tuple[FloatArray, FloatArray]] = {}
+
+    def dense(k: int) -> FloatArray:
+        sampled[k] = sample_path(start, table_path(table, int(rows[k]), int(words[k])), spacing_m)
+        return sampled[k][0][1:]
+
+    hit = checker.first_free_word(table_words(table, rows, words, poses[i], spacing_m), dense)
+    if hit is None:
+        return None
+    new_poses, new_dirs = sampled[hit[0]]
+    return int(rows[hit[0]]), new_poses[1:], new_dirs[1:]
 
 
 def _single_replacement(poses: FloatArray, i: int, j: int, limit_m: float, before: float, after: float,
@@ -152,7 +158,7 @@ def _single_replacement(poses: FloatArray, i: int, j: int, limit_m: float, befor
         return None
     first_rule = start_direction if i == 0 else None
     final_rule = final_direction if j == poses.shape[0] - 1 else None
-    tried: list[tuple[int, FloatArray, FloatArray]] = []
+    tried: list[ReedsSheppPath] = []
     for path in reeds_shepp_paths(a, b, radius_m):
         if path.length_m >= limit_m:
             break
@@ -161,7 +167,6 @@ def _single_replacement(poses: FloatArray, i: int, j: int, limit_m: float, befor
         gears = [g for g in (before, *(math.copysign(1.0, ln) for _k, ln in path.segments), after) if g != 0.0]
         if sum(1 for g, h in itertools.pairwise(gears) if g != h) > old_changes:
             continue
-        new_poses, new_dirs = sample_path(a, path, spacing_m)
-        tried.append((0, new_poses[1:], new_dirs[1:]))
-    first = checker.first_free_path([t[1] for t in tried])
-    return tried[first] if first is not None else None
+        tried.append(path)
+    hit = checker.first_free_rs_path(a, tried, spacing_m)
+    return None if hit is None else (0, hit[1][1:], hit[2][1:])

@@ -60,3 +60,29 @@ def test_first_free_path_agrees_with_path_free() -> None:
     assert checker.first_free_path(paths) == want
     assert checker.first_free_path(paths[:2]) is None
     assert checker.first_free_path([]) is None
+
+
+def test_first_free_word_agrees_with_path_free_on_each_word() -> None:
+    from fsm_baseline.planning.reeds_shepp import path_words, reeds_shepp_paths, sample_path
+
+    grid = build_grid(box(0, 0, 40, 20), [box(18, 0, 22, 9), box(8, 14, 12, 20)], 0.1)
+    checker = FootprintChecker(grid, VehicleParams())
+    rng = np.random.default_rng(3)
+    hits = 0
+    for _ in range(30):
+        start = (float(rng.uniform(4, 10)), float(rng.uniform(4, 12)), float(rng.uniform(-math.pi, math.pi)))
+        goal = (float(rng.uniform(26, 35)), float(rng.uniform(4, 16)), float(rng.uniform(-math.pi, math.pi)))
+        paths = reeds_shepp_paths(start, goal, 5.0)
+        dense = [sample_path(start, p, 0.1)[0][1:] for p in paths]
+        want = next((k for k, p in enumerate(dense) if checker.path_free(p)), None)
+        for first_batch in (1, 3):
+            got = checker.first_free_word(path_words(start, paths, 0.1), lambda k, d=dense: d[k],
+                                          first_batch=first_batch)
+            assert (None if got is None else got[0]) == want
+        rs = checker.first_free_rs_path(start, paths, 0.1)
+        assert (None if rs is None else rs[0]) == want
+        if rs is not None:
+            hits += 1
+            assert np.array_equal(rs[1][1:], dense[rs[0]])
+    assert 0 < hits < 30  # both outcomes exercised
+    assert checker.first_free_rs_path((5.0, 5.0, 0.0), [], 0.1) is None

@@ -96,3 +96,40 @@ def test_sampling_keeps_spacing_and_reaches_every_segment_end() -> None:
         assert np.all(steps <= 0.1 + 1e-9)
         assert poses.shape[0] == dirs.shape[0]
         assert np.allclose(poses[0], s)
+
+
+def test_word_samples_are_the_samples_of_sample_path() -> None:
+    from fsm_baseline.planning.reeds_shepp import path_words, reeds_shepp_table, table_path, table_words
+
+    probs = _problems(40, seed=6)
+    starts = np.array([s for s, _g in probs])
+    goals = np.array([g for _s, g in probs])
+    table = reeds_shepp_table(starts, goals, RADIUS_M)
+    pairs, words = np.nonzero(np.isfinite(table.lengths) & (table.lengths > 0))
+    batch = table_words(table, pairs, words, starts[pairs], 0.1)
+    for k in range(0, pairs.size, 7):
+        poses, _dirs = sample_path(starts[pairs[k]], table_path(table, int(pairs[k]), int(words[k])), 0.1)
+        assert batch.sizes[k] == poses.shape[0] - 1
+        q = np.arange(1, poses.shape[0])
+        assert np.allclose(batch.poses(np.full(q.size, k), q), poses[1:], atol=1e-9)
+    # from ReedsSheppPath objects, a subset of samples of several words at once
+    s, g = probs[0]
+    from fsm_baseline.planning.reeds_shepp import reeds_shepp_paths
+
+    paths = reeds_shepp_paths(s, g, RADIUS_M)
+    batch = path_words(s, paths, 0.1)
+    rows = np.arange(len(paths))
+    q = np.minimum(5, batch.sizes)
+    want = np.array([sample_path(s, p, 0.1)[0][int(n)] for p, n in zip(paths, q, strict=True)])
+    assert np.allclose(batch.poses(rows, q), want, atol=1e-9)
+
+
+def test_table_path_is_the_word_table_paths_gives() -> None:
+    from fsm_baseline.planning.reeds_shepp import reeds_shepp_table, table_path
+
+    s, g = (0.0, 0.0, 0.4), (12.0, -6.0, 2.5)
+    table = reeds_shepp_table(np.array(s), np.array(g), RADIUS_M)
+    for w in np.flatnonzero(np.isfinite(table.lengths[0])):
+        only = table.paths(0, allowed=np.arange(table.lengths.shape[1]) == w)
+        if only:
+            assert table_path(table, 0, int(w)) == only[0]
