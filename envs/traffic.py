@@ -472,19 +472,28 @@ class TrafficManager:
         n = len(s)
         edge_k = [0] * n
         occ: dict[int, list[tuple[int, float, float, float]]] = {}
+        low = 0.0  # the lowest station on its edge of any candidate, for the cut-off below
         for i, veh in enumerate(self.vehicles):
             path = veh.path
-            k = bisect.bisect_right(path.edge_starts, s[i]) - 1 if len(path.edges) > 1 else 0
+            starts = path.edge_starts
+            k = bisect.bisect_right(starts, s[i]) - 1 if len(starts) > 1 else 0
             k = max(k, 0)
             edge_k[i] = k
-            occ.setdefault(path.edges[k], []).append((i, s[i] - path.edge_starts[k], v[i], lengths[i]))
+            on_edge = s[i] - starts[k]
+            low = min(low, on_edge)
+            occ.setdefault(path.edges[k], []).append((i, on_edge, v[i], lengths[i]))
+        longest = max(lengths)
         if ego is not None and ego.edge is not None:
             occ.setdefault(ego.edge, []).append((-1, ego.station_m, max(ego.speed_mps, 0.0), ego.length_m))
+            low, longest = min(low, ego.station_m), max(longest, ego.length_m)
+        blockades = self.blockades
+        for spans in blockades.values():
+            low = min([low, *(a for a, _b in spans)])
+        half_longest = longest / 2
         self._edge_k_list = edge_k
         gap = [1e6] * n
         lead_v = [0.0] * n
         lead_s = [math.inf] * n
-        blockades = self.blockades
         for i, veh in enumerate(self.vehicles):
             si, hi = s[i], halves[i]
             path = veh.path
@@ -494,13 +503,19 @@ class TrafficManager:
                 start = starts[k]
                 if start - si > LOOKAHEAD_M:
                     break
+                # every candidate on this edge or a later one has a gap of at least this (floating-point
+                # operations are monotonic), so none can be strictly nearer than the one found
+                if start + low - si - hi - half_longest >= g:
+                    break
                 e = edges[k]
-                for j, sj, vj, lj in occ.get(e, ()):
-                    if j == i:
-                        continue
-                    st = start + sj
-                    if st > si and st - si - hi - lj / 2 < g:
-                        g, lv, ls = st - si - hi - lj / 2, vj, st - lj / 2
+                cands = occ.get(e)
+                if cands is not None:
+                    for j, sj, vj, lj in cands:
+                        if j == i:
+                            continue
+                        st = start + sj
+                        if st > si and st - si - hi - lj / 2 < g:
+                            g, lv, ls = st - si - hi - lj / 2, vj, st - lj / 2
                 if blockades:
                     for a, _b in blockades.get(e, ()):
                         st = start + a

@@ -12,6 +12,8 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+_LON_SIGN = np.array([1.0, -1.0, -1.0, 1.0])
+_LAT_SIGN = np.array([1.0, 1.0, -1.0, -1.0])
 
 
 def box_corners(x_m: npt.ArrayLike, y_m: npt.ArrayLike, yaw_rad: npt.ArrayLike, length_m: npt.ArrayLike,
@@ -19,13 +21,13 @@ def box_corners(x_m: npt.ArrayLike, y_m: npt.ArrayLike, yaw_rad: npt.ArrayLike, 
     """Corners (..., 4, 2) of boxes centred at (x, y): front-left, rear-left, rear-right, front-right."""
     x, y, yaw, length, width = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in
                                                      (x_m, y_m, yaw_rad, length_m, width_m)))
-    c, s = np.cos(yaw), np.sin(yaw)
-    hl, hw = length / 2.0, width / 2.0
-    lon = np.stack([hl, -hl, -hl, hl], axis=-1)
-    lat = np.stack([hw, hw, -hw, -hw], axis=-1)
-    cx = x[..., None] + lon * c[..., None] - lat * s[..., None]
-    cy = y[..., None] + lon * s[..., None] + lat * c[..., None]
-    return np.stack([cx, cy], axis=-1)
+    c, s = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
+    lon = (length / 2.0)[..., None] * _LON_SIGN  # a product with +-1 is exact: the same as stacking +-hl
+    lat = (width / 2.0)[..., None] * _LAT_SIGN
+    out = np.empty((*x.shape, 4, 2))
+    out[..., 0] = x[..., None] + lon * c - lat * s
+    out[..., 1] = y[..., None] + lon * s + lat * c
+    return out
 
 
 def boxes_overlap(a: FloatArray, b: FloatArray) -> BoolArray:
@@ -48,7 +50,7 @@ def ego_frame(x_m: float, y_m: float, yaw_rad: float, px: FloatArray, py: FloatA
 class Polyline:
     """A polyline with its arc lengths, projecting many points at once."""
 
-    __slots__ = ("a", "cum", "length_m", "points", "seg", "seg_len", "seg_len2")
+    __slots__ = ("a", "ax", "ay", "cum", "length_m", "points", "seg", "seg_len", "seg_len2", "sx", "sy")
 
     def __init__(self, points: FloatArray) -> None:
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
@@ -61,6 +63,8 @@ class Polyline:
         self.seg_len = np.sqrt(self.seg_len2)
         self.cum = np.concatenate([[0.0], np.cumsum(self.seg_len)])
         self.length_m = float(self.cum[-1])
+        self.ax, self.ay = self.a[:, 0].copy(), self.a[:, 1].copy()
+        self.sx, self.sy = self.seg[:, 0].copy(), self.seg[:, 1].copy()
 
     def project(self, px: FloatArray, py: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """For points (M,): station along (m), signed lateral offset (left positive, m), segment heading (rad).
@@ -68,23 +72,24 @@ class Polyline:
         Points beyond the ends get a station extended along the end segments (negative before the
         start, above the length past the end), so "how far ahead" stays meaningful there.
         """
-        p = np.stack([np.asarray(px, dtype=float), np.asarray(py, dtype=float)], axis=-1)  # (M, 2)
-        rel = p[:, None, :] - self.a[None, :, :]  # (M, N, 2)
-        t_raw = np.einsum("mnk,nk->mn", rel, self.seg) / self.seg_len2
-        t = np.clip(t_raw, 0.0, 1.0)
-        closest = self.a[None] + self.seg[None] * t[..., None]
-        d2 = np.sum((p[:, None, :] - closest) ** 2, axis=-1)
-        i = np.argmin(d2, axis=1)
-        m = np.arange(len(p))
+        qx = np.asarray(px, dtype=float)[:, None]  # (M, 1)
+        qy = np.asarray(py, dtype=float)[:, None]
+        rx, ry = qx - self.ax, qy - self.ay  # (M, N): the x and y planes of point minus segment start
+        t_raw = (rx * self.sx + ry * self.sy) / self.seg_len2
+        t = np.minimum(np.maximum(t_raw, 0.0), 1.0)
+        ex, ey = qx - (self.ax + self.sx * t), qy - (self.ay + self.sy * t)  # point minus closest point
+        i = np.argmin(ex * ex + ey * ey, axis=1)
+        m = np.arange(len(qx))
+        tr = t_raw[m, i]
         ti = t[m, i]
         last = len(self.seg) - 1
-        ti = np.where((i == 0) & (t_raw[m, i] < 0.0), t_raw[m, i], ti)
-        ti = np.where((i == last) & (t_raw[m, i] > 1.0), t_raw[m, i], ti)
-        station = self.cum[i] + ti * self.seg_len[i]
-        seg = self.seg[i]
-        r = rel[m, i]
-        cross = (seg[:, 0] * r[:, 1] - seg[:, 1] * r[:, 0]) / self.seg_len[i]
-        heading = np.arctan2(seg[:, 1], seg[:, 0])
+        ti = np.where((i == 0) & (tr < 0.0), tr, ti)
+        ti = np.where((i == last) & (tr > 1.0), tr, ti)
+        seg_len = self.seg_len[i]
+        station = self.cum[i] + ti * seg_len
+        sx, sy = self.sx[i], self.sy[i]
+        cross = (sx * ry[m, i] - sy * rx[m, i]) / seg_len
+        heading = np.arctan2(sy, sx)
         return station, cross, heading
 
     def project_one(self, x_m: float, y_m: float) -> tuple[float, float, float]:
@@ -121,12 +126,15 @@ class PolylineBundle:
     arithmetic; the nearest segment is the first minimum within that polyline's segments).
     """
 
-    __slots__ = ("a", "cum", "first", "group_start", "index", "last", "length_m", "seg", "seg_len", "seg_len2")
+    __slots__ = ("at_min_fill", "ax", "ay", "cum", "first", "group_start", "index", "last", "length_m", "owner",
+                 "seg_len", "seg_len2", "sx", "sy")
 
     def __init__(self, lines: list[Polyline]) -> None:
         counts = [len(line.seg) for line in lines]
-        self.a = np.vstack([line.a for line in lines])
-        self.seg = np.vstack([line.seg for line in lines])
+        self.ax = np.concatenate([line.ax for line in lines])
+        self.ay = np.concatenate([line.ay for line in lines])
+        self.sx = np.concatenate([line.sx for line in lines])
+        self.sy = np.concatenate([line.sy for line in lines])
         self.seg_len2 = np.concatenate([line.seg_len2 for line in lines])
         self.seg_len = np.concatenate([line.seg_len for line in lines])
         self.cum = np.concatenate([line.cum[:-1] for line in lines])
@@ -135,27 +143,29 @@ class PolylineBundle:
         self.last = self.group_start + np.array(counts, dtype=np.int64) - 1
         self.index = np.arange(len(self.seg_len))
         self.length_m = np.array([line.length_m for line in lines])
+        self.owner = np.repeat(np.arange(len(self.group_start)), np.diff(np.append(self.group_start, len(self.index))))
+        self.at_min_fill = len(self.index)
 
     def project(self, px: FloatArray, py: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """For points (M,): station, signed lateral offset and segment heading on each polyline, (M, G) each."""
-        p = np.stack([np.asarray(px, dtype=float), np.asarray(py, dtype=float)], axis=-1)  # (M, 2)
-        rel = p[:, None, :] - self.a[None, :, :]  # (M, S, 2)
-        t_raw = np.einsum("mnk,nk->mn", rel, self.seg) / self.seg_len2
-        t = np.clip(t_raw, 0.0, 1.0)
-        closest = self.a[None] + self.seg[None] * t[..., None]
-        d2 = np.sum((p[:, None, :] - closest) ** 2, axis=-1)  # (M, S)
+        qx = np.asarray(px, dtype=float)[:, None]  # (M, 1)
+        qy = np.asarray(py, dtype=float)[:, None]
+        rx, ry = qx - self.ax, qy - self.ay  # (M, S)
+        t_raw = (rx * self.sx + ry * self.sy) / self.seg_len2
+        t = np.minimum(np.maximum(t_raw, 0.0), 1.0)
+        ex, ey = qx - (self.ax + self.sx * t), qy - (self.ay + self.sy * t)
+        d2 = ex * ex + ey * ey  # (M, S)
         gmin = np.minimum.reduceat(d2, self.group_start, axis=1)  # (M, G)
-        owner = np.repeat(np.arange(len(self.group_start)), np.diff(np.append(self.group_start, len(self.index))))
-        at_min = np.where(d2 == gmin[:, owner], self.index[None, :], len(self.index))
+        at_min = np.where(d2 == gmin[:, self.owner], self.index[None, :], self.at_min_fill)
         i = np.minimum.reduceat(at_min, self.group_start, axis=1)  # (M, G): first nearest segment
-        m = np.arange(len(p))[:, None]
+        m = np.arange(len(qx))[:, None]
         tr = t_raw[m, i]
         ti = t[m, i]
         ti = np.where((i == self.first[None]) & (tr < 0.0), tr, ti)
         ti = np.where((i == self.last[None]) & (tr > 1.0), tr, ti)
-        station = self.cum[i] + ti * self.seg_len[i]
-        seg = self.seg[i]  # (M, G, 2)
-        r = rel[m, i]
-        cross = (seg[..., 0] * r[..., 1] - seg[..., 1] * r[..., 0]) / self.seg_len[i]
-        heading = np.arctan2(seg[..., 1], seg[..., 0])
+        seg_len = self.seg_len[i]
+        station = self.cum[i] + ti * seg_len
+        sx, sy = self.sx[i], self.sy[i]  # (M, G)
+        cross = (sx * ry[m, i] - sy * rx[m, i]) / seg_len
+        heading = np.arctan2(sy, sx)
         return station, cross, heading

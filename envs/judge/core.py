@@ -94,6 +94,7 @@ class EpisodeJudge:
         self.max_overspeed_mps = 0.0
         self._limit: float | None = None
         self.min_ttc_s = math.inf
+        self._ttc_steps = np.arange(1, round(self.p.ttc_horizon_s / self.p.ttc_step_s) + 1) * self.p.ttc_step_s
         self.collisions: list[dict[str, object]] = []
         self._contact: dict[tuple[str, int], int] = {}  # key -> index into collisions
         self._static_polys: dict[int, Polygon] = {}
@@ -309,26 +310,25 @@ class EpisodeJudge:
         if not sel.any():
             return
         k = np.flatnonzero(sel)
-        steps = np.arange(1, round(p.ttc_horizon_s / p.ttc_step_s) + 1) * p.ttc_step_s  # (T,)
+        steps = self._ttc_steps
         ex = f.x_m + signed_speed * math.cos(f.yaw_rad) * steps
         ey = f.y_m + signed_speed * math.sin(f.yaw_rad) * steps
-        ego = box_corners(ex, ey, f.yaw_rad, f.length_m, f.width_m)[:, None]  # (T,1,4,2)
         vx = f.ov[k] * np.cos(f.oyaw[k])
         vy = f.ov[k] * np.sin(f.oyaw[k])
         ox = f.ox[k][None] + vx[None] * steps[:, None]
         oy = f.oy[k][None] + vy[None] * steps[:, None]
         # boxes can only touch where their circumcircles do, and only a step before the smallest TTC so far
-        # can lower it: skip the box test when no (step, object) pair qualifies
+        # can lower it: the box test runs on those (step, object) pairs only
         reach2 = (math.hypot(f.length_m, f.width_m) / 2.0 + np.hypot(f.olen[k], f.owid[k]) / 2.0 + 1e-6) ** 2
         near = ((ox - ex[:, None]) ** 2 + (oy - ey[:, None]) ** 2 <= reach2[None]) & (steps < self.min_ttc_s)[:, None]
-        if not near.any():
+        tn, mn = np.nonzero(near)
+        if not len(tn):
             return
-        objs = box_corners(ox, oy, np.broadcast_to(f.oyaw[k], ox.shape), np.broadcast_to(f.olen[k], ox.shape),
-                           np.broadcast_to(f.owid[k], ox.shape))  # (T,M,4,2)
-        hit = boxes_overlap(ego, objs)  # (T, M)
+        ego = box_corners(ex[tn], ey[tn], f.yaw_rad, f.length_m, f.width_m)  # (P,4,2)
+        objs = box_corners(ox[tn, mn], oy[tn, mn], f.oyaw[k][mn], f.olen[k][mn], f.owid[k][mn])  # (P,4,2)
+        hit = boxes_overlap(ego, objs)  # (P,)
         if hit.any():
-            first = int(np.argmax(hit.any(axis=1)))
-            self.min_ttc_s = min(self.min_ttc_s, float(steps[first]))
+            self.min_ttc_s = min(self.min_ttc_s, float(steps[int(tn[hit].min())]))
 
     # --- frames -----------------------------------------------------------------------------------
     def add_frame(self, snapshot: WorldSnapshot, collisions: Sequence[CollisionEvent] = ()) -> None:
@@ -415,6 +415,9 @@ class EpisodeJudge:
         if inside.all():
             return
         edges = m.candidates(fix.edge) if fix is not None else ()
+        if fix is not None and fix.edge in edges and _within_lane(m, fix.edge, cx[~inside], cy[~inside],
+                                                                  self.p.drivable_tolerance_m):
+            return  # the lane the ego is on alone holds every corner: the nearest candidate can only do better
         excess = m.lane_excess(edges, cx, cy) if edges else np.full(4, np.inf)
         outside = ~inside & (excess > self.p.drivable_tolerance_m)
         if outside.any():  # a second, global look before calling it off road
@@ -568,6 +571,15 @@ class EpisodeJudge:
         result = _clean(report)
         assert isinstance(result, dict)
         return result
+
+
+def _within_lane(m: MapIndex, edge: int, xs: FloatArray, ys: FloatArray, tolerance_m: float) -> bool:
+    """Whether every point is within ``tolerance_m`` outside ``edge``'s lane, by :meth:`MapIndex.lane_excess`'s
+    measure for that one edge (a lane excess over several edges is the smallest, so it is as small or smaller)."""
+    line = m.line(edge)
+    s, o, _ = line.project(xs, ys)
+    in_span = (s >= -0.5) & (s <= line.length_m + 0.5)
+    return bool(np.all(in_span & (np.abs(o) - m.half_width(edge) <= tolerance_m)))
 
 
 def _objects(snap: WorldSnapshot) -> tuple[np.ndarray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
