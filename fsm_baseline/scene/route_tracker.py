@@ -20,6 +20,8 @@ from annieway_gym.world.geometry import FloatArray, cumulative_length, project_o
 from annieway_gym.world.road_graph import EdgeKind, RoadGraph
 
 GOAL_RUNOUT_M = 8.0  # straight extension past the route's end, so the car can stop over the goal
+JUMP_SLACK_M = 20.0  # route length the car may cover between two locates without a penalty
+JUMP_COST_PER_M = 0.05  # score (metres of lateral distance) per metre of route skipped beyond that
 
 
 class EventKind(enum.Enum):
@@ -89,6 +91,7 @@ class RouteTracker:
         self._segments: _RouteSegments | None = None
         self._ahead_cache: dict[tuple[int, int], tuple[FloatArray, FloatArray, np.ndarray]] = {}
         self._cache_route: Route | None = None
+        self._travelled_m = 0.0  # route station of the last located pose
 
     @property
     def length_m(self) -> float:
@@ -104,8 +107,12 @@ class RouteTracker:
         best: tuple[float, int, float, float, float] | None = None
         for i, (dist, station, heading) in zip(range(lo, hi), self._project(lo, hi, pose), strict=True):
             err = abs(wrap_angle(pose.yaw_rad - heading))
-            # prefer the earliest good match ahead of the last index (routes revisit places)
-            score = dist + 2.0 * err + (0.2 if i < self.index else 0.0) + 0.01 * (i - self.index)
+            # prefer the earliest good match ahead of the last index (routes revisit places); a match
+            # further along the route than the car can have driven since the last cycle is a later
+            # visit of the same place (a loop back onto this lane), not where the car is
+            skip = float(self._cum[i]) + station - self._travelled_m - JUMP_SLACK_M
+            score = dist + 2.0 * err + (0.2 if i < self.index else 0.0) + 0.01 * (i - self.index) \
+                + (JUMP_COST_PER_M * skip if skip > 0.0 else 0.0)
             if best is None or score < best[0]:
                 best = (score, i, station, dist, heading)
         if best is None:
@@ -119,7 +126,8 @@ class RouteTracker:
         if station >= edge.length_m - 1e-3 and i + 1 < len(edges):
             i, station = i + 1, 0.0
         self.index = i
-        return RouteProgress(i, station, dist, wrap_angle(pose.yaw_rad - heading), float(self._cum[i] + station))
+        self._travelled_m = float(self._cum[i] + station)
+        return RouteProgress(i, station, dist, wrap_angle(pose.yaw_rad - heading), self._travelled_m)
 
     def _project(self, lo: int, hi: int, pose: Pose2D) -> list[tuple[float, float, float]]:
         """``project_on_polyline`` of the pose onto route edges ``lo..hi-1``: (distance, station, heading).
@@ -158,6 +166,7 @@ class RouteTracker:
         """Follow a new route (after a reroute) from its start."""
         self.route = route
         self.index = 0
+        self._travelled_m = 0.0
         self._cum = np.concatenate([[0.0], np.cumsum([self.graph.edges[e].length_m for e in route.edges])])
         self._segments = None  # the caches follow the route (also one changed in place and passed again)
         self._ahead_cache.clear()
@@ -165,6 +174,7 @@ class RouteTracker:
     def continue_from(self, route_index: int) -> None:
         """Go on from route edge ``route_index`` (a zone, K-turn or recovery manoeuvre ended there)."""
         self.index = max(0, min(int(route_index), len(self.route.edges) - 1))
+        self._travelled_m = float(self._cum[self.index])
 
     def ahead(self, progress: RouteProgress, horizon_m: float, front_offset_m: float = 0.0) -> RouteAhead:
         """The route from the current edge for ``horizon_m`` beyond the ego, with its events."""
