@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from annieway_gym.types import Gear, OperatorSignal
+from annieway_gym.world.road_graph import EdgeKind
 from envs.judge._geometry import FloatArray, Polyline, ego_frame, ray_hits_polyline, wrap
 from envs.judge._map import Corridor, LaneFix, MapIndex, heading_between, spot_geometry
 from envs.judge.params import JudgeParams
@@ -511,17 +512,20 @@ class MergeJudge:
 
     A merge starts when the ego's lane fix enters a virtual lane from a stop line that crosses or
     joins a priority lane. Gap: at that moment, for every moving vehicle (other than those behind the
-    ego in its own lane) the time until its front reaches the ego's virtual lane along its heading;
-    the smallest is the gap. Traffic is present (the criterion exercised) when that gap is below
-    ``merge_consider_s``. Spacing: from the merge start until the ego has driven the virtual lane plus
-    ``merge_window_m``, the smallest bumper-to-bumper gap to a vehicle driving in the ego's direction
-    (within 45°) and within 2.5 m laterally, fore or aft.
+    ego in its own lane, and those on a lane that ends at a stop line ahead of them: they must stop
+    there and yield themselves) the time until its front reaches the ego's virtual lane along its
+    heading; the smallest is the gap. Traffic is present (the criterion exercised) when that gap is
+    below ``merge_consider_s``. Spacing: from the merge start until the ego has driven the virtual
+    lane plus ``merge_window_m``, the smallest bumper-to-bumper gap to a vehicle driving in the ego's
+    direction (within 45°) and within 2.5 m laterally, fore or aft: traffic on the lanes the ego
+    merges into (a car queued behind the ego at its stop line is not).
     """
 
     def __init__(self, index: MapIndex, params: JudgeParams) -> None:
         self.m = index
         self.p = params
         self._last_edge: int | None = None
+        self._entry_edges: set[int] = set()  # lanes into the stop line of the merge under way
         self._active: dict[str, float] | None = None
         self.merges: list[dict[str, object]] = []
 
@@ -546,15 +550,28 @@ class MergeJudge:
             behind = same_dir & (lon < 0) & (np.abs(lat) < 2.5)
             moving = (f.ov > self.p.moving_speed_mps) & f.ovehicle & ~behind
             if moving.any():
-                k = np.flatnonzero(moving)
+                k = np.array([i for i in np.flatnonzero(moving).tolist() if not self._yields(f, i)], dtype=int)
                 hit = ray_hits_polyline(f.ox[k], f.oy[k], f.oyaw[k], line, self.m.half_width(edge) + f.owid[k] / 2.0)
-                times = np.maximum(hit - f.olen[k] / 2.0, 0.0) / f.ov[k]
+                times = np.maximum(hit - f.olen[k] / 2.0, 0.0) / f.ov[k] if len(k) else np.zeros(0)
                 gap = float(times.min()) if len(times) else math.inf
         event: dict[str, object] = {"edge": self.m.graph.edge_name(edge), "time_s": f.t_s,
                                     "gap_s": gap if math.isfinite(gap) else None, "spacing_m": None}
         self.merges.append(event)
         self._active = {"event": float(len(self.merges) - 1), "end_path_m": f.path_m + line.length_m
                         + self.p.merge_window_m}
+        self._entry_edges = {e for e in self.m.graph.in_edges[self.m.graph.edges[edge].src]}
+
+    def _object_fix(self, f: FrameView, i: int) -> LaneFix | None:
+        return self.m.global_fix(float(f.ox[i]), float(f.oy[i]), float(f.oyaw[i]), 3.0)
+
+    def _yields(self, f: FrameView, i: int) -> bool:
+        """Is vehicle ``i`` on a lane that ends at a stop line ahead of it (it must stop there first)?"""
+        fix = self._object_fix(f, i)
+        if fix is None:
+            return False
+        g = self.m.graph
+        e = g.edges[fix.edge]
+        return e.kind is EdgeKind.LANE and g.nodes[e.dst].is_stop and fix.station_m < e.length_m - 0.5
 
     def _spacing(self, f: FrameView, act: dict[str, float]) -> None:
         if not len(f.ids):
@@ -563,11 +580,21 @@ class MergeJudge:
         band = (np.abs(wrap(f.oyaw - f.yaw_rad)) < math.radians(45)) & (np.abs(lat) <= 2.5) & f.ovehicle
         if not band.any():
             return
-        gaps = np.abs(lon[band]) - (f.length_m + f.olen[band]) / 2.0
+        k = [i for i in np.flatnonzero(band).tolist() if not self._queued_behind(f, i, float(lon[i]))]
+        if not k:
+            return
+        gaps = np.abs(lon[k]) - (f.length_m + f.olen[k]) / 2.0
         event = self.merges[int(act["event"])]
         cur = event["spacing_m"]
         best = float(gaps.min())
         event["spacing_m"] = best if cur is None else min(float(str(cur)), best)
+
+    def _queued_behind(self, f: FrameView, i: int, lon_m: float) -> bool:
+        """Behind the ego, still on a lane into the ego's stop line: the queue it pulls away from."""
+        if lon_m >= 0.0:
+            return False
+        fix = self._object_fix(f, i)
+        return fix is not None and fix.edge in self._entry_edges
 
     def results(self) -> dict[str, Criterion]:
         p = self.p

@@ -246,6 +246,30 @@ def test_merging_into_priority_traffic_measures_the_gap() -> None:
     assert results[239.0]["value"] > 15.0
 
 
+def _merge_ego() -> Actor:
+    s_stop = lane_station((10, 1), "10.1.5")
+    return Actor(Path(_merge_path((10, 1))), stop_at(s_stop - 30.0, 5.0, s_stop - 0.2, wait_s=2.0,
+                                                     then_accel_mps2=1.5, then_s=8.0))
+
+
+@pytest.mark.parametrize("before_m", [20.0, 40.0, 60.0])
+def test_a_car_that_must_stop_at_its_own_line_is_no_merge_traffic(before_m: float) -> None:
+    """A car on 10.2 brakes for its stop line 10.2.2 while the ego pulls out: it must yield, not a gap."""
+    s2 = lane_station((10, 2), "10.2.2")
+    other = Actor(Path.lane((10, 2)), stop_at(s2 - before_m - 60.0, 6.0, s2 - 0.3, wait_s=10.0), object_id=6)
+    report = judge_episode(sample_graph(), sample_mission((1,)), None, episode(_merge_ego(), (other,), 25.0))
+    assert _crit(report, "merge_gap_time")["pass"] is None  # no priority traffic: not exercised
+
+
+def test_the_queue_behind_the_ego_is_not_merge_spacing() -> None:
+    """A car standing right behind the ego at the stop line: the ego pulls away from it, no merge spacing."""
+    s_stop = lane_station((10, 1), "10.1.5")
+    queued = Actor(Path.lane((10, 1)), stop_at(s_stop - 60.0, 5.0, s_stop - 0.2 - 4.8 - 1.5, wait_s=30.0),
+                   object_id=7)
+    report = judge_episode(sample_graph(), sample_mission((1,)), None, episode(_merge_ego(), (queued,), 25.0))
+    assert _crit(report, "merge_spacing")["pass"] is None
+
+
 def _merge_path(lane: tuple[int, int]):
     g = sample_graph()
     pts = g.lane_polyline(lane)
