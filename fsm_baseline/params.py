@@ -70,6 +70,8 @@ class PlannerParams:
     merge_gap_s: float = 10.0  # DARPA: pull into traffic with a gap of at least 10 s
     merge_spacing_m: float = 8.0  # DARPA: merge with at least 8 m spacing
     mtc_hysteresis_s: float = 1.0  # a free check must hold this long before driving
+    mtc_gap_margin_s: float = 1.0  # the merge gap is asked for this much longer than DARPA's 10 s
+    mtc_clear_margin_s: float = 3.0  # and the other arrives this long after the ego has cleared the point
     mtc_horizon_s: float = 15.0
     mtc_conflict_radius_m: float = 1.6  # paths closer than this plus half the other's width conflict
     stopline_register_radius_m: float = 4.0  # a vehicle this close to another stop line waits there

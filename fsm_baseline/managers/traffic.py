@@ -3,9 +3,12 @@
 Each vehicle is predicted at constant speed along the lanes it may take (its edge and every
 successor within the horizon). Where a predicted path comes within ``conflict_radius_m`` of the
 ego's path, that is a conflict point. The ego may go when, at every conflict point, the other
-vehicle arrives at least ``merge_gap_s`` (DARPA: 10 s) after the ego has cleared it and no
-vehicle is within ``merge_spacing_m`` (DARPA: 8 m) of it now; the answer must hold for
-``hysteresis_s`` before it turns from "wait" to "go", so a flickering track does not start the car.
+vehicle arrives at least ``merge_gap_s`` (DARPA: pull into traffic that leaves a gap of at least
+10 s) after the ego enters the intersection, at least ``clear_margin_s`` after the ego has cleared
+the point, and no vehicle is within ``merge_spacing_m`` (DARPA: 8 m) of it now; the answer must
+hold for ``hysteresis_s`` before it turns from "wait" to "go", so a flickering track does not
+start the car. (Asking for the 10 s after the ego has *cleared* the point instead would ask for a
+gap of 10 s plus the crossing time: in dense traffic DARPA's excess-delay rule then fails.)
 """
 
 from __future__ import annotations
@@ -247,9 +250,10 @@ class MovingTrafficCheck:
     """Gap acceptance with hysteresis over the conflict points (see the module docstring)."""
 
     def __init__(self, merge_gap_s: float = 10.0, merge_spacing_m: float = 8.0, hysteresis_s: float = 1.0,
-                 horizon_s: float = 15.0, conflict_radius_m: float = 4.0) -> None:
+                 horizon_s: float = 15.0, conflict_radius_m: float = 4.0, clear_margin_s: float = 3.0) -> None:
         self.merge_gap_s = merge_gap_s
         self.merge_spacing_m = merge_spacing_m
+        self.clear_margin_s = clear_margin_s
         self.hysteresis_s = hysteresis_s
         self.horizon_s = horizon_s
         self.conflict_radius_m = conflict_radius_m
@@ -260,17 +264,21 @@ class MovingTrafficCheck:
 
     def check(self, time_s: float, graph: RoadGraph, ego_path: FloatArray, ego_clear_time: FloatArray,
               objects: Sequence[TrackedObject], exclude: set[int] | None = None,
-              stop_lines_xy_m: FloatArray | None = None) -> MtcResult:
+              stop_lines_xy_m: FloatArray | None = None, ego_entry_s: float = 0.0) -> MtcResult:
+        """``ego_entry_s``: when the ego will enter the intersection from now (its gap starts there)."""
         conflicts = conflicts_with(ego_path, ego_clear_time, graph, objects, self.horizon_s,
                                    self.conflict_radius_m, exclude, stop_lines_xy_m)
+        needed_s = self.merge_gap_s + max(ego_entry_s, 0.0)
         blocking = [c for c in conflicts
-                    if c.other_distance_m < self.merge_spacing_m or c.gap_s < self.merge_gap_s]
+                    if c.other_distance_m < self.merge_spacing_m or c.other_arrival_s < needed_s
+                    or c.gap_s < self.clear_margin_s]
         free = not blocking
         if free:
             self._free_since = time_s if self._free_since is None else self._free_since
         else:
             self._free_since = None
-        go = free and time_s - (self._free_since or time_s) >= self.hysteresis_s - 1e-9
+        since = self._free_since if self._free_since is not None else time_s  # (0.0 is a time, not "never")
+        go = free and time_s - since >= self.hysteresis_s - 1e-9
         if blocking:
             c = min(blocking, key=lambda c: c.gap_s)
             reason = f"vehicle {c.object_id} reaches the conflict {c.other_arrival_s:.1f} s out (gap {c.gap_s:.1f} s)"

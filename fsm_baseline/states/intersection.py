@@ -92,7 +92,7 @@ class Intersection(PlannerState):
         p = ctx.params
         self.progress = ProgressMonitor(p.intersection_progress_timeout_s, p.recovery_progress_m)
         self.mtc = MovingTrafficCheck(p.merge_gap_s, p.merge_spacing_m, p.mtc_hysteresis_s, p.mtc_horizon_s,
-                                      p.mtc_conflict_radius_m)
+                                      p.mtc_conflict_radius_m, p.mtc_clear_margin_s)
         self.recover_attempts = 0
         self.arrivals_s: dict[int, float] = {}  # when vehicles came to a stop at the other stop lines
         self.ego_arrival_s: float | None = None
@@ -142,8 +142,13 @@ class Intersection(PlannerState):
         if info is not None:
             stops = np.array([[graph.nodes[n].x_m, graph.nodes[n].y_m] for n in info.stop_entries
                               if n != crossing.entry_node]).reshape(-1, 2)
+        # the centre enters the connector after driving d_entry plus half a car length
+        # (ego_clear_times measures the rear: ego length further than its argument)
+        d_centre = max(d_entry, 0.0) if math.isfinite(d_entry) else 0.0
+        entry = float(ego_clear_times(np.array([d_centre - 0.5 * scene.ego.length_m]), abs(scene.speed_mps),
+                                      0.7 * p.max_accel_mps2, p.turn_speed_mps, scene.ego.length_m)[0])
         return self.mtc.check(ctx.time_s, graph, path, clear, ctx.snapshot.objects if ctx.snapshot else (),
-                              exclude, stops)
+                              exclude, stops, ego_entry_s=entry + p.mtc_gap_margin_s)
 
 
 def same_lane_vehicles(ctx: object, scene: Scene) -> set[int]:
