@@ -23,7 +23,6 @@ from fsm_baseline.planning.params import SpeedParams
 MIN_SEGMENT_LENGTH_M = 0.01
 GEAR_CHANGE_DWELL_S = 1.0
 SMOOTHING_RAMP_SAMPLES = 10.0
-_FOURTH_DIFFERENCE = np.array([1.0, -4.0, 6.0, -4.0, 1.0])
 
 
 @dataclass(frozen=True)
@@ -100,56 +99,84 @@ def smooth_segment(seg: PathSegment, checker: FootprintChecker | None, iteration
     the segment itself when none is. This is what smoothing from scratch at each level, largest
     first, gives, for about half the passes.
     """
-    n = seg.poses.shape[0]
-    if n < 6 or iterations <= 0:
-        return seg
-    # the weight ramps up from zero over the first and last metre, so the end poses and their
-    # headings (cusps, the goal) stay as searched and no curvature kink appears next to them
-    rank = np.minimum(np.arange(n), np.arange(n)[::-1]).astype(np.float64)
-    ramp_c = np.clip((rank - 1.0) / SMOOTHING_RAMP_SAMPLES, 0.0, 1.0)[2:-2] * min(weight, 1.0 / 16.0)
-    kappa_limit = max(max_curvature_1pm * 1.02, float(np.max(_seg_curvature(seg))))
-    yaw0, yaw1 = float(seg.poses[0, 2]), float(seg.poses[-1, 2])
-    # x + iy as one complex array: one C-level convolution per pass instead of ten slices
-    z = seg.poses[:, 0] + 1j * seg.poses[:, 1]
+    return smooth_path([seg], checker, iterations, weight, max_curvature_1pm)[0]
+
+
+def smooth_path(segments: Sequence[PathSegment], checker: FootprintChecker | None, iterations: int = 60,
+                weight: float = 0.05, max_curvature_1pm: float = math.inf) -> list[PathSegment]:
+    """Smooth every gear segment (see :func:`smooth_segment`); curvature kept within 2 % of the limit.
+
+    The passes run on all segments at once, laid end to end in one array: a segment's first and
+    last two poses have weight zero and every other pose's 5-point stencil stays inside its own
+    segment, so each segment gets exactly what smoothing it alone gives.
+    """
+    out = list(segments)
+    todo = [k for k, seg in enumerate(segments) if seg.poses.shape[0] >= 6] if iterations > 0 else []
+    if not todo:
+        return out
+    ramps = []
+    for k in todo:
+        n = segments[k].poses.shape[0]
+        # the weight ramps up from zero over the first and last metre, so the end poses and their
+        # headings (cusps, the goal) stay as searched and no curvature kink appears next to them
+        rank = np.minimum(np.arange(n), np.arange(n)[::-1]).astype(np.float64)
+        ramp = np.clip((rank - 1.0) / SMOOTHING_RAMP_SAMPLES, 0.0, 1.0) * min(weight, 1.0 / 16.0)
+        ramp[:2] = ramp[-2:] = 0.0
+        ramps.append(ramp)
+    # x + iy as one complex array; the fourth difference as np.diff(z, 4)
+    z = np.concatenate([segments[k].poses[:, 0] + 1j * segments[k].poses[:, 1] for k in todo])
+    ramp_c = np.concatenate(ramps)[2:-2]
+    inner = z[2:-2]
     snapshots: list[npt.NDArray[np.complex128]] = []
     done = 0
     for level in smoothing_levels(iterations):
         for _ in range(level - done):
-            z[2:-2] -= ramp_c * np.convolve(z, _FOURTH_DIFFERENCE, mode="valid")
+            inner -= ramp_c * np.diff(z, 4)
         done = level
         snapshots.append(z.copy())
-    for zs in reversed(snapshots):
-        candidate = _smoothed(zs, seg.direction, yaw0, yaw1, kappa_limit, checker)
-        if candidate is not None:
-            return candidate
+    levels = np.stack(snapshots[::-1])  # largest level first
+    begin = 0
+    for k in todo:
+        seg = segments[k]
+        n = seg.poses.shape[0]
+        out[k] = _pick_level(seg, levels[:, begin: begin + n], checker, max_curvature_1pm)
+        begin += n
+    return out
+
+
+def _pick_level(seg: PathSegment, levels: npt.NDArray[np.complex128], checker: FootprintChecker | None,
+                max_curvature_1pm: float) -> PathSegment:
+    """The first row of ``levels`` (smoothed positions of ``seg``, largest level first) within the
+    curvature limit and collision-free, with headings; ``seg`` itself when there is none."""
+    kappa_limit = max(max_curvature_1pm * 1.02, float(np.max(_seg_curvature(seg))))
+    yaw, kappa_max = _headings_and_curvature(levels, seg.direction, float(seg.poses[0, 2]), float(seg.poses[-1, 2]))
+    for r in np.flatnonzero(kappa_max <= kappa_limit).tolist():
+        poses = np.column_stack([levels[r].real, levels[r].imag, yaw[r]])
+        if checker is None or checker.all_free(poses):
+            return PathSegment(poses, seg.direction)
     return seg
 
 
-def _smoothed(z: npt.NDArray[np.complex128], direction: int, yaw0: float, yaw1: float, kappa_limit: float,
-              checker: FootprintChecker | None) -> PathSegment | None:
-    """The segment with positions ``z`` (x + iy) and headings from them, or None when it breaks the
-    curvature limit or collides."""
-    xy = np.column_stack([z.real, z.imag])
-    yaw = _headings(xy, direction, yaw0, yaw1)
-    ds = np.hypot(np.diff(xy[:, 0]), np.diff(xy[:, 1]))
-    kappa = np.abs(np.diff(yaw)) / np.maximum(ds, 1e-9)
-    if float(np.max(kappa)) > kappa_limit:
-        return None
-    poses = np.column_stack([xy, yaw])
-    if checker is not None and not checker.all_free(poses):
-        return None
-    return PathSegment(poses, direction)
+def _headings_and_curvature(z: npt.NDArray[np.complex128], direction: int, yaw0: float,
+                            yaw1: float) -> tuple[FloatArray, FloatArray]:
+    """For positions ``z`` (L, N) (x + iy, one path per row): the headings :func:`_headings` gives
+    each row (ends held at ``yaw0``, ``yaw1``) and each row's largest curvature |dyaw| / ds."""
+    dz = np.diff(z, axis=1)
+    chord = np.arctan2(dz.imag, dz.real) + (0.0 if direction > 0 else math.pi)
+    mid = np.empty(z.shape)
+    mid[:, 0] = yaw0
+    mid[:, -1] = yaw1
+    if z.shape[1] > 2:
+        a, b = chord[:, :-1], chord[:, 1:]
+        mid[:, 1:-1] = a + 0.5 * np.angle(np.exp(1j * (b - a)))
+    yaw = np.unwrap(mid, axis=1)
+    ds = np.hypot(dz.real, dz.imag)
+    return yaw, np.max(np.abs(np.diff(yaw, axis=1)) / np.maximum(ds, 1e-9), axis=1)
 
 
 def _seg_curvature(seg: PathSegment) -> FloatArray:
     ds = np.hypot(np.diff(seg.poses[:, 0]), np.diff(seg.poses[:, 1]))
     return np.asarray(np.abs(np.diff(np.unwrap(seg.poses[:, 2]))) / np.maximum(ds, 1e-9))
-
-
-def smooth_path(segments: Sequence[PathSegment], checker: FootprintChecker | None, iterations: int = 60,
-                weight: float = 0.05, max_curvature_1pm: float = math.inf) -> list[PathSegment]:
-    """Smooth every gear segment (see :func:`smooth_segment`); curvature kept within 2 % of the limit."""
-    return [smooth_segment(s, checker, iterations, weight, max_curvature_1pm) for s in segments]
 
 
 def _speed_profile(ds: FloatArray, curvature: FloatArray, v_max: float, speed: SpeedParams,

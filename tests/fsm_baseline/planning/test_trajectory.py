@@ -10,7 +10,6 @@ import pytest
 from fsm_baseline.planning.footprint import FootprintChecker
 from fsm_baseline.planning.params import ZonePlannerParams
 from fsm_baseline.planning.trajectory import (
-    _FOURTH_DIFFERENCE,
     SMOOTHING_RAMP_SAMPLES,
     PathSegment,
     _headings,
@@ -21,6 +20,8 @@ from fsm_baseline.planning.trajectory import (
 )
 from fsm_baseline.planning.zone_map import ZoneMap, port_pose
 from fsm_baseline.planning.zone_planner import ZoneGoal, ZonePlanner
+
+_FOURTH_DIFFERENCE = np.array([1.0, -4.0, 6.0, -4.0, 1.0])
 
 
 def _largest_accepted_level(seg: PathSegment, checker: FootprintChecker, iterations: int, weight: float,
@@ -71,7 +72,8 @@ def test_smoothing_equals_smoothing_from_scratch_at_every_level(sample_zone: Zon
                 got = smooth_segment(s, checker, params.smoothing_iterations, params.smoothing_weight, kmax)
                 want = _largest_accepted_level(s, checker, params.smoothing_iterations, params.smoothing_weight,
                                                kmax)
-                np.testing.assert_allclose(got.poses, want.poses, atol=1e-12)
+                # the planner's passes take np.diff(z, 4), the reference a convolution: equal up to rounding
+                np.testing.assert_allclose(got.poses, want.poses, atol=1e-9)
 
 
 def test_smoothing_evens_a_kink_and_keeps_the_ends(params: ZonePlannerParams) -> None:
@@ -85,3 +87,22 @@ def test_smoothing_evens_a_kink_and_keeps_the_ends(params: ZonePlannerParams) ->
     np.testing.assert_allclose(out.poses[[0, -1]], seg.poses[[0, -1]], atol=1e-12)
     assert float(np.max(_seg_curvature(out))) < float(np.max(_seg_curvature(seg)))
     assert math.isclose(out.poses[-1, 2], seg.poses[-1, 2])
+
+
+def test_smoothing_a_path_smooths_each_segment_as_alone(params: ZonePlannerParams) -> None:
+    """The passes run on all segments laid end to end; each segment must get what it gets alone."""
+    from fsm_baseline.planning.trajectory import smooth_path
+
+    rng = np.random.default_rng(2)
+    segs = []
+    for k, n in enumerate((40, 5, 120, 6, 61)):
+        s = np.linspace(0.0, 0.1 * (n - 1), n)
+        poses = np.column_stack([s + 10.0 * k, 0.3 * np.sin(s) + rng.normal(0.0, 0.01, n), np.zeros(n)])
+        poses[:, 2] = np.arctan2(np.gradient(poses[:, 1]), np.gradient(poses[:, 0]))
+        segs.append(PathSegment(poses, 1 if k % 2 == 0 else -1))
+    kmax = params.vehicle.max_curvature_1pm
+    together = smooth_path(segs, None, 60, 0.05, kmax)
+    for seg, got in zip(segs, together, strict=True):
+        alone = smooth_path([seg], None, 60, 0.05, kmax)[0]
+        assert np.array_equal(got.poses, alone.poses)
+    assert smooth_path(segs, None, 0, 0.05, kmax) == segs
