@@ -13,7 +13,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from highway_env.road.lane import AbstractLane, LineType
@@ -24,6 +24,7 @@ from annieway_gym.world.geometry import cumulative_length, wrap_angle
 from annieway_gym.world.road_graph import Annotation, EdgeKind, RoadGraph
 
 LaneIndex = tuple[str, str, int]
+_PATH_CACHE_SIZE = 1024  # routes kept per network (a mission map draws random routes)
 NETWORK_KINDS = frozenset({EdgeKind.LANE, EdgeKind.VIRTUAL, EdgeKind.UTURN})
 
 
@@ -113,6 +114,22 @@ class RoadNetworkIndex:
     lane_of_edge: dict[int, LaneIndex]
     edge_of_lane: dict[LaneIndex, int]
     lanes: dict[int, GraphLane]
+    paths: dict[tuple[int, ...], RoutePath] = field(default_factory=dict)
+
+    def route_path(self, graph: RoadGraph, edges: Sequence[int]) -> RoutePath:
+        """The :class:`RoutePath` of ``edges`` on this network's graph, built once and shared.
+
+        Building a path (concatenating, measuring and tabulating its polylines) costs more than a
+        whole traffic frame, and NPCs spawn on a few routes over and over; a path is never changed
+        after construction, so vehicles on the same route can share one.
+        """
+        key = tuple(edges)
+        path = self.paths.get(key)
+        if path is None:
+            if len(self.paths) >= _PATH_CACHE_SIZE:
+                self.paths.clear()
+            path = self.paths[key] = RoutePath(graph, key)
+        return path
 
 
 _BOUNDARY_LINE = {"double_yellow": LineType.CONTINUOUS_LINE, "solid_yellow": LineType.CONTINUOUS_LINE,

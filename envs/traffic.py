@@ -87,6 +87,9 @@ class TrafficVehicle(Vehicle):
         self.color = (100, 200, 255)
         self.lane_index = route[0] if route else None
         self.lane = road.network.get_lane(self.lane_index) if self.lane_index is not None else None
+        self.diag_m = float(np.hypot(length_m, width_m))  # the footprint's diagonal (contact tests)
+        # the manager's pose-lookup table for this vehicle: (station offset, shifted vertex stations, ...)
+        self.bank_entry: tuple[float, list[float], int, float, tuple[list[float], ...]] | None = None
 
     def act(self, action: dict | str | None = None) -> None:
         pass
@@ -251,7 +254,7 @@ class TrafficManager:
               speed_mps: float | None = None, idm: IDMParams | None = None, ego: EgoView | None = None,
               clearance_m: float = 12.0) -> TrafficVehicle | None:
         """Add an NPC on the route ``edges`` at ``station_m``; ``None`` if the spot is occupied."""
-        path = RoutePath(self.graph, edges)
+        path = self.index.route_path(self.graph, edges)
         x, y, _ = path.pose_at(station_m)
         if not self.is_free(x, y, clearance_m, ego):
             return None
@@ -333,8 +336,11 @@ class TrafficManager:
         base = 0.0
         for veh in self.vehicles:
             p = veh.path
-            self._bank.append((base, [c + base for c in p.cum_list], max(len(p.points) - 2, 0), p.length_m,
-                               p.pose_table()))
+            entry = veh.bank_entry
+            if entry is None or entry[0] != base:  # new, or shifted along by a removal before it
+                entry = veh.bank_entry = (base, [c + base for c in p.cum_list], max(len(p.points) - 2, 0),
+                                          p.length_m, p.pose_table())
+            self._bank.append(entry)
             base += p.length_m + 1000.0
         self._len = np.array([veh.path.length_m for veh in self.vehicles])
         self._length = np.array([veh.LENGTH for veh in self.vehicles])
@@ -343,14 +349,14 @@ class TrafficManager:
         self._length_l: list[float] = self._length.tolist()
         self._width_l: list[float] = self._width.tolist()
         self._half_l: list[float] = [w / 2 for w in self._length_l]
-        self._diag_l: list[float] = np.hypot(self._length, self._width).tolist()
+        self._diag_l: list[float] = [veh.diag_m for veh in self.vehicles]
         idms = [veh.idm for veh in self.vehicles]
         self._a_l = [q.max_accel_mps2 for q in idms]
         self._b_l = [q.comfort_decel_mps2 for q in idms]
         self._T_l = [q.time_headway_s for q in idms]
         self._s0_l = [q.min_gap_m for q in idms]
         self._delta_l = [q.delta for q in idms]
-        self._root_l = (2.0 * np.sqrt(np.array(self._a_l) * np.array(self._b_l))).tolist()
+        self._root_l = [2.0 * math.sqrt(a * b) for a, b in zip(self._a_l, self._b_l, strict=True)]
         # two NPCs further apart than this along x can neither touch nor lead one another: the
         # corridor reaches 40 m ahead and a width across, a contact needs the half diagonals
         self._pair_reach_m = max(40.0 + max(self._width_l, default=0.0) + 1.3, max(self._diag_l, default=0.0) + 1.0)
