@@ -57,14 +57,15 @@ class KinematicsObservation(AnnieObservation):
         env = self.env
         ego = env.vehicle.pose
         feats = env.route_features()
-        ego_part = [float(np.clip(env.vehicle.plant.speed_mps / SPEED_SCALE_MPS, -1, 1)),
-                    float(np.clip(feats["lateral_offset_m"] / 4.0, -1, 1)),
+        # scalars on Python floats (``min(max(x, -1), 1)`` is ``np.clip`` for one value, NaN included)
+        ego_part = [min(max(env.vehicle.plant.speed_mps / SPEED_SCALE_MPS, -1.0), 1.0),
+                    min(max(feats["lateral_offset_m"] / 4.0, -1.0), 1.0),
                     math.sin(feats["heading_error_rad"]), math.cos(feats["heading_error_rad"])]
         scale = self.distance_scale_m
         route_part = [min(feats["stop_line_m"] / scale, 1.0), min(feats["intersection_m"] / scale, 1.0),
                       min(feats["checkpoint_m"] / scale, 1.0), float(feats["lane_left"]), float(feats["lane_right"]),
                       float(feats["on_route"])]
-        rows = np.zeros((self.vehicles_count, VEHICLE_FEATURES))
+        rows = [0.0] * (self.vehicles_count * VEHICLE_FEATURES)
         objs = env.object_arrays()  # (M, 6): x, y, yaw, speed, length, width
         if len(objs) and self.vehicles_count:
             dx, dy = objs[:, 0] - ego.x_m, objs[:, 1] - ego.y_m
@@ -73,13 +74,16 @@ class KinematicsObservation(AnnieObservation):
             order = order[dist[order] < self.perception_distance_m][: self.vehicles_count]
             c, s = math.cos(ego.yaw_rad), math.sin(ego.yaw_rad)
             ve = env.vehicle.plant.speed_mps
+            reach = self.perception_distance_m
+            dxl, dyl, yaw_l, v_l = dx.tolist(), dy.tolist(), objs[:, 2].tolist(), objs[:, 3].tolist()
             for r, j in enumerate(order.tolist()):
-                rx, ry = dx[j] * c + dy[j] * s, -dx[j] * s + dy[j] * c
-                dh = objs[j, 2] - ego.yaw_rad
-                vx, vy = objs[j, 3] * math.cos(dh) - ve, objs[j, 3] * math.sin(dh)
-                rows[r] = [1.0, rx / self.perception_distance_m, ry / self.perception_distance_m,
-                           vx / SPEED_SCALE_MPS, vy / SPEED_SCALE_MPS, math.cos(dh), math.sin(dh)]
-        out = np.concatenate([ego_part, route_part, rows.ravel()])
+                rx, ry = dxl[j] * c + dyl[j] * s, -dxl[j] * s + dyl[j] * c
+                dh = yaw_l[j] - ego.yaw_rad
+                cos_dh, sin_dh = math.cos(dh), math.sin(dh)
+                vx, vy = v_l[j] * cos_dh - ve, v_l[j] * sin_dh
+                rows[r * VEHICLE_FEATURES:(r + 1) * VEHICLE_FEATURES] = [
+                    1.0, rx / reach, ry / reach, vx / SPEED_SCALE_MPS, vy / SPEED_SCALE_MPS, cos_dh, sin_dh]
+        out = np.array(ego_part + route_part + rows)
         return np.clip(out, -1.0, 1.0).astype(np.float32)
 
 

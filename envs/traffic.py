@@ -422,7 +422,6 @@ class TrafficManager:
         self._corridor(gap, lead_v, ego)
         s_new, v_new = self._integrate(s_l, v_l, gap, lead_v, v0, stop_gap, speed_cap_accel, dt_s)
         self.s, self.v = np.array(s_new), np.array(v_new)
-        self._positions()
         done = [i for i, (si, li) in enumerate(zip(s_new, self._len_l, strict=True)) if si >= li - 0.5]
         ego_hits = self._collisions(ego)
         if done:
@@ -434,13 +433,15 @@ class TrafficManager:
                    stop_gap: list[float], speed_cap_accel: list[float], dt_s: float) -> tuple[list[float], list[float]]:
         """IDM acceleration (free road, leader, stop line as a virtual standing leader), the caps and the
         ballistic update (no negative speeds), per NPC on Python floats: (new stations, new speeds).
+        The poses at the new stations are set in the same pass (what :meth:`_positions` computes).
 
         The same IEEE operations as the array form (the power is libm's ``pow`` either way).
         """
         s_new, v_out = [], []
-        for vi, v0i, dl, gi, lvi, sgi, cap, si, a, b, t_h, s0, root in zip(
+        xs, ys, hs, cs, sns = [], [], [], [], []
+        for vi, v0i, dl, gi, lvi, sgi, cap, si, a, b, t_h, s0, root, bank in zip(
                 v, v0, self._delta_l, gap, lead_v, stop_gap, speed_cap_accel, s, self._a_l, self._b_l, self._T_l,
-                self._s0_l, self._root_l, strict=True):
+                self._s0_l, self._root_l, self._bank, strict=True):
             if v0i <= 0.01:
                 free = -b * min(vi, 1.0) * 2.0
             else:
@@ -461,8 +462,20 @@ class TrafficManager:
             acc = max(acc, -MAX_DECEL_MPS2)
             vn = vi + acc * dt_s
             ds = vi * vi / (2.0 * max(-acc, 1e-9)) if vn < 0.0 else 0.5 * (vi + vn) * dt_s
-            s_new.append(si + max(ds, 0.0))
+            sn = si + max(ds, 0.0)
+            s_new.append(sn)
             v_out.append(max(vn, 0.0))
+            off, cum_b, hi, length, (px, py, ph, pc, ps) = bank
+            g = off + min(max(sn, 0.0), length)
+            k = min(max(bisect.bisect_right(cum_b, g) - 1, 0), hi)
+            d = g - cum_b[k]
+            xs.append(px[k] + pc[k] * d)
+            ys.append(py[k] + ps[k] * d)
+            hs.append(ph[k])
+            cs.append(pc[k])
+            sns.append(ps[k])
+        self._x, self._y, self._h, self._cos, self._sin = xs, ys, hs, cs, sns
+        self._xy_arr = self._heading_arr = None
         return s_new, v_out
 
     def _route_leaders(self, ego: EgoView | None, s: list[float], v: list[float]
@@ -595,18 +608,16 @@ class TrafficManager:
         cut = self._pair_reach_m
         cut2 = cut * cut
         order = sorted(range(n), key=xs.__getitem__)
+        rows = [(j, xs[j], ys[j], cs[j], sns[j]) for j in order]
         best_g = [1e6] * n
         best_j = [-1] * n
         contacts: list[tuple[int, int]] = []
         for a in range(n - 1):
-            i = order[a]
-            xi, yi, ci, si = xs[i], ys[i], cs[i], sns[i]
+            i, xi, yi, ci, si = rows[a]
             for b in range(a + 1, n):
-                j = order[b]
-                xj = xs[j]
+                j, xj, yj, cj, sj = rows[b]
                 if xj - xi > cut:
                     break
-                yj = ys[j]
                 dx, dy = xj - xi, yj - yi
                 if not -cut < dy < cut:
                     continue
@@ -616,7 +627,6 @@ class TrafficManager:
                 dd = (diag[i] + diag[j]) / 2
                 if d2 < dd * dd:
                     contacts.append((i, j) if i < j else (j, i))
-                cj, sj = cs[j], sns[j]
                 if not ci * cj + si * sj > _COS_40:
                     continue  # not heading the same way: neither leads the other
                 reach = (widths[i] + widths[j]) / 2 + 0.3
