@@ -72,8 +72,9 @@ class ObstacleGrid:
         """Cell indices of points, clipped to the grid (the border ring is always occupied)."""
         ix = np.floor((np.asarray(x_m) - self.origin_xy_m[0]) / self.resolution_m).astype(np.intp)
         iy = np.floor((np.asarray(y_m) - self.origin_xy_m[1]) / self.resolution_m).astype(np.intp)
-        np.clip(ix, 0, self.occupied.shape[0] - 1, out=ix)
-        np.clip(iy, 0, self.occupied.shape[1] - 1, out=iy)
+        # np.maximum / np.minimum: what np.clip does, without its Python-level overhead
+        np.minimum(np.maximum(ix, 0, out=ix), self.occupied.shape[0] - 1, out=ix)
+        np.minimum(np.maximum(iy, 0, out=iy), self.occupied.shape[1] - 1, out=iy)
         return ix, iy
 
     def distance_at(self, x_m: FloatArray, y_m: FloatArray) -> FloatArray:

@@ -140,7 +140,14 @@ class HybridAStar:
         self.params = params
         self.clock = clock
         self.heuristic_cache = heuristic_cache
-        self.primitives = _build_primitives(vehicle, params)
+        self._primitives: _Primitives | None = None
+
+    @property
+    def primitives(self) -> _Primitives:
+        """The motion primitives, built on first use (most plans end before the search)."""
+        if self._primitives is None:
+            self._primitives = _build_primitives(self.vehicle, self.params)
+        return self._primitives
 
     # ------------------------------------------------------------------------------------------
     def search(self, start: Pose2D, goal: SearchGoal, start_direction: int | None = None,
@@ -185,12 +192,13 @@ class HybridAStar:
             rs_h = _LineGoalHeuristic(goal, radius)  # type: ignore[assignment]
         first_dir = goal.start_direction if goal.start_direction is not None else None
         store = _Store(start, float(start_direction or 0))
-        # the direct Reeds-Shepp curve first: in open zones it is the answer, and it saves the
-        # holonomic heuristic's Dijkstra
-        if rs_h(start.x_m, start.y_m, start.yaw_rad) <= p.analytic_expansion_max_length_m:
-            tail = self._root_candidates(start, goal, store.dirs[0], first_dir)
-            if tail is not None:
-                return self._result(0, store, tail[2], 0, tail)
+        # the direct Reeds-Shepp curve (and the lead-out / lead-in combinations) first, however
+        # far the goal: in open zones it is the answer, and it saves the holonomic heuristic's
+        # Dijkstra and the search (the analytic expansions inside the search stay limited to
+        # ``analytic_expansion_max_length_m``)
+        tail = self._root_candidates(start, goal, store.dirs[0], first_dir)
+        if tail is not None:
+            return self._result(0, store, tail[2], 0, tail)
         hol = self._holonomic(gx, gy)
         if hol is not None:
             if not math.isfinite(hol(start.x_m, start.y_m)):
@@ -264,7 +272,7 @@ class HybridAStar:
             return
         ends = poses[idx, -1, :]
         clearance = self.checker.clearance_m(ends)
-        obstacle = p.obstacle_cost_factor * p.step_m * np.clip(1.0 - clearance / p.obstacle_cost_distance_m, 0.0, 1.0)
+        obstacle = p.obstacle_cost_factor * p.step_m * _unit_clip(1.0 - clearance / p.obstacle_cost_distance_m)
         change = (d != 0.0) & (prims.direction[idx] != d)
         step_cost = prims.base_cost[idx] + obstacle + np.where(change, p.direction_change_cost_m, 0.0)
         h_hol = hol.at(ends[:, 0], ends[:, 1]) if hol is not None else np.zeros(idx.size)
@@ -448,8 +456,8 @@ class HybridAStar:
             prev = sign
         clearance = self.checker.clearance_m(poses)
         seg = np.hypot(np.diff(poses[:, 0]), np.diff(poses[:, 1]))
-        cost += float(np.sum(p.obstacle_cost_factor * seg * np.clip(
-            1.0 - clearance[1:] / p.obstacle_cost_distance_m, 0.0, 1.0)))
+        cost += float(np.sum(p.obstacle_cost_factor * seg * _unit_clip(
+            1.0 - clearance[1:] / p.obstacle_cost_distance_m)))
         return cost
 
     @staticmethod
@@ -514,6 +522,12 @@ class _Store:
         self.samples.append(samples)
         self.evaluated.append(False)
         return len(self.xs) - 1
+
+
+def _unit_clip(values: FloatArray) -> FloatArray:
+    """``np.clip(values, 0, 1)`` as two ufunc calls (np.clip's Python-level overhead is most of
+    its cost on the short arrays here)."""
+    return np.asarray(np.minimum(np.maximum(values, 0.0), 1.0))
 
 
 def _signed_lengths(path: ReedsSheppPath) -> list[float]:
