@@ -15,7 +15,7 @@ from annieway_gym.routing import MissionPlanner, Route
 from annieway_gym.types import EgoState, Gear, Mission, Pose2D, Trajectory, TurnSignal, WorldSnapshot
 from annieway_gym.world.road_graph import RoadGraph
 from fsm_baseline.managers.blockade import BlockadeManager
-from fsm_baseline.motion.paths import path_curvature, trajectory_along
+from fsm_baseline.motion.paths import PathGeometry, path_curvature, path_geometry, trajectory_along
 from fsm_baseline.motion.profile import ProfileLimits, SpeedPlan, curve_speed_limits, integrate_profile
 from fsm_baseline.params import PlannerParams
 from fsm_baseline.scene.objects import ObjectOnRoute
@@ -52,6 +52,8 @@ class PlannerContext:
     pause_pose: Pose2D | None = None
     scene_stale: bool = False
     extras: dict[str, object] = field(default_factory=dict)
+    _curve_cache: dict[tuple[int, int, float, bool], tuple[np.ndarray, Route | None, np.ndarray]] = field(
+        default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         p = self.params
@@ -141,19 +143,41 @@ class PlannerContext:
                 stop_at_m = stop if stop_at_m is None else min(stop_at_m, stop)
             else:
                 lead_gap = lead.gap_m
-        stations = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))]) if len(line) > 1 \
-            else np.zeros(1)
+        geometry = path_geometry(line) if len(line) > 1 else None
+        stations = geometry.stations if geometry is not None else np.zeros(1)
         path_end = float(stations[-1] - start - 0.5 * self.ego.length_m)
-        curvature = path_curvature(line)
-        cap: float | np.ndarray = max(target, 0.1)
-        if path is None:  # slow down before a lane with a lower limit, not on it
-            cap = np.minimum(cap, self._limits_ahead(scene))
-        curve_v = curve_speed_limits(curvature, stations, p.curve_lateral_accel_mps2, p.comfort_decel_mps2, cap)
+        curve_v = self._curve_speeds(scene, line, geometry, target, path is None)
         plan = SpeedPlan(target, stop_at_m, lead_gap, lead_speed or 0.0,
                          path_end_m=path_end if path_end < p.lead_search_distance_m else None)
         profile = integrate_profile(abs(self.ego.speed_mps), plan, self.limits, p.trajectory_horizon_s,
                                     p.trajectory_dt_s, stations - start, curve_v)
-        return trajectory_along(line, start, profile, self.time_s, Gear.DRIVE, turn_signal)
+        return trajectory_along(line, start, profile, self.time_s, Gear.DRIVE, turn_signal, geometry)
+
+    def _curve_speeds(self, scene: Scene, line: np.ndarray, geometry: PathGeometry | None, target: float,
+                      route_ahead: bool) -> np.ndarray:
+        """The allowed speed at each vertex of ``line`` (curves, the cap, on the route ahead also the
+        limits of the lanes ahead), braked back to earlier vertices.
+
+        It depends only on the line, the cap and (on the route ahead) the route's speed limits, so
+        it is kept per read-only line (the route-ahead polylines stay the same array while the car
+        is on the same edges) and cap; a line that may change in place is computed afresh.
+        """
+        p = self.params
+        key = (id(line), id(self.route), target, route_ahead)
+        cached = self._curve_cache.get(key)
+        if cached is not None and cached[0] is line and cached[1] is self.route:
+            return cached[2]
+        curvature = geometry.curvature if geometry is not None else path_curvature(line)
+        stations = geometry.stations if geometry is not None else np.zeros(1)
+        cap: float | np.ndarray = max(target, 0.1)
+        if route_ahead:  # slow down before a lane with a lower limit, not on it
+            cap = np.minimum(cap, self._limits_ahead(scene))
+        curve_v = curve_speed_limits(curvature, stations, p.curve_lateral_accel_mps2, p.comfort_decel_mps2, cap)
+        if not line.flags.writeable:
+            if len(self._curve_cache) >= 16:
+                self._curve_cache.clear()
+            self._curve_cache[key] = (line, self.route, curve_v)
+        return curve_v
 
     def _limits_ahead(self, scene: Scene) -> np.ndarray:
         """The speed limit (less the margin) at each vertex of the route-ahead polyline."""

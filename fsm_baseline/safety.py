@@ -6,19 +6,26 @@ where the road graph knows it, else along their last heading. When a collision i
 the horizon, the cycle emits the check's alternative (a small lateral shift within the lane, or a
 stop short of the conflict) instead. Zone and recovery manoeuvres already plan around obstacles
 in free space and are left as they are; so is a stop.
+
+Most objects near the ego cannot touch it within the horizon. An object too far from the
+trajectory to reach it by any path is dropped before its lane is looked up; for the others, only
+the (time, object) pairs whose footprints' covering discs come close go through the check's
+rectangle test (:func:`first_overlap`), so the decision is the one the full test gives.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
 from annieway_gym.types import TrackedObject, Trajectory, WorldSnapshot
-from annieway_gym.world.geometry import FloatArray, cumulative_length, project_on_polyline
+from annieway_gym.world.geometry import FloatArray, cumulative_length
 from fsm_baseline.context import PlannerContext
 from fsm_baseline.managers.traffic import predicted_path
-from fsm_baseline.planning.collision_check import LowLevelCollisionCheck
+from fsm_baseline.planning.collision_check import LowLevelCollisionCheck, _boxes, boxes_overlap, shifted
 from fsm_baseline.planning.params import LowLevelCheckParams, VehicleParams
 
 FREE_SPACE_STATES = frozenset({"Zone", "DriveKTurn", "DriveRecover", "GetBackOnTrack", "GlobalRecover", "Goal",
@@ -29,20 +36,7 @@ STOP_LINE_RADIUS_M = 2.5
 LANE_REUSE_M = 0.5  # an object this close to its last predicted lane path is still on it
 LANE_REUSE_AHEAD_M = 30.0  # predict this much further than needed, so the path lasts a few cycles
 MAX_TRACKED_LANES = 64
-PATH_FILTER_STEP_M = 2.0  # predicted paths are sampled at least this densely for the reach filter
-
-
-def _path_points(path: FloatArray) -> tuple[FloatArray, float]:
-    """Vertices of a path, densified to ``PATH_FILTER_STEP_M``, and half its longest segment."""
-    if len(path) < 2:
-        return path, 0.0
-    seg = np.hypot(*np.diff(path, axis=0).T)
-    if float(seg.max()) > PATH_FILTER_STEP_M:
-        s = np.concatenate([[0.0], np.cumsum(seg)])
-        q = np.linspace(0.0, float(s[-1]), max(math.ceil(float(s[-1]) / PATH_FILTER_STEP_M), 1) + 1)
-        path = np.column_stack([np.interp(q, s, path[:, 0]), np.interp(q, s, path[:, 1])])
-        seg = np.hypot(*np.diff(path, axis=0).T)
-    return path, 0.5 * float(seg.max())
+BOUND_EPS_M = 1e-6  # float slack on the circle bound (box corners are computed with cos/sin)
 
 
 def _until_stop_line(path: FloatArray, stops: FloatArray) -> FloatArray:
@@ -55,16 +49,165 @@ def _until_stop_line(path: FloatArray, stops: FloatArray) -> FloatArray:
     return path[: int(hit[0]) + 1] if len(hit) else path
 
 
+@dataclass(frozen=True, slots=True)
+class LanePath:
+    """A predicted lane path (at least two vertices) with its segments precomputed once."""
+
+    path: FloatArray
+    stations: FloatArray
+    a: FloatArray
+    seg: FloatArray
+    seg_len2: FloatArray
+
+    @classmethod
+    def of(cls, path: FloatArray) -> LanePath:
+        path = np.asarray(path, dtype=np.float64)
+        a = path[:-1]
+        seg = path[1:] - a
+        return cls(path, cumulative_length(path), a, seg, np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12))
+
+    @property
+    def length_m(self) -> float:
+        return float(self.stations[-1])
+
+    def project(self, x_m: float, y_m: float) -> tuple[float, float, float]:
+        """(distance, station, heading) of the closest point: the arithmetic of
+        :func:`annieway_gym.world.geometry.project_on_polyline`, the same floats."""
+        p = np.array([x_m, y_m])
+        seg, seg_len2 = self.seg, self.seg_len2
+        t = np.clip(np.einsum("ij,ij->i", p - self.a, seg) / seg_len2, 0.0, 1.0)
+        closest = self.a + seg * t[:, None]
+        dist = np.hypot(*(p - closest).T)
+        i = int(np.argmin(dist))
+        station = float(self.stations[i] + t[i] * math.sqrt(seg_len2[i]))
+        return float(dist[i]), station, math.atan2(seg[i, 1], seg[i, 0])
+
+    def locate(self, x_m: float, y_m: float) -> float:
+        """Arc length of the closest point (the first of equally near segments)."""
+        return self.project(x_m, y_m)[1]
+
+
+def predict_objects(objects: Sequence[TrackedObject], times_s: FloatArray,
+                    lanes: Mapping[int, LanePath | FloatArray] | None = None,
+                    stations_m: Mapping[int, float] | None = None) -> FloatArray:
+    """Predicted (x, y, yaw) of every object at every time, shape (T, M, 3), in numpy.
+
+    The motion model of :func:`fsm_baseline.planning.collision_check.predict_objects`: the
+    distance travelled is ``v t`` (``max(0, v t + a t^2 / 2)`` when braking), along the lane from
+    the object's projection on it, clamped to the lane's ends, heading towards the lane point
+    half a metre further on; without a lane straight along the heading. Equal to it up to
+    rounding (linear interpolation by arc length instead of the geometry library's).
+    ``stations_m`` may give an object's station on its lane (:meth:`LanePath.locate`) when known.
+    """
+    t = np.asarray(times_s, dtype=np.float64)
+    out = np.zeros((t.size, len(objects), 3))
+    for m, o in enumerate(objects):
+        dist = np.maximum(0.0, o.speed_mps * t + 0.5 * o.accel_mps2 * t * t) if o.accel_mps2 < 0 else o.speed_mps * t
+        lane = None if lanes is None else lanes.get(o.object_id)
+        if lane is not None and not isinstance(lane, LanePath):
+            lane = LanePath.of(lane) if len(lane) >= 2 else None
+        if lane is not None:
+            st, line = lane.stations, lane.path
+            length = float(st[-1])
+            s0 = None if stations_m is None else stations_m.get(o.object_id)
+            s0 = lane.locate(o.pose.x_m, o.pose.y_m) if s0 is None else s0
+            stations = np.clip(s0 + dist, 0.0, length)
+            ahead = np.minimum(stations + 0.5, length)
+            x, y = np.interp(stations, st, line[:, 0]), np.interp(stations, st, line[:, 1])
+            dx, dy = np.interp(ahead, st, line[:, 0]) - x, np.interp(ahead, st, line[:, 1]) - y
+            yaw = np.where(np.hypot(dx, dy) > 1e-6, np.arctan2(dy, dx), o.pose.yaw_rad)
+            out[:, m, 0], out[:, m, 1], out[:, m, 2] = x, y, yaw
+        else:
+            c, s = math.cos(o.pose.yaw_rad), math.sin(o.pose.yaw_rad)
+            out[:, m, 0] = o.pose.x_m + c * dist
+            out[:, m, 1] = o.pose.y_m + s * dist
+            out[:, m, 2] = o.pose.yaw_rad
+    return out
+
+
+DISCS_PER_BOX = 3  # a footprint is covered by this many discs along its length for the bound
+
+
+class Footprints:
+    """Rectangles by centre (``x``, ``y``), heading and half extents, all arrays of one shape.
+
+    ``radius`` is the circumradius; :meth:`discs` covers each rectangle with ``n`` discs: the
+    rectangle cut into ``n`` equal pieces along its length, each piece inside the disc around
+    its centre with the piece's half diagonal as radius, so every point of the rectangle lies
+    in one of them. The headings may be given as a function, called once when first needed.
+    """
+
+    def __init__(self, x: FloatArray, y: FloatArray, yaw: FloatArray | Callable[[], FloatArray],
+                 half_length_m: FloatArray | float, half_width_m: FloatArray | float) -> None:
+        self.x, self.y, self._yaw = x, y, yaw
+        self.half_length_m = np.broadcast_to(np.asarray(half_length_m, dtype=np.float64), np.shape(x))
+        self.half_width_m = np.broadcast_to(np.asarray(half_width_m, dtype=np.float64), np.shape(x))
+        self.radius = np.hypot(self.half_length_m, self.half_width_m)
+
+    def discs(self, index: tuple[np.ndarray, ...], n: int = DISCS_PER_BOX) -> tuple[FloatArray, FloatArray]:
+        """Centres (P, n, 2) and radii (P,) of the covering discs of the rectangles at ``index``."""
+        hl, hw, yaw = self.half_length_m[index], self.half_width_m[index], self.yaw[index]
+        along = hl[:, None] * ((2.0 * np.arange(n) + 1.0) / n - 1.0)  # piece centres along the length
+        cx = self.x[index][:, None] + np.cos(yaw)[:, None] * along
+        cy = self.y[index][:, None] + np.sin(yaw)[:, None] * along
+        return np.stack([cx, cy], axis=-1), np.hypot(hl / n, hw)
+
+    @property
+    def yaw(self) -> FloatArray:
+        if callable(self._yaw):
+            self._yaw = self._yaw()
+        return self._yaw
+
+
+def first_overlap(ego: Footprints, objects: Footprints, boxes_at: Callable[[np.ndarray, np.ndarray], tuple[
+        FloatArray, FloatArray]], eps_m: float = BOUND_EPS_M) -> tuple[int, int] | None:
+    """(time index, object index) of the first overlap of the ego's footprints (T,) with the objects' (T, M).
+
+    The answer of ``np.argwhere(boxes_overlap(ego_corners[:, None], object_corners))[0]``
+    without testing every pair: a pair whose circumcircles, or else whose covering discs, are
+    all more than ``eps_m`` apart cannot overlap (every point of each rectangle lies in one of
+    its discs; ``eps_m`` absorbs the rounding of the corners). The remaining pairs go through
+    :func:`boxes_overlap` with the corners ``boxes_at(times, objects)`` gives for them (the
+    check's own corners), in row-major order, so the first overlap found is the first one.
+    """
+    if objects.x.shape[1] == 0:
+        return None
+    gap = np.hypot(objects.x - ego.x[:, None], objects.y - ego.y[:, None])
+    k, m = np.nonzero(gap <= ego.radius[:, None] + objects.radius + eps_m)
+    if not len(k):
+        return None
+    ego_c, ego_r = ego.discs((k,))
+    obj_c, obj_r = objects.discs((k, m))
+    d = ego_c[:, :, None, :] - obj_c[:, None, :, :]  # (P, n, n, 2)
+    close = np.hypot(d[..., 0], d[..., 1]).min(axis=(1, 2)) <= ego_r + obj_r + eps_m
+    k, m = k[close], m[close]
+    if not len(k):
+        return None
+    hit = boxes_overlap(*boxes_at(k, m))
+    if not hit.any():
+        return None
+    j = int(np.argmax(hit))
+    return int(k[j]), int(m[j])
+
+
 class CollisionCheckStage:
-    """Callable stage for :class:`fsm_baseline.planner.AnnieWayPlanner` (``collision_check=``)."""
+    """Callable stage for :class:`fsm_baseline.planner.AnnieWayPlanner` (``collision_check=``).
+
+    The decision is :meth:`LowLevelCollisionCheck.check`'s (keep; else the first lateral shift
+    without a conflict; else a stop short of the first conflict), taken with
+    :func:`first_overlap` on footprints predicted once per cycle by :func:`predict_objects`.
+    A checker with a drivable or lane area (not built here) goes through ``check`` itself.
+    """
 
     def __init__(self, params: LowLevelCheckParams | None = None) -> None:
         self.params = params or LowLevelCheckParams()
         self._checker: LowLevelCollisionCheck | None = None
         self._stops: FloatArray | None = None
-        self._lanes: dict[int, tuple[FloatArray, FloatArray]] = {}  # object id -> (path, stations)
+        self._lanes: dict[int, LanePath] = {}  # object id -> its last predicted lane path
         self._stops_graph: object | None = None
+        self._times = np.arange(0.0, self.params.horizon_s + 1e-9, self.params.time_step_s)
         self.last_action = "keep"
+        self.last_candidates = 0  # objects the reach filter let through this cycle (their lanes known)
 
     def _for(self, ctx: PlannerContext) -> LowLevelCollisionCheck:
         if self._checker is None:
@@ -86,6 +229,7 @@ class CollisionCheckStage:
 
     def __call__(self, traj: Trajectory, snapshot: WorldSnapshot, ctx: PlannerContext) -> Trajectory:
         self.last_action = "keep"
+        self.last_candidates = 0
         if float(np.max(traj.v_mps)) < 0.05 or not snapshot.objects or ctx.graph is None:
             return traj
         states = ctx.extras.get("active_states", ())
@@ -95,60 +239,120 @@ class CollisionCheckStage:
         ego = snapshot.ego
         reach = (abs(ego.speed_mps) + 15.0) * self.params.horizon_s + 10.0
         c, s = math.cos(ego.pose.yaw_rad), math.sin(ego.pose.yaw_rad)
+        ex, ey, eyaw, half_len = ego.pose.x_m, ego.pose.y_m, ego.pose.yaw_rad, 0.5 * ego.length_m
         near = []
         for o in snapshot.objects:
-            dx, dy = o.pose.x_m - ego.pose.x_m, o.pose.y_m - ego.pose.y_m
+            dx, dy = o.pose.x_m - ex, o.pose.y_m - ey
             if math.hypot(dx, dy) >= reach:
                 continue
-            behind = dx * c + dy * s < -0.5 * ego.length_m
-            same_way = math.cos(o.pose.yaw_rad - ego.pose.yaw_rad) > 0.7
-            if behind and same_way:
+            if dx * c + dy * s < -half_len and math.cos(o.pose.yaw_rad - eyaw) > 0.7:
                 continue  # a follower closing in is its own driver's business: braking would not help
             near.append(o)
         if not near:
             return traj
         checker = self._for(ctx)
-        near, lanes = self._in_reach(traj, near, checker, ctx)
-        result = checker.check(traj, near, lanes)
-        self.last_action = result.action
-        if result.action != "keep":
-            ctx.say(f"collision check: {result.action} for object {result.conflict_object_id} "
-                    f"in {result.conflict_time_s if result.conflict_time_s is not None else 0.0:.1f} s")
-        return result.trajectory
+        candidates, lanes, stations = self._in_reach(traj, near, checker, ctx)
+        self.last_candidates = len(candidates)
+        if not candidates:
+            return traj  # the check of no objects keeps the trajectory
+        if checker.drivable is not None or checker.lane_area is not None:
+            result = checker.check(traj, candidates, {k: lane.path for k, lane in lanes.items()})
+            action, out, conflict = result.action, result.trajectory, (result.conflict_time_s,
+                                                                       result.conflict_object_id)
+        else:
+            action, out, conflict = self._decide(traj, candidates, lanes, stations, checker)
+        self.last_action = action
+        if action != "keep":
+            ctx.say(f"collision check: {action} for object {conflict[1]} "
+                    f"in {conflict[0] if conflict[0] is not None else 0.0:.1f} s")
+        return out
 
-    def _lane_of(self, ctx: PlannerContext, obj: TrackedObject, reach_m: float, stops: FloatArray) -> FloatArray:
-        """The object's predicted lane path, reused from an earlier cycle while it still follows it.
+    def _decide(self, traj: Trajectory, objects: list[TrackedObject], lanes: Mapping[int, LanePath],
+                stations: Mapping[int, float], checker: LowLevelCollisionCheck
+                ) -> tuple[str, Trajectory, tuple[float | None, int | None]]:
+        """``check``'s decision without an area: keep, the first free shift, or a stop.
+
+        The objects' footprints are predicted once (:func:`predict_objects`) and every candidate
+        (the trajectory, then each lateral shift) is searched for its first overlap by
+        :func:`first_overlap`, with the corners the check itself builds for the pairs it tests.
+        """
+        times = self._times
+        pred = predict_objects(objects, times, lanes, stations)
+        hl = np.array([0.5 * o.length_m for o in objects])
+        hw = np.array([0.5 * o.width_m for o in objects])
+        others = Footprints(pred[..., 0], pred[..., 1], pred[..., 2], hl[None, :], hw[None, :])
+        v, margin = checker.vehicle, self.params.object_margin_m
+        e_hl, e_hw, off = 0.5 * v.length_m + margin, 0.5 * v.width_m + margin, v.rear_axle_to_centre_m
+        x = np.interp(times, traj.t_s, traj.x_m)
+        y = np.interp(times, traj.t_s, traj.y_m)
+        yaw: FloatArray | None = None
+
+        def headings() -> FloatArray:
+            nonlocal yaw
+            if yaw is None:
+                yaw = np.interp(times, traj.t_s, np.unwrap(traj.yaw_rad))
+            return yaw
+
+        def first(shift_m: float) -> tuple[int, int] | None:
+            cx, cy = x, y
+            if shift_m != 0.0 or off != 0.0:  # the centres as the check places them
+                h = headings()
+                cx, cy = x - np.sin(h) * shift_m, y + np.cos(h) * shift_m
+                cx, cy = cx + np.cos(h) * off, cy + np.sin(h) * off
+            # the discs need the headings only once a pair is close
+            ego = Footprints(cx, cy, yaw if yaw is not None else headings, e_hl, e_hw)
+
+            def boxes_at(k: np.ndarray, m: np.ndarray) -> tuple[FloatArray, FloatArray]:
+                return (checker._ego_boxes(traj, times[k], shift_m),
+                        _boxes(pred[k, m, 0], pred[k, m, 1], pred[k, m, 2], hl[m], hw[m]))
+
+            return first_overlap(ego, others, boxes_at)
+
+        hit = first(0.0)
+        if hit is None:
+            return "keep", traj, (None, None)
+        conflict = (float(times[hit[0]]), objects[hit[1]].object_id)
+        for shift in self.params.lateral_shifts_m:
+            if first(shift) is None:
+                return "shift", shifted(traj, shift), conflict
+        return "stop", checker.stop_profile(traj, conflict[0]), conflict
+
+    def _lane_of(self, ctx: PlannerContext, obj: TrackedObject, reach_m: float, stops: FloatArray
+                 ) -> tuple[LanePath, float] | None:
+        """The object's predicted lane path and its station on it, reused from an earlier cycle
+        while it still follows it.
 
         A lane search per object per cycle dominated the cycle; an object that is still within
         ``LANE_REUSE_M`` of the path it was predicted on, heading along it, with enough path left,
-        keeps that path (the prediction projects the object onto it each time anyway).
+        keeps that path (the prediction projects the object onto it each time anyway). None for
+        a path of fewer than two vertices.
         """
         assert ctx.graph is not None
+        x, y = obj.pose.x_m, obj.pose.y_m
         cached = self._lanes.get(obj.object_id)
         if cached is not None:
-            path, stations = cached
-            if len(path) >= 2:
-                dist, station, heading, _ = project_on_polyline(path, obj.pose.x_m, obj.pose.y_m)
-                aligned = math.cos(obj.pose.yaw_rad - heading) > 0.9
-                if dist <= LANE_REUSE_M and aligned and stations[-1] - station >= reach_m:
-                    return path
+            dist, station, heading = cached.project(x, y)
+            aligned = math.cos(obj.pose.yaw_rad - heading) > 0.9
+            if dist <= LANE_REUSE_M and aligned and cached.stations[-1] - station >= reach_m:
+                return cached, station
         path = _until_stop_line(predicted_path(ctx.graph, obj, reach_m + LANE_REUSE_AHEAD_M), stops)
-        self._lanes[obj.object_id] = (path, cumulative_length(path))
+        if len(path) < 2:
+            self._lanes.pop(obj.object_id, None)
+            return None
+        lane = self._lanes[obj.object_id] = LanePath.of(path)
         if len(self._lanes) > 4 * MAX_TRACKED_LANES:
             self._lanes.clear()
-        return path
+        return lane, lane.locate(x, y)
 
     def _in_reach(self, traj: Trajectory, near: list[TrackedObject], checker: LowLevelCollisionCheck,
-                  ctx: PlannerContext) -> tuple[list[TrackedObject], dict[int, FloatArray]]:
-        """The objects whose predicted motion can reach the ego's footprint at all, and their lanes.
+                  ctx: PlannerContext) -> tuple[list[TrackedObject], dict[int, LanePath], dict[int, float]]:
+        """The objects that could get near the ego's trajectory by any path, their lanes and stations.
 
-        An exact filter, so the check's answer is the one it gives for all of ``near``: the ego's
-        footprint centres lie on the trajectory polyline (shifted sideways by at most the largest
-        lateral shift), an object's on its predicted path, which starts at its pose and is never
-        travelled further than ``|v| * horizon``. Where even the closest vertices of the two stay
-        farther apart than both footprints' circumradii plus half the longest segment of each,
-        no box test of the check can overlap, and the object (and its lane search) is left out.
-        Survivors keep their order, so the first conflict found is the same one.
+        An object farther from every trajectory vertex than both footprints' circumradii (the
+        ego's with the largest lateral shift and half the longest trajectory segment) plus what
+        it can travel in the horizon plus a metre (its lane path starts within ``LANE_REUSE_M``
+        of it) cannot reach any ego footprint, and needs no lane search. The lanes of the others
+        are looked up (or reused) here, in the order of ``near``.
         """
         assert ctx.graph is not None
         p, v = self.params, checker.vehicle
@@ -161,21 +365,17 @@ class CollisionCheckStage:
         gap = np.hypot(ego_xy[None, :, 0] - obj_xy[:, None, 0], ego_xy[None, :, 1] - obj_xy[:, None, 1]).min(axis=1)
         radii = np.array([ego_radius + math.hypot(0.5 * o.length_m, 0.5 * o.width_m) for o in near])
         travel = np.array([abs(o.speed_mps) * p.horizon_s for o in near])
-        lanes: dict[int, FloatArray] = {}
+        far = (gap > radii + travel + 1.0).tolist()
+        lanes: dict[int, LanePath] = {}
+        stations: dict[int, float] = {}
         stops = self._stop_points(ctx)
         kept = []
         for k, obj in enumerate(near):
-            if gap[k] > radii[k] + travel[k] + 1.0:  # cannot get there within the horizon by any path
+            if far[k]:  # cannot get there within the horizon by any path
                 continue
-            path: FloatArray | None = None
             if obj.speed_mps > 0.3:
-                path = self._lane_of(ctx, obj, max(obj.speed_mps * p.horizon_s, 5.0), stops)
-                lanes[obj.object_id] = path
-            if path is None or len(path) < 2:  # straight on along its heading (either way for a negative speed)
-                c, s = math.cos(obj.pose.yaw_rad), math.sin(obj.pose.yaw_rad)
-                path = obj_xy[k] + np.outer([0.0, obj.speed_mps * p.horizon_s], [c, s])
-            pts, half_seg = _path_points(path)
-            d = np.hypot(ego_xy[None, :, 0] - pts[:, None, 0], ego_xy[None, :, 1] - pts[:, None, 1]).min()
-            if d <= radii[k] + half_seg:
-                kept.append(obj)
-        return kept, {o.object_id: lanes[o.object_id] for o in kept if o.object_id in lanes}
+                found = self._lane_of(ctx, obj, max(obj.speed_mps * p.horizon_s, 5.0), stops)
+                if found is not None:
+                    lanes[obj.object_id], stations[obj.object_id] = found
+            kept.append(obj)
+        return kept, lanes, stations

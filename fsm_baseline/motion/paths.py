@@ -8,6 +8,7 @@ follows a smoothstep over the change length, so heading and curvature stay conti
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -35,25 +36,75 @@ def path_curvature(points: FloatArray) -> FloatArray:
 def sample_path(points: FloatArray, stations: FloatArray, s_query: FloatArray
                 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """x, y, yaw at arc lengths ``s_query`` (clamped to the path)."""
+    return _sample(points, stations, *_headings(points, stations), s_query)
+
+
+def _headings(points: FloatArray, stations: FloatArray) -> tuple[FloatArray | None, FloatArray | None]:
+    """The unwrapped heading of each segment and the station of its middle (None for a point)."""
+    if len(points) < 2:
+        return None, None
+    d = np.diff(points, axis=0)
+    return np.unwrap(np.arctan2(d[:, 1], d[:, 0])), 0.5 * (stations[1:] + stations[:-1])
+
+
+def _sample(points: FloatArray, stations: FloatArray, seg_heading: FloatArray | None, mids: FloatArray | None,
+            s_query: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     s_q = np.clip(s_query, 0.0, stations[-1] if len(stations) else 0.0)
     x = np.interp(s_q, stations, points[:, 0])
     y = np.interp(s_q, stations, points[:, 1])
-    if len(points) < 2:
+    if seg_heading is None or mids is None:
         return x, y, np.zeros_like(x)
-    d = np.diff(points, axis=0)
-    seg_heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-    mids = 0.5 * (stations[1:] + stations[:-1])
     yaw = np.interp(s_q, mids, seg_heading) if len(mids) > 1 else np.full_like(s_q, seg_heading[0])
     return x, y, yaw
 
 
+@dataclass(frozen=True, slots=True)
+class PathGeometry:
+    """What sampling a trajectory along a path needs of the path, computed once per path."""
+
+    points: FloatArray
+    stations: FloatArray  # arc length at each vertex
+    curvature: FloatArray  # :func:`path_curvature` at each vertex
+    seg_heading: FloatArray | None  # unwrapped heading of each segment
+    mids: FloatArray | None  # station of each segment's middle
+
+    @classmethod
+    def of(cls, points: FloatArray) -> PathGeometry:
+        stations = cumulative_length(points)
+        return cls(points, stations, path_curvature(points), *_headings(points, stations))
+
+
+_GEOMETRY: dict[int, PathGeometry] = {}
+GEOMETRY_CACHE_SIZE = 32
+
+
+def path_geometry(points: FloatArray) -> PathGeometry:
+    """:class:`PathGeometry` of ``points``; kept for read-only arrays (the route-ahead polylines,
+    which stay the same array for many cycles), computed afresh for any other."""
+    if points.flags.writeable:
+        return PathGeometry.of(points)
+    hit = _GEOMETRY.get(id(points))
+    if hit is not None and hit.points is points:  # the entry holds the array, so the id is its own
+        return hit
+    geometry = PathGeometry.of(points)
+    if len(_GEOMETRY) >= GEOMETRY_CACHE_SIZE:
+        del _GEOMETRY[next(iter(_GEOMETRY))]
+    _GEOMETRY[id(points)] = geometry
+    return geometry
+
+
 def trajectory_along(points: FloatArray, start_station_m: float, profile: Profile, start_time_s: float,
-                     gear: Gear = Gear.DRIVE, turn_signal: TurnSignal = TurnSignal.NONE) -> Trajectory:
-    """Sample ``profile`` (stations relative to ``start_station_m``) along a path."""
-    stations = cumulative_length(points)
+                     gear: Gear = Gear.DRIVE, turn_signal: TurnSignal = TurnSignal.NONE,
+                     geometry: PathGeometry | None = None) -> Trajectory:
+    """Sample ``profile`` (stations relative to ``start_station_m``) along a path.
+
+    ``geometry`` is ``points``' :class:`PathGeometry` when the caller has it already.
+    """
+    g = geometry if geometry is not None and geometry.points is points else path_geometry(points)
+    stations = g.stations
     s = start_station_m + profile.s_m
-    x, y, yaw = sample_path(points, stations, s)
-    k = np.interp(np.clip(s, 0, stations[-1]), stations, path_curvature(points))
+    x, y, yaw = _sample(points, stations, g.seg_heading, g.mids, s)
+    k = np.interp(np.clip(s, 0, stations[-1]), stations, g.curvature)
     if gear is Gear.REVERSE:
         yaw = yaw + math.pi  # the car faces against its direction of travel
         k = -k

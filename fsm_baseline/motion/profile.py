@@ -8,7 +8,6 @@ rather than creeping up to it; a moving lead uses the IDM interaction term.
 
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass
 
@@ -68,14 +67,22 @@ def curve_speed_limits(curvature_1pm: FloatArray, stations_m: FloatArray, latera
     return np.asarray(vl, dtype=np.float64)
 
 
-def integrate_profile(v0_mps: float, plan: SpeedPlan, limits: ProfileLimits, horizon_s: float, dt_s: float,
-                      curve_stations_m: FloatArray | None = None, curve_speeds_mps: FloatArray | None = None
-                      ) -> Profile:
+def integrate_profile(  # noqa: C901  (one sequential loop: a call per step would cost more than its arithmetic)
+        v0_mps: float, plan: SpeedPlan, limits: ProfileLimits, horizon_s: float, dt_s: float,
+        curve_stations_m: FloatArray | None = None, curve_speeds_mps: FloatArray | None = None) -> Profile:
     """Integrate the speed along the path for ``horizon_s`` and sample every ``dt_s``.
 
     The integration is sequential (the stop and IDM terms depend on the state reached), so the
-    loop runs on Python floats with the constant terms hoisted: numpy scalars and a call per
-    step would cost more than the arithmetic itself.
+    loop runs on Python floats with the constant terms hoisted and ``min``/``max`` written as
+    comparisons: numpy scalars and a call per step would cost more than the arithmetic itself.
+
+    Only the part of the curve limits the car can reach is read: its speed never exceeds
+    ``V = max(v0, target)`` (every term but the cruise term only brakes, and the cruise term
+    closes a fraction ``gain * step < 1`` of the gap to a target at most ``target``), so the
+    stations looked up stay below ``V * (horizon + 0.5 s)``; the curve is cut just beyond that.
+    Once the car stands (no lead, position and speed unchanged by a step) every later step
+    repeats that one, and is filled in without the arithmetic. Both give the same floats as
+    stepping through the whole horizon.
     """
     n_out = max(round(horizon_s / dt_s), 1) + 1
     out_t = np.arange(n_out, dtype=np.float64) * dt_s
@@ -85,68 +92,119 @@ def integrate_profile(v0_mps: float, plan: SpeedPlan, limits: ProfileLimits, hor
     stop_at = plan.stop_at_m
     if plan.path_end_m is not None:
         stop_at = plan.path_end_m if stop_at is None else min(stop_at, plan.path_end_m)
-    curve: tuple[list[float], list[float]] | None = None
-    if curve_stations_m is not None and curve_speeds_mps is not None and len(curve_stations_m):
-        curve = (np.asarray(curve_stations_m, dtype=np.float64).tolist(),
-                 np.asarray(curve_speeds_mps, dtype=np.float64).tolist())
-    ts, ss, vs, as_ = [0.0], [0.0], [v], [0.0]
     steps = round(horizon_s / SIM_DT_S)
+    target0 = plan.target_speed_mps
+    xp, fp = _reachable_curve(curve_stations_m, curve_speeds_mps, max(v, target0, 0.0), steps, limits)
+    curve = len(xp) > 0
+    ts, ss, vs, as_ = [0.0], [0.0], [v], [0.0]
+    append_t, append_s, append_v, append_a = ts.append, ss.append, vs.append, as_.append
     a = 0.0
     # the terms that do not change along the horizon
-    target0, gain, lead_speed = plan.target_speed_mps, limits.speed_gain_1ps, plan.lead_speed_mps
+    gain, lead_speed = limits.speed_gain_1ps, plan.lead_speed_mps
     a_max, d_max = limits.max_accel_mps2, limits.max_decel_mps2
+    neg_d_max = -d_max
     s0_gap, time_gap = limits.standstill_gap_m, limits.time_gap_s
     idm_den = 2.0 * math.sqrt(limits.max_accel_mps2 * limits.comfort_decel_mps2)
     v_des = max(plan.target_speed_mps, 0.1)
     brake_at = limits.brake_start_fraction * limits.comfort_decel_mps2
-    interp, xp, fp = _interp, curve[0] if curve else [], curve[1] if curve else []
-    for _ in range(steps):
+    dt = SIM_DT_S
+    n_xp = len(xp)
+    x_first = xp[0] if curve else 0.0
+    f_first = fp[0] if curve else 0.0
+    j = 0
+    has_lead, has_stop = lead_gap is not None, stop_at is not None
+    gap = lead_gap if lead_gap is not None else 0.0
+    stop = stop_at if stop_at is not None else 0.0
+    for k in range(steps):
         # the acceleration: cruise (or curve) term, IDM lead term, stop term, limits
-        target = min(target0, interp(s + v * 0.5, xp, fp)) if curve is not None else target0
+        if curve:  # np.interp at one point; j walks to the last station <= x
+            x = s + v * 0.5
+            if x < x_first:
+                c = f_first
+            else:
+                while j + 1 < n_xp and xp[j + 1] <= x:
+                    j += 1
+                while xp[j] > x:
+                    j -= 1
+                if j >= n_xp - 1 or xp[j] == x:
+                    c = fp[j]
+                else:
+                    c = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j]) * (x - xp[j]) + fp[j]
+            target = c if c < target0 else target0
+        else:
+            target = target0
         a = gain * (target - v)
-        if lead_gap is not None:
+        if has_lead:
             s_star = s0_gap + v * time_gap + v * (v - lead_speed) / idm_den
-            a_idm = a_max * (1.0 - (v / v_des) ** 4 - (max(s_star, 0.0) / max(lead_gap, 0.1)) ** 2)
-            a = min(a, a_idm)
-        if stop_at is not None:
-            d = stop_at - s
+            a_idm = a_max * (1.0 - (v / v_des) ** 4 - ((0.0 if 0.0 > s_star else s_star)
+                                                      / (0.1 if 0.1 > gap else gap)) ** 2)
+            if a_idm < a:
+                a = a_idm
+        if has_stop:
+            d = stop - s
             if d <= 0.02:
-                a = min(a, -d_max) if v > 0 else min(a, 0.0)
+                if v > 0:
+                    if neg_d_max < a:
+                        a = neg_d_max
+                elif 0.0 < a:
+                    a = 0.0
             else:
                 needed = v * v / (2.0 * d)
                 if needed >= brake_at:
-                    a = min(a, -needed)
-                elif v < 0.5 and d < 0.5:
-                    a = min(a, 0.3 - v)
-        a = min(max(a, -d_max), a_max)
+                    if -needed < a:
+                        a = -needed
+                elif v < 0.5 and d < 0.5 and 0.3 - v < a:
+                    a = 0.3 - v
+        if neg_d_max > a:
+            a = neg_d_max
+        if a_max < a:
+            a = a_max
         # -- step
-        v_next = max(v + a * SIM_DT_S, 0.0)
-        s_next = s + 0.5 * (v + v_next) * SIM_DT_S
-        if stop_at is not None and s_next >= stop_at and v_next < 0.5:
-            s_next, v_next = max(stop_at, s), 0.0
-        if lead_gap is not None:
-            lead_gap += (lead_speed - 0.5 * (v + v_next)) * SIM_DT_S
-        t += SIM_DT_S
+        v_next = v + a * dt
+        if 0.0 > v_next:
+            v_next = 0.0
+        s_next = s + 0.5 * (v + v_next) * dt
+        if has_stop and s_next >= stop and v_next < 0.5:
+            s_next, v_next = (s if s > stop else stop), 0.0
+        if has_lead:
+            gap += (lead_speed - 0.5 * (v + v_next)) * dt
+        t += dt
+        append_t(t)
+        append_s(s_next)
+        append_v(v_next)
+        append_a(a)
+        if not has_lead and s_next == s and v_next == v:  # standing: every later step is this one
+            for _ in range(steps - k - 1):
+                t += dt
+                append_t(t)
+                append_s(s)
+                append_v(v)
+                append_a(a)
+            break
         s, v = s_next, v_next
-        ts.append(t)
-        ss.append(s)
-        vs.append(v)
-        as_.append(a)
     tt = np.asarray(ts)
     a_arr = np.asarray(as_)
     a_arr[0] = a_arr[1] if len(a_arr) > 1 else 0.0
     return Profile(out_t, np.interp(out_t, tt, ss), np.interp(out_t, tt, vs), np.interp(out_t, tt, a_arr))
 
 
-def _interp(x: float, xp: list[float], fp: list[float]) -> float:
-    """``np.interp`` for one point (same branches, same arithmetic, so the same float)."""
-    if x < xp[0]:
-        return fp[0]
-    j = bisect.bisect_right(xp, x) - 1
-    if j >= len(xp) - 1 or xp[j] == x:
-        return fp[j]
-    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
-    return slope * (x - xp[j]) + fp[j]
+def _reachable_curve(stations_m: FloatArray | None, speeds_mps: FloatArray | None, v_max_mps: float, steps: int,
+                     limits: ProfileLimits) -> tuple[list[float], list[float]]:
+    """The curve limits as lists, cut just beyond the farthest station the integration looks up.
+
+    With speeds at most ``v_max_mps`` (see :func:`integrate_profile`) the look-ups stay below
+    ``v_max * (steps * SIM_DT_S + 0.5)``; the first station beyond that is kept, so every look-up
+    interpolates between the same two stations as on the whole curve.
+    """
+    if stations_m is None or speeds_mps is None or not len(stations_m):
+        return [], []
+    cs = np.asarray(stations_m, dtype=np.float64)
+    cv = np.asarray(speeds_mps, dtype=np.float64)
+    if limits.speed_gain_1ps * SIM_DT_S <= 1.0:  # else the cruise term may overshoot: read it all
+        reach = v_max_mps * (steps * SIM_DT_S + 0.5) * (1.0 + 1e-9) + 1e-6
+        cut = int(np.searchsorted(cs, reach, side="right")) + 1
+        cs, cv = cs[:cut], cv[:cut]
+    return cs.tolist(), cv.tolist()
 
 
 def stopping_distance_m(v_mps: float, decel_mps2: float) -> float:
