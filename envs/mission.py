@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from annieway_gym import DARPA_DIR
+from annieway_gym.routing import MissionPlanner, RouteError
 from annieway_gym.types import Mission, Pose2D
 from annieway_gym.world.mdf import read_mdf
 from annieway_gym.world.road_graph import EdgeKind, RoadGraph
@@ -24,7 +25,9 @@ class MissionEnv(AnnieAbstractEnv):
     The map is read from ``rndf`` (default: the 2007 NQE RNDF) and the mission from ``mdf``
     (default: NQE area A). ``vehicles_count`` NPCs drive random routes over the lanes and obey
     stop lines and right of way; finished NPCs are replaced away from the ego.
-    ``blockades_count`` blockades are placed on lanes of the ego's route, and ``pauses``
+    ``blockades_count`` blockades are placed on lanes of the ego's route, each one leaving the
+    mission feasible (a U-turn or another road gets round it); the planner is not told where they are
+    (``info["episode"]``'s road graph has no edge marked blocked), it has to find them. ``pauses``
     (``[[t_pause_s, t_resume_s], ...]``) or scenario events pause the ego as DARPA's radio does.
 
     ## Action Space
@@ -88,7 +91,7 @@ class MissionEnv(AnnieAbstractEnv):
         edges, total = [start_edge], g.edges[start_edge].length_m
         while total < NPC_ROUTE_M:
             nxt = [o for o in g.out_edges[g.edges[edges[-1]].dst]
-                   if g.edges[o].kind in (EdgeKind.LANE, EdgeKind.VIRTUAL) and not g.edges[o].is_blocked]
+                   if g.edges[o].kind in (EdgeKind.LANE, EdgeKind.VIRTUAL) and o not in self._blockaded]
             if not nxt:
                 break
             e = nxt[int(rng.integers(len(nxt)))]
@@ -108,21 +111,42 @@ class MissionEnv(AnnieAbstractEnv):
                 return
 
     def _populate(self) -> None:
+        self._blockaded: set[int] = set()
+        if self.route is not None and self.config["blockades_count"]:
+            self._place_blockades(int(self.config["blockades_count"]))
         for _ in range(int(self.config["vehicles_count"])):
             self._spawn_one(40.0)
         for t0, t1 in self.config["pauses"]:
             self._events.extend([PauseEgo(float(t0)), ResumeEgo(float(t1))])
         self._events.sort(key=lambda ev: ev.time_s)
-        if self.route is not None and self.config["blockades_count"]:
-            lanes = [e for e in self.route.edges[5:] if self.graph.edges[e].kind is EdgeKind.LANE
-                     and self.graph.edges[e].length_m > 15.0]
-            rng = self.np_random
-            picks = rng.choice(len(lanes), size=min(int(self.config["blockades_count"]), len(lanes)), replace=False) \
-                if lanes else []
-            for k in sorted(int(p) for p in picks):
-                edge = lanes[k]
-                self.place_blockade(edge, self.graph.edges[edge].length_m / 2)
-                self.graph.mark_blocked(edge)
+
+    def _place_blockades(self, count: int) -> None:
+        """Blockades on lanes of the ego's route, each leaving the mission feasible (as DARPA's did): the
+        planner must find them and replan around them (U-turn, other roads). The road graph the planner
+        gets is not marked: only NPC routes avoid the blockaded lanes."""
+        assert self.route is not None
+        g = self.graph
+        lanes = [e for e in self.route.edges[5:] if g.edges[e].kind is EdgeKind.LANE and g.edges[e].length_m > 15.0]
+        rng = self.np_random
+        order = [int(k) for k in rng.permutation(len(lanes))] if lanes else []
+        start = self.vehicle.pose
+        planner = MissionPlanner(g)
+        for k in order:
+            if len(self._blockaded) >= count:
+                break
+            edge = lanes[k]
+            for e in (*self._blockaded, edge):
+                g.mark_blocked(e)
+            try:
+                planner.plan(self._mission, start)
+                feasible = True
+            except RouteError:
+                feasible = False
+            finally:
+                g.clear_blocked()
+            if feasible:
+                self._blockaded.add(edge)
+                self.place_blockade(edge, g.edges[edge].length_m / 2)
 
     def _spawn(self, dt_s: float) -> None:
         missing = int(self.config["vehicles_count"]) - len(self.traffic.vehicles)

@@ -1,0 +1,26 @@
+"""Mission-v0 blockades: on the route, feasible, and unknown to the planner."""
+
+from __future__ import annotations
+
+from annieway_gym import DARPA_DIR
+from annieway_gym.routing import MissionPlanner
+from tests.envs.helpers import make
+
+
+def test_blockades_lie_on_the_route_leave_the_mission_feasible_and_are_not_told() -> None:
+    mdf = str(DARPA_DIR / "nqe_area_c_mdf.txt")
+    for seed in range(4):
+        env = make("annieway/Mission-v0", mdf=mdf, blockades_count=2, vehicles_count=0, action={"type": "trajectory"})
+        _, info = env.reset(seed=seed)
+        base = env.unwrapped
+        init = info["episode"]
+        assert not init.road_graph.blocked_edges  # the planner has to find them
+        assert len(base.obstacles) == 2 and len(base._blockaded) == 2
+        assert base._blockaded <= set(base.route.edges)
+        for e in base._blockaded:
+            init.road_graph.mark_blocked(e)
+        try:
+            MissionPlanner(init.road_graph).plan(init.mission, init.start_pose)  # raises if infeasible
+        finally:
+            init.road_graph.clear_blocked()
+        env.close()
