@@ -442,32 +442,44 @@ class TrafficManager:
         for vi, v0i, dl, gi, lvi, sgi, cap, si, a, b, t_h, s0, root, bank in zip(
                 v, v0, self._delta_l, gap, lead_v, stop_gap, speed_cap_accel, s, self._a_l, self._b_l, self._T_l,
                 self._s0_l, self._root_l, self._bank, strict=True):
+            # ``y if y > x else x`` is ``max(x, y)`` and ``y if y < x else x`` is ``min(x, y)`` exactly (the
+            # first argument on ties and NaN), without a call each: this loop runs per NPC per frame
             if v0i <= 0.01:
-                free = -b * min(vi, 1.0) * 2.0
+                free = -b * (1.0 if 1.0 < vi else vi) * 2.0
             else:
-                free = a * (1.0 - min(vi / v0i, 10.0) ** dl)
-            s_star = s0 + max(0.0, vi * t_h + vi * (vi - lvi) / root)
-            q = s_star / max(gi, 0.1)
+                ratio = vi / v0i
+                free = a * (1.0 - (10.0 if 10.0 < ratio else ratio) ** dl)
+            dyn = vi * t_h + vi * (vi - lvi) / root
+            s_star = s0 + (dyn if dyn > 0.0 else 0.0)  # max(0.0, dyn): the first argument unless dyn is larger
+            q = s_star / (0.1 if 0.1 > gi else gi)
             inter = a * (q * q)
             if sgi < 1e5:
-                ql = (0.5 + max(0.0, vi * 1.0 + vi * vi / root)) / max(sgi, 0.05)
+                reach = vi * 1.0 + vi * vi / root
+                ql = (0.5 + (reach if reach > 0.0 else 0.0)) / (0.05 if 0.05 > sgi else sgi)
                 line = a * (ql * ql)
             else:
                 line = 0.0
             acc = free - inter - line
-            acc = min(acc, max(cap, -MAX_DECEL_MPS2))
+            floor = -MAX_DECEL_MPS2 if -MAX_DECEL_MPS2 > cap else cap
+            acc = floor if floor < acc else acc
             # hold at a stop line once (almost) stopped there, so IDM's asymptote does not creep
             if sgi < 1.0 and vi < 0.5:
                 acc = -vi / dt_s
-            acc = max(acc, -MAX_DECEL_MPS2)
+            acc = -MAX_DECEL_MPS2 if -MAX_DECEL_MPS2 > acc else acc
             vn = vi + acc * dt_s
-            ds = vi * vi / (2.0 * max(-acc, 1e-9)) if vn < 0.0 else 0.5 * (vi + vn) * dt_s
-            sn = si + max(ds, 0.0)
+            if vn < 0.0:
+                ds = vi * vi / (2.0 * (1e-9 if 1e-9 > -acc else -acc))
+            else:
+                ds = 0.5 * (vi + vn) * dt_s
+            sn = si + (0.0 if 0.0 > ds else ds)
             s_new.append(sn)
-            v_out.append(max(vn, 0.0))
+            v_out.append(0.0 if 0.0 > vn else vn)
             off, cum_b, hi, length, (px, py, ph, pc, ps) = bank
-            g = off + min(max(sn, 0.0), length)
-            k = min(max(bisect.bisect_right(cum_b, g) - 1, 0), hi)
+            clamped = 0.0 if 0.0 > sn else sn
+            g = off + (length if length < clamped else clamped)
+            k = bisect.bisect_right(cum_b, g) - 1
+            k = 0 if 0 > k else k
+            k = hi if hi < k else k
             d = g - cum_b[k]
             xs.append(px[k] + pc[k] * d)
             ys.append(py[k] + ps[k] * d)
