@@ -82,6 +82,9 @@ class FootprintChecker:
         self.pose_margin_m = sweep_margin_m + self.params.safety_margin_m
         self.inflation_m = 2 * grid.cell_half_diagonal_m + heading_margin + self.pose_margin_m
         self._circles = _covering_circles(vehicle, self.pose_margin_m)
+        # the quick reject needs the circle centres inside the car's own rectangle
+        self._axis_reject = bool(np.all((self._circles.offsets_m >= -vehicle.rear_overhang_m)
+                                        & (self._circles.offsets_m <= vehicle.rear_axle_to_front_m)))
         self._offsets = _footprint_offsets(vehicle, self.inflation_m, res, bins)
         self._pad = int(np.max(np.abs(self._offsets))) + 1
         self._set_grid(grid)
@@ -109,11 +112,16 @@ class FootprintChecker:
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
         if poses.shape[0] == 0:
             return np.ones(0, dtype=bool)
-        ok = np.all(np.isfinite(poses), axis=1)
+        ok = np.isfinite(poses).all(axis=1)
         result = np.zeros(poses.shape[0], dtype=bool)
-        quick = self._circles_clear(poses) & ok
+        d = self._circle_distances(poses)
+        quick = (d - 2 * self.grid.cell_half_diagonal_m > self._circles.radius_m).all(axis=1) & ok
         result[quick] = True
-        rest = np.flatnonzero(~quick & ok)
+        # quick reject: a circle centre (a point on the car's axis, inside its rectangle) in an
+        # occupied cell (distance 0); that cell is among the footprint's cells, so the exact
+        # check would find it too
+        blocked = (d <= 0.0).any(axis=1) if self._axis_reject else np.zeros(poses.shape[0], dtype=bool)
+        rest = np.flatnonzero(~quick & ~blocked & ok)
         if rest.size:
             result[rest] = self._cells_clear(poses[rest])
         return result
@@ -149,14 +157,16 @@ class FootprintChecker:
         return None
 
     def first_free_word(self, words: WordSamples, dense: Callable[[int], FloatArray], coarse_stride: int = 8,
-                        first_batch: int = 2) -> tuple[int, FloatArray] | None:
+                        first_batch: int = 2, sparse_every: int = 4) -> tuple[int, FloatArray] | None:
         """The first of ``words`` (in their order) that is entirely free, with its dense poses
         ``dense(k)`` (the samples after its start, as the caller will use them), or None.
 
         The answer is the one :meth:`path_free` on ``dense(k)`` for each word in turn gives, but
         the coarse poses (every ``coarse_stride``-th) come straight from ``words`` for batches of
-        growing size (``first_batch``, twice that, ...), so a word rejected there is never
-        sampled densely; only words whose coarse poses are free are sampled and checked in full.
+        growing size (``first_batch``, twice that, ...), every ``sparse_every``-th of them first,
+        so a word rejected there is never sampled densely; only words whose coarse poses are all
+        free are sampled and checked in full. (Every stage only rejects, on poses of the word's
+        dense samples, so the answer is the same.)
         """
         sizes = words.sizes
         n_words = sizes.size
@@ -168,22 +178,27 @@ class FootprintChecker:
             n_coarse = np.where(sizes[lo:hi] > 2 * coarse_stride,
                                 (sizes[lo:hi] - half - 1) // coarse_stride + 1, 0)
             total = int(n_coarse.sum())
-            bad = np.zeros(hi - lo, dtype=np.intp)
+            bad = np.zeros(hi - lo, dtype=bool)
             if total:
                 rows = np.repeat(np.arange(lo, hi), n_coarse)
                 first = np.concatenate([[0], np.cumsum(n_coarse)[:-1]])
                 rank = np.arange(total) - np.repeat(first, n_coarse)
-                ok = self.free(words.poses(rows, half + 1 + coarse_stride * rank))
-                bad = np.bincount(rows - lo, weights=~ok, minlength=hi - lo)
-            for k in np.flatnonzero(bad == 0).tolist():
+                q = half + 1 + coarse_stride * rank
+                sparse = rank % sparse_every == sparse_every // 2
+                for stage in (sparse, ~sparse):
+                    pick = stage & ~bad[rows - lo]
+                    if np.any(pick):
+                        blocked = ~self.free(words.poses(rows[pick], q[pick]))
+                        bad[np.unique(rows[pick][blocked]) - lo] = True
+            for k in np.flatnonzero(~bad).tolist():
                 poses = dense(lo + k)
                 if self.all_free(poses):
                     return lo + k, poses
             lo, size = hi, 2 * size
         return None
 
-    def first_free_rs_path(self, start: Sequence[float], paths: Sequence[ReedsSheppPath],
-                           spacing_m: float) -> tuple[int, FloatArray, FloatArray] | None:
+    def first_free_rs_path(self, start: Sequence[float], paths: Sequence[ReedsSheppPath], spacing_m: float,
+                           first_batch: int = 2) -> tuple[int, FloatArray, FloatArray] | None:
         """The index of the first of ``paths`` (Reeds-Shepp paths from ``start``) that is entirely
         free, with its :func:`sample_path` samples (poses from the start, gears), or None; see
         :meth:`first_free_word`."""
@@ -195,19 +210,19 @@ class FootprintChecker:
             sampled[k] = sample_path(start, paths[k], spacing_m)
             return sampled[k][0][1:]
 
-        hit = self.first_free_word(path_words(start, paths, spacing_m), dense)
+        hit = self.first_free_word(path_words(start, paths, spacing_m), dense, first_batch=first_batch)
         if hit is None:
             return None
         return hit[0], *sampled[hit[0]]
 
-    def _circles_clear(self, poses: FloatArray) -> BoolArray:
+    def _circle_distances(self, poses: FloatArray) -> FloatArray:
+        """The distance field at the cells of the covering circles' centres, (N, circles)."""
         c = np.cos(poses[:, 2])[:, None]
         s = np.sin(poses[:, 2])[:, None]
         off = self._circles.offsets_m[None, :]
         cx = poses[:, 0:1] + c * off
         cy = poses[:, 1:2] + s * off
-        d = self.grid.distance_at(cx, cy) - 2 * self.grid.cell_half_diagonal_m
-        return np.asarray(np.all(d > self._circles.radius_m, axis=1))
+        return self.grid.distance_at(cx, cy)
 
     def _cells_clear(self, poses: FloatArray) -> BoolArray:
         ix, iy = self.grid.cell_index(poses[:, 0], poses[:, 1])

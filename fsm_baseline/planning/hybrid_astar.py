@@ -314,17 +314,18 @@ class HybridAStar:
         start = (x, y, yaw)
         paths = [path for path in reeds_shepp_paths(start, goal.target_for(x, y), self.vehicle.turning_radius_m)
                  if path.obeys(first_dir if at_root else None, goal.final_direction, self.params.step_m)]
-        found = self._first_free(start, paths)
+        # all words' coarse poses in one batch: inside the search most attempts find none free
+        found = self._first_free(start, paths, first_batch=len(paths))
         if found is None:
             return None
         path, poses, directions = found
         return poses[1:], directions[1:], self._cost(poses, directions[1:], _signed_lengths(path), d)
 
-    def _first_free(self, start: tuple[float, float, float],
-                    paths: list[ReedsSheppPath]) -> tuple[ReedsSheppPath, FloatArray, FloatArray] | None:
+    def _first_free(self, start: tuple[float, float, float], paths: list[ReedsSheppPath],
+                    first_batch: int = 2) -> tuple[ReedsSheppPath, FloatArray, FloatArray] | None:
         """The first collision-free path of ``paths`` (all from ``start``) and its samples
-        (poses from the start, gears), coarse poses of all of them checked before any is sampled."""
-        hit = self.checker.first_free_rs_path(start, paths, self.params.sample_spacing_m)
+        (poses from the start, gears), coarse poses checked before any is sampled."""
+        hit = self.checker.first_free_rs_path(start, paths, self.params.sample_spacing_m, first_batch)
         return None if hit is None else (paths[hit[0]], hit[1], hit[2])
 
     def _root_candidates(self, start: Pose2D, goal: SearchGoal, d0: float, first_dir: int | None) -> Tail | None:

@@ -86,3 +86,17 @@ def test_first_free_word_agrees_with_path_free_on_each_word() -> None:
             assert np.array_equal(rs[1][1:], dense[rs[0]])
     assert 0 < hits < 30  # both outcomes exercised
     assert checker.first_free_rs_path((5.0, 5.0, 0.0), [], 0.1) is None
+
+
+def test_quick_reject_never_changes_a_verdict() -> None:
+    """A point of the car's axis in an occupied cell: blocked without the cell check. The verdict
+    is the one of quick accept (covering circles clear) or else the cell check."""
+    grid = build_grid(box(0, 0, 30, 20), [box(10, 6, 14, 9), box(20, 12, 21, 20)], 0.1)
+    checker = FootprintChecker(grid, VEHICLE, CollisionParams(), sweep_margin_m=0.04)
+    rng = np.random.default_rng(11)
+    poses = np.column_stack([rng.uniform(-1, 31, 4000), rng.uniform(-1, 21, 4000), rng.uniform(-4, 4, 4000)])
+    d = checker._circle_distances(poses)
+    quick = (d - 2 * grid.cell_half_diagonal_m > checker._circles.radius_m).all(axis=1)
+    want = quick | checker._cells_clear(poses)
+    assert np.array_equal(checker.free(poses), want)
+    assert 0.2 < want.mean() < 0.9 and (d <= 0.0).any(axis=1).sum() > 500
