@@ -9,11 +9,13 @@ from annieway_gym.world.rndf import read_rndf
 from fsm_baseline.planning.params import ZonePlannerParams
 from fsm_baseline.planning.zone_map import ZoneMap, build_zone_map
 from tests.conftest import SAMPLE_RNDF
+from tests.fsm_baseline.planning.budgets import expansion_budget
 
 
 @pytest.fixture(scope="session")
 def params() -> ZonePlannerParams:
-    return ZonePlannerParams()
+    """Default parameters, the search bounded by expansions instead of the wall clock."""
+    return expansion_budget(ZonePlannerParams(), 20_000)
 
 
 @pytest.fixture(scope="session")

@@ -6,7 +6,9 @@ from shapely.geometry import box
 from annieway_gym.types import Pose2D, TrackedObject, Trajectory
 from fsm_baseline.planning.collision_check import LowLevelCollisionCheck, predict_objects
 from fsm_baseline.planning.free_navigation import FreeNavigator, predicted_sweep
+from fsm_baseline.planning.params import ZonePlannerParams
 from fsm_baseline.planning.zone_planner import footprints_along
+from tests.fsm_baseline.planning.budgets import expansion_budget
 
 
 def _straight(speed_mps: float = 5.0, length_m: float = 60.0) -> Trajectory:
@@ -68,7 +70,7 @@ def test_prediction_along_lane_follows_the_curve() -> None:
 
 def test_free_navigation_goes_around_a_static_obstacle_and_a_moving_object() -> None:
     road = box(-5, -3.5, 60, 3.5)
-    nav = FreeNavigator(road)
+    nav = FreeNavigator(road, expansion_budget(ZonePlannerParams(), 20_000))  # not timed: see budgets.py
     blockade = box(18, -3.5, 22, 0.2)
     oncoming = TrackedObject(5, Pose2D(45, 2.0, np.pi), 0.0)
     plan = nav.plan(Pose2D(2, -1.75, 0), Pose2D(38, -1.75, 0), [blockade], [oncoming])

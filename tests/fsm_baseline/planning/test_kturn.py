@@ -8,6 +8,9 @@ from shapely.geometry import box
 from annieway_gym.types import Gear, Pose2D
 from fsm_baseline.planning.footprint import footprint_polygon
 from fsm_baseline.planning.kturn import b_shaped_space, kturn_params, plan_kturn
+from tests.fsm_baseline.planning.budgets import expansion_budget
+
+PARAMS = expansion_budget(kturn_params())  # the search's expansions bound it, not the wall clock
 
 
 def _road(total_width_m: float) -> tuple[np.ndarray, np.ndarray, float]:
@@ -26,7 +29,7 @@ def _check(plan, space, obstacles=()) -> None:  # type: ignore[no-untyped-def]
 def test_three_point_turn_on_a_wide_road() -> None:
     cur, onc, lane = _road(10.0)
     start = Pose2D(0, -lane / 2, 0.0)
-    plan = plan_kturn(start, cur, onc, lane)
+    plan = plan_kturn(start, cur, onc, lane, params=PARAMS)
     assert plan.found, plan.reason
     assert plan.direction_changes == 2
     assert [t.gear for t in plan.trajectories] == [Gear.DRIVE, Gear.REVERSE, Gear.DRIVE]
@@ -39,7 +42,7 @@ def test_three_point_turn_on_a_wide_road() -> None:
 def test_kturn_on_a_7m_road_needs_more_points() -> None:
     cur, onc, lane = _road(7.0)
     start = Pose2D(0, -lane / 2, 0.0)
-    plan = plan_kturn(start, cur, onc, lane)
+    plan = plan_kturn(start, cur, onc, lane, params=PARAMS)
     assert plan.found, plan.reason
     assert plan.direction_changes >= 2
     _check(plan, b_shaped_space(cur, lane, onc, lane, start))
@@ -50,7 +53,7 @@ def test_kturn_with_non_parallel_lanes_and_an_obstacle() -> None:
     onc = np.array([[40, 3.5], [-40, 1.5]])  # converging slightly
     start = Pose2D(0, -2.5, 0.0)
     obstacles = [box(-9.0, 1.0, -7.0, 3.0)]
-    plan = plan_kturn(start, cur, onc, 5.0, obstacles=obstacles)
+    plan = plan_kturn(start, cur, onc, 5.0, obstacles=obstacles, params=PARAMS)
     assert plan.found, plan.reason
     assert plan.direction_changes >= 2
     _check(plan, b_shaped_space(cur, 5.0, onc, 5.0, start), obstacles)
@@ -58,6 +61,6 @@ def test_kturn_with_non_parallel_lanes_and_an_obstacle() -> None:
 
 def test_kturn_blocked_reports_no_path() -> None:
     cur, onc, lane = _road(10.0)
-    plan = plan_kturn(Pose2D(0, -lane / 2, 0.0), cur, onc, lane, obstacles=[box(-30, 0.2, 30, 5)])
+    plan = plan_kturn(Pose2D(0, -lane / 2, 0.0), cur, onc, lane, obstacles=[box(-30, 0.2, 30, 5)], params=PARAMS)
     assert not plan.found
     assert plan.reason

@@ -17,6 +17,7 @@ from fsm_baseline.planning.params import ZonePlannerParams
 from fsm_baseline.planning.reeds_shepp import reeds_shepp_length
 from fsm_baseline.planning.zone_map import ZoneMap, port_pose
 from fsm_baseline.planning.zone_planner import PlannerStatus, ZoneGoal, ZonePlan, ZonePlanner, footprints_along
+from tests.fsm_baseline.planning.budgets import expansion_budget
 
 
 def assert_path_clear(plan: ZonePlan, drivable: Polygon, obstacles: list, params: ZonePlannerParams) -> None:
@@ -171,7 +172,7 @@ def test_empty_perimeter_is_a_clear_error(params: ZonePlannerParams) -> None:
         polygon_from_points([(0.0, 0.0), (1.0, 1.0)], "perimeter")
 
 
-_FAST = ZonePlannerParams()
+_FAST = expansion_budget(ZonePlannerParams(), 5_000)  # not timed: see budgets.py
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -188,3 +189,13 @@ def test_property_every_returned_path_is_clear(boxes: list[tuple[float, float, f
         assert_path_clear(plan, lot, obstacles, _FAST)
     else:
         assert plan.reason
+
+
+def test_the_wall_clock_budget_still_ends_a_live_search() -> None:
+    """With the default parameters the search stops after ``timeout_s`` of (injected) clock time."""
+    ticks = iter(range(1_000_000))
+    planner = ZonePlanner(box(0, 0, 40, 24), [box(15, 0, 18, 20)], ZonePlannerParams(),
+                          clock=lambda: float(next(ticks)))  # one second per reading
+    plan = planner.plan(Pose2D(5, 12, 0.0), ZoneGoal.to_pose(Pose2D(30, 12, math.pi)))
+    assert not plan.found and plan.reason == "no path (search budget exhausted)"
+    assert plan.expansions <= ZonePlannerParams().search.timeout_s + 1
