@@ -507,6 +507,9 @@ class PassingJudge:
 # ---------------------------------------------------------------------------------------------
 # Merging into traffic
 # ---------------------------------------------------------------------------------------------
+MERGE_LOOKAHEAD_M = 150.0  # how far along its lanes a vehicle is followed towards the ego's merge
+
+
 class MergeJudge:
     """Pulling into (or across) priority traffic from a stop line.
 
@@ -514,7 +517,8 @@ class MergeJudge:
     joins a priority lane. Gap: at that moment, for every moving vehicle (other than those behind the
     ego in its own lane, and those on a lane that ends at a stop line ahead of them: they must stop
     there and yield themselves) the time until its front reaches the ego's virtual lane along its
-    heading; the smallest is the gap. Traffic is present (the criterion exercised) when that gap is
+    lanes (every way on from its lane, the nearest; straight along its heading when it is on no
+    lane); the smallest is the gap. Traffic is present (the criterion exercised) when that gap is
     below ``merge_consider_s``. Spacing: from the merge start until the ego has driven the virtual
     lane plus ``merge_window_m``, the smallest bumper-to-bumper gap to a vehicle driving in the ego's
     direction (within 45°) and within 2.5 m laterally, fore or aft: traffic on the lanes the ego
@@ -551,7 +555,12 @@ class MergeJudge:
             moving = (f.ov > self.p.moving_speed_mps) & f.ovehicle & ~behind
             if moving.any():
                 k = np.array([i for i in np.flatnonzero(moving).tolist() if not self._yields(f, i)], dtype=int)
-                hit = ray_hits_polyline(f.ox[k], f.oy[k], f.oyaw[k], line, self.m.half_width(edge) + f.owid[k] / 2.0)
+                reach = self.m.half_width(edge) + f.owid[k] / 2.0
+                hit = np.array([self._along_lanes(f, int(i), line, float(r)) for i, r in zip(k, reach, strict=True)])
+                unknown = np.isnan(hit)  # not on a lane: straight on along its heading
+                if unknown.any():
+                    hit[unknown] = ray_hits_polyline(f.ox[k][unknown], f.oy[k][unknown], f.oyaw[k][unknown], line,
+                                                     reach[unknown])
                 times = np.maximum(hit - f.olen[k] / 2.0, 0.0) / f.ov[k] if len(k) else np.zeros(0)
                 gap = float(times.min()) if len(times) else math.inf
         event: dict[str, object] = {"edge": self.m.graph.edge_name(edge), "time_s": f.t_s,
@@ -560,6 +569,38 @@ class MergeJudge:
         self._active = {"event": float(len(self.merges) - 1), "end_path_m": f.path_m + line.length_m
                         + self.p.merge_window_m}
         self._entry_edges = {e for e in self.m.graph.in_edges[self.m.graph.edges[edge].src]}
+
+    def _along_lanes(self, f: FrameView, i: int, line: Polyline, reach_m: float) -> float:
+        """How far vehicle ``i`` drives along its lane (and every way on from it, the nearest) until it
+        comes within ``reach_m`` of ``line``: inf if it never does within the lookahead, NaN off lanes.
+
+        Two left turns from opposite entries pass each other; a straight ray along the heading of a
+        turning car would cross the ego's turn, its lanes do not.
+        """
+        fix = self._object_fix(f, i)
+        if fix is None:
+            return math.nan
+        g = self.m.graph
+        best = math.inf
+        # (edge, distance driven before it starts, station to start from)
+        stack: list[tuple[int, float, float]] = [(fix.edge, -fix.station_m, fix.station_m)]
+        while stack:
+            e, before, start = stack.pop()
+            if before > MERGE_LOOKAHEAD_M or before >= best:
+                continue
+            pts = self.m.line(e).points
+            cum = self.m.line(e).cum
+            keep = cum >= start - 1e-9
+            d = np.min(np.hypot(pts[keep, None, 0] - line.points[None, :, 0],
+                                pts[keep, None, 1] - line.points[None, :, 1]), axis=1)
+            near = np.flatnonzero(d <= reach_m)
+            if len(near):
+                best = min(best, before + float(cum[keep][near[0]]))
+                continue
+            for o in g.out_edges[g.edges[e].dst]:
+                if g.edges[o].kind in (EdgeKind.LANE, EdgeKind.VIRTUAL):
+                    stack.append((o, before + float(cum[-1]), 0.0))
+        return max(best, 0.0)
 
     def _object_fix(self, f: FrameView, i: int) -> LaneFix | None:
         return self.m.global_fix(float(f.ox[i]), float(f.oy[i]), float(f.oyaw[i]), 3.0)

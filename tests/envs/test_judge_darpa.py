@@ -8,6 +8,7 @@ import math
 import pytest
 
 from annieway_gym.types import Gear, OperatorSignal
+from annieway_gym.world.geometry import cumulative_length
 from envs.judge import MPH, EpisodeJudge, judge_episode
 from tests.envs.test_judge_support import (
     Actor,
@@ -268,6 +269,37 @@ def test_the_queue_behind_the_ego_is_not_merge_spacing() -> None:
                    object_id=7)
     report = judge_episode(sample_graph(), sample_mission((1,)), None, episode(_merge_ego(), (queued,), 25.0))
     assert _crit(report, "merge_spacing")["pass"] is None
+
+
+def test_an_opposing_left_turn_is_not_merge_traffic() -> None:
+    """Priority crossing: the ego turns left from the south stop line while a car from the north stop
+    line turns left to the east, in front of it. The two turns pass each other: no gap to keep.
+    A car on the priority road 40 m out at 8 m/s is (about 5 s: fails the 10 s)."""
+    import numpy as np
+
+    from annieway_gym.types import Mission
+    from envs.maps import graph_from_text, intersection_rndf
+
+    g = graph_from_text(intersection_rndf("priority", 80.0), "<priority crossing>")
+    south = g.lane_polyline((4, 1))
+    turn = g.edge_between("4.1.4", "3.2.1").polyline
+    ego_line = np.vstack([south, turn[1:], g.lane_polyline((3, 2))[1:]])
+    s_stop = float(cumulative_length(south)[-1])
+    ego = Actor(Path(ego_line), stop_at(s_stop - 40.0, 5.0, s_stop - 0.2, wait_s=2.0, then_accel_mps2=1.5,
+                                        then_s=8.0))
+    t_enter = 13.1  # when the ego's centre enters the turn (the merge starts)
+    other_turn = np.vstack([g.lane_polyline((2, 1)), g.edge_between("2.1.4", "1.2.1").polyline[1:],
+                            g.lane_polyline((1, 2))[1:]])
+    s_line = float(cumulative_length(g.lane_polyline((2, 1)))[-1])
+    opposing = Actor(Path(other_turn), Motion(s_line + 3.0 - 4.0 * t_enter, 4.0), object_id=5)
+    report = judge_episode(g, Mission((3,)), None, episode(ego, (opposing,), 25.0))
+    assert _crit(report, "merge_gap_time")["pass"] is None
+    west = g.lane_polyline((3, 1))  # eastbound priority lane towards the crossing
+    s_west = float(cumulative_length(west)[-1])
+    priority_car = Actor(Path(west), Motion(s_west - 30.0 - 8.0 * t_enter, 8.0), object_id=6)
+    report = judge_episode(g, Mission((3,)), None, episode(ego, (opposing, priority_car), 25.0))
+    crit = _crit(report, "merge_gap_time")
+    assert crit["pass"] is False and 2.0 < crit["value"] < 8.0
 
 
 def _merge_path(lane: tuple[int, int]):
