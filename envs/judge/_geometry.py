@@ -126,8 +126,8 @@ class PolylineBundle:
     arithmetic; the nearest segment is the first minimum within that polyline's segments).
     """
 
-    __slots__ = ("at_min_fill", "ax", "ay", "cum", "first", "group_start", "index", "last", "length_m", "owner",
-                 "seg_len", "seg_len2", "sx", "sy")
+    __slots__ = ("at_min_fill", "ax", "ay", "cum", "cum_l", "first", "first_l", "group_start", "heading_l", "index",
+                 "last", "last_l", "length_m", "owner", "seg_len", "seg_len2", "seg_len_l", "sx", "sx_l", "sy", "sy_l")
 
     def __init__(self, lines: list[Polyline]) -> None:
         counts = [len(line.seg) for line in lines]
@@ -145,6 +145,14 @@ class PolylineBundle:
         self.length_m = np.array([line.length_m for line in lines])
         self.owner = np.repeat(np.arange(len(self.group_start)), np.diff(np.append(self.group_start, len(self.index))))
         self.at_min_fill = len(self.index)
+        # per-segment values as Python lists for :meth:`project_point` (the headings are numpy's arctan2)
+        self.cum_l: list[float] = self.cum.tolist()
+        self.seg_len_l: list[float] = self.seg_len.tolist()
+        self.sx_l: list[float] = self.sx.tolist()
+        self.sy_l: list[float] = self.sy.tolist()
+        self.heading_l: list[float] = np.arctan2(self.sy, self.sx).tolist()
+        self.first_l: list[int] = self.first.tolist()
+        self.last_l: list[int] = self.last.tolist()
 
     def project(self, px: FloatArray, py: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """For points (M,): station, signed lateral offset and segment heading on each polyline, (M, G) each."""
@@ -169,3 +177,32 @@ class PolylineBundle:
         cross = (sx * ry[m, i] - sy * rx[m, i]) / seg_len
         heading = np.arctan2(sy, sx)
         return station, cross, heading
+
+    def project_point(self, x_m: float, y_m: float) -> tuple[list[float], list[float], list[float]]:
+        """:meth:`project` of one point, as lists over the polylines: (station, offset, heading).
+
+        The same values: the array part (nearest segment per polyline) is :meth:`project`'s, the
+        per-polyline rest runs on Python floats (the judge projects one point several times a frame,
+        and for one point numpy's per-call cost is most of the work).
+        """
+        rx, ry = x_m - self.ax, y_m - self.ay  # (S,)
+        t_raw = (rx * self.sx + ry * self.sy) / self.seg_len2
+        t = np.minimum(np.maximum(t_raw, 0.0), 1.0)
+        ex, ey = x_m - (self.ax + self.sx * t), y_m - (self.ay + self.sy * t)
+        d2 = ex * ex + ey * ey
+        gmin = np.minimum.reduceat(d2, self.group_start)
+        at_min = np.where(d2 == gmin[self.owner], self.index, self.at_min_fill)
+        idx = np.minimum.reduceat(at_min, self.group_start)
+        rx_l, ry_l, tr_l, t_l = rx[idx].tolist(), ry[idx].tolist(), t_raw[idx].tolist(), t[idx].tolist()
+        stations, offsets, headings = [], [], []
+        for g, i in enumerate(idx.tolist()):
+            tr, ti = tr_l[g], t_l[g]
+            if i == self.first_l[g] and tr < 0.0:
+                ti = tr
+            if i == self.last_l[g] and tr > 1.0:
+                ti = tr
+            seg_len = self.seg_len_l[i]
+            stations.append(self.cum_l[i] + ti * seg_len)
+            offsets.append((self.sx_l[i] * ry_l[g] - self.sy_l[i] * rx_l[g]) / seg_len)
+            headings.append(self.heading_l[i])
+        return stations, offsets, headings

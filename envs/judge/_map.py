@@ -134,11 +134,10 @@ class MapIndex:
         if not edges:
             return None
         bundle, half_widths = self.bundle(edges)
-        s, o, h = bundle.project(np.array([x_m]), np.array([y_m]))
-        errs = np.abs(wrap(yaw_rad - h[0])).tolist()
-        for e, station, offset, heading, length, hw, err in zip(edges, s[0].tolist(), o[0].tolist(), h[0].tolist(),
-                                                               bundle.length_m.tolist(), half_widths.tolist(), errs,
-                                                               strict=True):
+        s, o, h = bundle.project_point(x_m, y_m)
+        errs = np.abs(wrap(yaw_rad - np.array(h))).tolist()
+        for e, station, offset, heading, length, hw, err in zip(edges, s, o, h, bundle.length_m.tolist(),
+                                                               half_widths.tolist(), errs, strict=True):
             if station < -0.5 or station > length + 0.5:
                 continue
             if abs(offset) > hw + margin_m:

@@ -161,9 +161,9 @@ class EpisodeJudge:
         if hi > lo:
             edges = tuple(route.edges[lo:hi])
             bundle, half_widths = m.bundle(edges)
-            ss, oo, _ = bundle.project(np.array([x]), np.array([y]))
-            for i, s, o, length, hw in zip(range(lo, hi), ss[0].tolist(), oo[0].tolist(), bundle.length_m.tolist(),
-                                           half_widths.tolist(), strict=True):
+            ss, oo, _ = bundle.project_point(x, y)
+            for i, s, o, length, hw in zip(range(lo, hi), ss, oo, bundle.length_m.tolist(), half_widths.tolist(),
+                                           strict=True):
                 if s < -1.0 or s > length + 1.0:
                     continue
                 if abs(o) > hw + 2.0:
@@ -409,8 +409,12 @@ class EpisodeJudge:
                   fix: LaneFix | None, dt: float) -> None:
         """Off road: a footprint corner more than ``drivable_tolerance_m`` outside lanes, zones, spots and
         intersection boxes."""
-        corners = box_corners(x, y, yaw, length, width)
-        cx, cy = corners[:, 0], corners[:, 1]
+        # the footprint's corners as box_corners computes them, on Python floats (one box, every frame)
+        c, s = math.cos(yaw), math.sin(yaw)
+        hl, hw = length / 2.0, width / 2.0
+        lons, lats = (hl, -hl, -hl, hl), (hw, hw, -hw, -hw)
+        cx = np.array([x + lon * c - lat * s for lon, lat in zip(lons, lats, strict=True)])
+        cy = np.array([y + lon * s + lat * c for lon, lat in zip(lons, lats, strict=True)])
         inside = m.in_areas(cx, cy)
         if inside.all():
             return
