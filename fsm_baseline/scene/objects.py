@@ -67,18 +67,27 @@ def objects_on_route(ahead: RouteAhead, objects: Sequence[TrackedObject], lane_w
     if not objects:
         return []
     pts = np.array([[o.pose.x_m, o.pose.y_m] for o in objects])
-    station, offset, heading = project_points(ahead, pts)
+    # an object outside the polyline's bounding box grown by max_offset_m is farther than that
+    # from every point of the polyline: its offset would rule it out, so it is not projected
+    line = ahead.polyline
+    lo, hi = line.min(axis=0) - max_offset_m, line.max(axis=0) + max_offset_m
+    inside = np.flatnonzero(~np.any((pts < lo) | (pts > hi), axis=1)).tolist()
+    if not inside:
+        return []
+    station_a, offset_a, heading_a = project_points(ahead, pts[inside])
+    stations, offsets, headings = station_a.tolist(), offset_a.tolist(), heading_a.tolist()
+    length, half_lane = ahead.length_m, 0.5 * lane_width_m - lateral_margin_m
     out = []
-    for k, obj in enumerate(objects):
-        if abs(offset[k]) > max_offset_m or station[k] >= ahead.length_m + obj.length_m:
+    for k, i in enumerate(inside):
+        obj, station, offset = objects[i], stations[k], offsets[k]
+        if abs(offset) > max_offset_m or station >= length + obj.length_m:
             continue
-        err = math.remainder(obj.pose.yaw_rad - float(heading[k]), math.tau)
-        half_extent = 0.5 * (abs(math.sin(err)) * obj.length_m + abs(math.cos(err)) * obj.width_m)
-        in_lane = abs(float(offset[k])) - half_extent < 0.5 * lane_width_m - lateral_margin_m
-        along_half = 0.5 * (abs(math.cos(err)) * obj.length_m + abs(math.sin(err)) * obj.width_m)
-        out.append(ObjectOnRoute(obj, float(station[k]), float(offset[k]), err,
-                                 float(station[k]) - along_half - ego_front_station_m, bool(in_lane),
-                                 obj.speed_mps * math.cos(err)))
+        err = math.remainder(obj.pose.yaw_rad - headings[k], math.tau)
+        sin_e, cos_e = abs(math.sin(err)), abs(math.cos(err))
+        half_extent = 0.5 * (sin_e * obj.length_m + cos_e * obj.width_m)
+        along_half = 0.5 * (cos_e * obj.length_m + sin_e * obj.width_m)
+        out.append(ObjectOnRoute(obj, station, offset, err, station - along_half - ego_front_station_m,
+                                 abs(offset) - half_extent < half_lane, obj.speed_mps * math.cos(err)))
     out.sort(key=lambda o: o.gap_m)
     return out
 
