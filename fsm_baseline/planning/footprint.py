@@ -16,6 +16,7 @@ checks returned paths against the exact polygons with shapely.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -242,10 +243,13 @@ class FootprintChecker:
         return np.asarray(np.min(self.grid.distance_at(cx, cy), axis=1) - 0.5 * v.width_m)
 
 
+@functools.lru_cache(maxsize=8)
 def _footprint_offsets(vehicle: VehicleParams, inflate_m: float, res: float, bins: int) -> npt.NDArray[np.intp]:
     """Cell offsets (relative to the reference cell) covered by the inflated footprint, per heading bin.
 
-    Rows are padded with repeats of their first offset so that one array holds every bin.
+    Rows are padded with repeats of their first offset so that one array holds every bin. They
+    depend on the car, the margins, the resolution and the bins only, so they are kept for the
+    next checker (a K-turn builds its planner on every call); the array is read-only.
     """
     reach = vehicle.corner_radius_m + inflate_m + res
     n = math.ceil(reach / res)
@@ -270,4 +274,5 @@ def _footprint_offsets(vehicle: VehicleParams, inflate_m: float, res: float, bin
     for b, a in enumerate(per_bin):
         out[b, : len(a)] = a
         out[b, len(a):] = a[0]
+    out.flags.writeable = False
     return out
