@@ -21,7 +21,6 @@ from fsm_baseline.planning.reeds_shepp import (
     ReedsSheppPath,
     first_run_ok,
     gear_changes,
-    reeds_shepp_length,
     reeds_shepp_paths,
     reeds_shepp_table,
     sample_path,
@@ -152,10 +151,9 @@ def _single_replacement(poses: FloatArray, i: int, j: int, limit_m: float, befor
                         start_direction: int | None, final_direction: int | None,
                         min_gear_run_m: float) -> tuple[int, FloatArray, FloatArray] | None:
     """:func:`_replacement` for one pair, with the scalar Reeds-Shepp functions (one vectorised
-    evaluation costs as much as a dozen scalar ones)."""
+    evaluation costs as much as a dozen scalar ones); the words come shortest first, so the
+    first one at the limit ends the search."""
     a, b = tuple(poses[i]), tuple(poses[j])
-    if reeds_shepp_length(a, b, radius_m) >= limit_m:
-        return None
     first_rule = start_direction if i == 0 else None
     final_rule = final_direction if j == poses.shape[0] - 1 else None
     tried: list[ReedsSheppPath] = []
