@@ -355,10 +355,10 @@ class HybridAStar:
         start_xyyaw = np.array([start.x_m, start.y_m, start.yaw_rad])
         goal_xyyaw = np.array([gx, gy, gyaw])
         a0, b0 = tuple(start_xyyaw.tolist()), tuple(goal_xyyaw.tolist())
-        words = reeds_shepp_paths(a0, b0, radius)
-        direct = self._first_free(a0, [path for path in words if path.obeys(first_dir, final_dir, p.step_m)])
+        direct_words = reeds_shepp_paths(a0, b0, radius)
+        direct = self._first_free(a0, [path for path in direct_words if path.obeys(first_dir, final_dir, p.step_m)])
         best_m = direct[0].length_m if direct is not None else math.inf
-        if best_m <= (words[0].length_m if words else math.inf) + 1e-6:  # the obstacle-free shortest
+        if best_m <= (direct_words[0].length_m if direct_words else math.inf) + 1e-6:  # the obstacle-free shortest
             return self._candidate_tail(start_xyyaw, goal_xyyaw, direct, None, None, first_dir, final_dir, d0)
         heads = self._lead(start.x_m, start.y_m, start.yaw_rad, first_dir, reach, step) if first_dir else []
         tails = self._lead(gx, gy, gyaw, -final_dir, reach, step) if final_dir else []
