@@ -87,6 +87,38 @@ class LanePath:
         return self.project(x_m, y_m)[1]
 
 
+def project_many(lanes: Sequence[LanePath], points: Sequence[tuple[float, float]]) -> list[tuple[float, float, float]]:
+    """``lanes[k].project(*points[k])`` for every k, all segments measured in one array pass.
+
+    Row by row the arithmetic of :meth:`LanePath.project` (and its choice among equally near
+    segments, the first), so the same floats.
+    """
+    if not lanes:
+        return []
+    if len(lanes) == 1:
+        return [lanes[0].project(*points[0])]
+    counts = [len(lane.seg) for lane in lanes]
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    owner = np.repeat(np.arange(len(lanes)), counts)
+    a = np.concatenate([lane.a for lane in lanes])
+    seg = np.concatenate([lane.seg for lane in lanes])
+    seg_len2 = np.concatenate([lane.seg_len2 for lane in lanes])
+    p = np.asarray(points, dtype=np.float64)[owner]
+    t = np.clip(np.einsum("ij,ij->i", p - a, seg) / seg_len2, 0.0, 1.0)
+    closest = a + seg * t[:, None]
+    dist = np.hypot(*(p - closest).T)
+    lowest = np.minimum.reduceat(dist, starts)
+    hits = np.flatnonzero(dist == lowest[owner])
+    pick = hits[np.searchsorted(owner[hits], np.arange(len(lanes)))].tolist()  # the first nearest per lane
+    out = []
+    for k, j in enumerate(pick):
+        i = j - int(starts[k])
+        lane = lanes[k]
+        station = float(lane.stations[i] + t[j] * math.sqrt(lane.seg_len2[i]))
+        out.append((float(dist[j]), station, math.atan2(lane.seg[i, 1], lane.seg[i, 0])))
+    return out
+
+
 def predict_objects(objects: Sequence[TrackedObject], times_s: FloatArray,
                     lanes: Mapping[int, LanePath | FloatArray] | None = None,
                     stations_m: Mapping[int, float] | None = None) -> FloatArray:
@@ -317,21 +349,23 @@ class CollisionCheckStage:
                 return "shift", shifted(traj, shift), conflict
         return "stop", checker.stop_profile(traj, conflict[0]), conflict
 
-    def _lane_of(self, ctx: PlannerContext, obj: TrackedObject, reach_m: float, stops: FloatArray
-                 ) -> tuple[LanePath, float] | None:
+    def _lane_of(self, ctx: PlannerContext, obj: TrackedObject, reach_m: float, stops: FloatArray,
+                 projected: tuple[LanePath, tuple[float, float, float]] | None = None) -> tuple[LanePath, float] | None:
         """The object's predicted lane path and its station on it, reused from an earlier cycle
         while it still follows it.
 
         A lane search per object per cycle dominated the cycle; an object that is still within
         ``LANE_REUSE_M`` of the path it was predicted on, heading along it, with enough path left,
         keeps that path (the prediction projects the object onto it each time anyway). None for
-        a path of fewer than two vertices.
+        a path of fewer than two vertices. ``projected`` is a projection of the object onto a
+        cached lane made beforehand; it is used while that lane is still the cached one.
         """
         assert ctx.graph is not None
         x, y = obj.pose.x_m, obj.pose.y_m
         cached = self._lanes.get(obj.object_id)
         if cached is not None:
-            dist, station, heading = cached.project(x, y)
+            dist, station, heading = projected[1] if projected is not None and projected[0] is cached \
+                else cached.project(x, y)
             aligned = math.cos(obj.pose.yaw_rad - heading) > 0.9
             if dist <= LANE_REUSE_M and aligned and cached.stations[-1] - station >= reach_m:
                 return cached, station
@@ -369,12 +403,18 @@ class CollisionCheckStage:
         lanes: dict[int, LanePath] = {}
         stations: dict[int, float] = {}
         stops = self._stop_points(ctx)
+        # the objects on a cached lane are projected onto theirs in one pass
+        moving = [o for k, o in enumerate(near) if not far[k] and o.speed_mps > 0.3]
+        cached = [(o, self._lanes[o.object_id]) for o in moving if o.object_id in self._lanes]
+        projections = project_many([lane for _, lane in cached], [(o.pose.x_m, o.pose.y_m) for o, _ in cached])
+        projected = {o.object_id: (lane, pr) for (o, lane), pr in zip(cached, projections, strict=True)}
         kept = []
         for k, obj in enumerate(near):
             if far[k]:  # cannot get there within the horizon by any path
                 continue
             if obj.speed_mps > 0.3:
-                found = self._lane_of(ctx, obj, max(obj.speed_mps * p.horizon_s, 5.0), stops)
+                found = self._lane_of(ctx, obj, max(obj.speed_mps * p.horizon_s, 5.0), stops,
+                                      projected.get(obj.object_id))
                 if found is not None:
                     lanes[obj.object_id], stations[obj.object_id] = found
             kept.append(obj)

@@ -1,0 +1,171 @@
+"""Motion helpers: the speed profile, path geometry and the drive() caches keep their results.
+
+``integrate_profile`` skips what cannot change its result (curve limits beyond the reach, the
+steps after the car stands); ``_stepped`` below steps the whole horizon with the builtins and is
+the reference it must equal float for float.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+
+import numpy as np
+import pytest
+
+from annieway_gym.types import Gear
+from annieway_gym.world.geometry import FloatArray, cumulative_length
+from fsm_baseline.motion.paths import PathGeometry, path_curvature, path_geometry, sample_path, trajectory_along
+from fsm_baseline.motion.profile import Profile, ProfileLimits, SpeedPlan, integrate_profile
+
+SIM_DT_S = 0.05
+
+
+def _interp_one(x: float, xp: list[float], fp: list[float]) -> float:
+    if x < xp[0]:
+        return fp[0]
+    j = bisect.bisect_right(xp, x) - 1
+    if j >= len(xp) - 1 or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    return slope * (x - xp[j]) + fp[j]
+
+
+def _stepped(v0_mps: float, plan: SpeedPlan, limits: ProfileLimits, horizon_s: float, dt_s: float,
+                      curve_stations_m: FloatArray | None = None, curve_speeds_mps: FloatArray | None = None
+                      ) -> Profile:
+    """Every step of the horizon, with ``min``/``max`` and one interpolation call per step."""
+    n_out = max(round(horizon_s / dt_s), 1) + 1
+    out_t = np.arange(n_out, dtype=np.float64) * dt_s
+    t = s = 0.0
+    v = max(v0_mps, 0.0)
+    lead_gap = plan.lead_gap_m
+    stop_at = plan.stop_at_m
+    if plan.path_end_m is not None:
+        stop_at = plan.path_end_m if stop_at is None else min(stop_at, plan.path_end_m)
+    curve: tuple[list[float], list[float]] | None = None
+    if curve_stations_m is not None and curve_speeds_mps is not None and len(curve_stations_m):
+        curve = (np.asarray(curve_stations_m, dtype=np.float64).tolist(),
+                 np.asarray(curve_speeds_mps, dtype=np.float64).tolist())
+    ts, ss, vs, as_ = [0.0], [0.0], [v], [0.0]
+    steps = round(horizon_s / SIM_DT_S)
+    a = 0.0
+    # the terms that do not change along the horizon
+    target0, gain, lead_speed = plan.target_speed_mps, limits.speed_gain_1ps, plan.lead_speed_mps
+    a_max, d_max = limits.max_accel_mps2, limits.max_decel_mps2
+    s0_gap, time_gap = limits.standstill_gap_m, limits.time_gap_s
+    idm_den = 2.0 * math.sqrt(limits.max_accel_mps2 * limits.comfort_decel_mps2)
+    v_des = max(plan.target_speed_mps, 0.1)
+    brake_at = limits.brake_start_fraction * limits.comfort_decel_mps2
+    interp, xp, fp = _interp_one, curve[0] if curve else [], curve[1] if curve else []
+    for _ in range(steps):
+        # the acceleration: cruise (or curve) term, IDM lead term, stop term, limits
+        target = min(target0, interp(s + v * 0.5, xp, fp)) if curve is not None else target0
+        a = gain * (target - v)
+        if lead_gap is not None:
+            s_star = s0_gap + v * time_gap + v * (v - lead_speed) / idm_den
+            a_idm = a_max * (1.0 - (v / v_des) ** 4 - (max(s_star, 0.0) / max(lead_gap, 0.1)) ** 2)
+            a = min(a, a_idm)
+        if stop_at is not None:
+            d = stop_at - s
+            if d <= 0.02:
+                a = min(a, -d_max) if v > 0 else min(a, 0.0)
+            else:
+                needed = v * v / (2.0 * d)
+                if needed >= brake_at:
+                    a = min(a, -needed)
+                elif v < 0.5 and d < 0.5:
+                    a = min(a, 0.3 - v)
+        a = min(max(a, -d_max), a_max)
+        # -- step
+        v_next = max(v + a * SIM_DT_S, 0.0)
+        s_next = s + 0.5 * (v + v_next) * SIM_DT_S
+        if stop_at is not None and s_next >= stop_at and v_next < 0.5:
+            s_next, v_next = max(stop_at, s), 0.0
+        if lead_gap is not None:
+            lead_gap += (lead_speed - 0.5 * (v + v_next)) * SIM_DT_S
+        t += SIM_DT_S
+        s, v = s_next, v_next
+        ts.append(t)
+        ss.append(s)
+        vs.append(v)
+        as_.append(a)
+    tt = np.asarray(ts)
+    a_arr = np.asarray(as_)
+    a_arr[0] = a_arr[1] if len(a_arr) > 1 else 0.0
+    return Profile(out_t, np.interp(out_t, tt, ss), np.interp(out_t, tt, vs), np.interp(out_t, tt, a_arr))
+
+
+
+def _random_case(rng: np.random.Generator) -> tuple[float, SpeedPlan, ProfileLimits, FloatArray | None,
+                                                    FloatArray | None]:
+    v0 = float(rng.choice([0.0, rng.uniform(0, 15), rng.uniform(0, 0.6)]))
+    stop = None if rng.random() < 0.3 else float(rng.choice([rng.uniform(-1, 80), rng.uniform(0, 1), 0.0]))
+    lead = None if rng.random() < 0.5 else float(rng.uniform(-1, 60))
+    end = None if rng.random() < 0.7 else float(rng.uniform(0, 100))
+    plan = SpeedPlan(float(rng.uniform(0, 15)), stop, lead, float(rng.uniform(0, 10)), end)
+    limits = ProfileLimits()
+    if rng.random() < 0.2:  # also gains that overshoot within one step
+        limits = ProfileLimits(speed_gain_1ps=float(rng.uniform(0.1, 30)), max_accel_mps2=float(rng.uniform(0.5, 4)))
+    if rng.random() < 0.2:
+        return v0, plan, limits, None, None
+    n = int(rng.integers(1, 300))
+    stations = np.concatenate([[0.0], np.cumsum(rng.uniform(0, 3, n - 1))]) - float(rng.uniform(0, 20))
+    if n > 8 and rng.random() < 0.2:
+        stations[5:8] = stations[5]  # repeated stations
+    return v0, plan, limits, stations, np.minimum(rng.uniform(0, 20, n), 15.0)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_profile_equals_stepping_the_whole_horizon(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    for _ in range(1500):
+        v0, plan, limits, stations, speeds = _random_case(rng)
+        ours = integrate_profile(v0, plan, limits, 6.0, 0.2, stations, speeds)
+        ref = _stepped(v0, plan, limits, 6.0, 0.2, stations, speeds)
+        for field in ("t_s", "s_m", "v_mps", "a_mps2"):
+            assert np.array_equal(getattr(ours, field), getattr(ref, field)), field
+
+
+def test_standing_at_the_stop_point_fills_the_horizon() -> None:
+    plan = SpeedPlan(10.0, stop_at_m=0.0)
+    ours = integrate_profile(0.0, plan, ProfileLimits(), 6.0, 0.2)
+    ref = _stepped(0.0, plan, ProfileLimits(), 6.0, 0.2)
+    assert np.array_equal(ours.v_mps, ref.v_mps) and np.array_equal(ours.s_m, ref.s_m)
+    assert float(np.max(ours.v_mps)) == 0.0 and len(ours.t_s) == 31
+
+
+def _curved(n: int = 80) -> FloatArray:
+    s = np.linspace(0.0, 120.0, n)
+    return np.column_stack([s, 8.0 * np.sin(s / 15.0)])
+
+
+def test_path_geometry_is_kept_for_read_only_paths_only() -> None:
+    line = _curved()
+    fresh = path_geometry(line)
+    assert path_geometry(line) is not fresh  # a writeable array may change: computed afresh
+    line.flags.writeable = False
+    kept = path_geometry(line)
+    assert path_geometry(line) is kept
+    assert np.array_equal(kept.stations, cumulative_length(line))
+    assert np.array_equal(kept.curvature, path_curvature(line))
+    assert path_geometry(line.copy()) is not kept
+
+
+def test_trajectory_along_with_geometry_is_the_same() -> None:
+    line = _curved()
+    profile = integrate_profile(6.0, SpeedPlan(8.0), ProfileLimits(), 6.0, 0.2)
+    plain = trajectory_along(line, 3.0, profile, 1.0, Gear.REVERSE)
+    given = trajectory_along(line, 3.0, profile, 1.0, Gear.REVERSE, geometry=PathGeometry.of(line))
+    for field in ("t_s", "x_m", "y_m", "yaw_rad", "v_mps", "a_mps2", "curvature_1pm"):
+        assert np.array_equal(getattr(plain, field), getattr(given, field))
+    x, _y, yaw = sample_path(line, cumulative_length(line), np.array([-1.0, 0.0, 10.0, 500.0]))
+    assert x[0] == line[0, 0] and x[-1] == line[-1, 0] and np.isfinite(yaw).all()
+    point = np.array([[2.0, 3.0]])
+    x, _y, yaw = sample_path(point, np.zeros(1), np.array([0.0, 1.0]))
+    assert list(x) == [2.0, 2.0] and list(yaw) == [0.0, 0.0]
+
+
+def test_profile_record_is_a_profile() -> None:
+    assert isinstance(integrate_profile(1.0, SpeedPlan(2.0), ProfileLimits(), 1.0, 0.2), Profile)
+    assert math.isclose(float(integrate_profile(1.0, SpeedPlan(2.0), ProfileLimits(), 1.0, 0.2).t_s[-1]), 1.0)
