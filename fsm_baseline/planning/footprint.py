@@ -53,6 +53,11 @@ def footprint_polygon(pose: Pose2D | tuple[float, float, float], vehicle: Vehicl
     return Polygon(footprint_corners(x, y, yaw, vehicle, inflate_m))
 
 
+# below this many coarse poses in a batch, checking a sparse subset first costs more (one more
+# call) than it spares
+SPARSE_STAGE_MIN_POSES = 400
+
+
 @dataclass(frozen=True)
 class _Circles:
     offsets_m: FloatArray  # positions along the car axis, from the rear axle
@@ -158,7 +163,7 @@ class FootprintChecker:
         return None
 
     def first_free_word(self, words: WordSamples, dense: Callable[[int], FloatArray], coarse_stride: int = 8,
-                        first_batch: int = 2, sparse_every: int = 4) -> tuple[int, FloatArray] | None:
+                        first_batch: int = 8, sparse_every: int = 4) -> tuple[int, FloatArray] | None:
         """The first of ``words`` (in their order) that is entirely free, with its dense poses
         ``dense(k)`` (the samples after its start, as the caller will use them), or None.
 
@@ -185,8 +190,10 @@ class FootprintChecker:
                 first = np.concatenate([[0], np.cumsum(n_coarse)[:-1]])
                 rank = np.arange(total) - np.repeat(first, n_coarse)
                 q = half + 1 + coarse_stride * rank
+                # the sparse stage pays for its call only when it can spare many coarse poses
                 sparse = rank % sparse_every == sparse_every // 2
-                for stage in (sparse, ~sparse):
+                stages = (sparse, ~sparse) if total > SPARSE_STAGE_MIN_POSES else (np.ones(total, dtype=bool),)
+                for stage in stages:
                     pick = stage & ~bad[rows - lo]
                     if np.any(pick):
                         blocked = ~self.free(words.poses(rows[pick], q[pick]))
@@ -199,7 +206,7 @@ class FootprintChecker:
         return None
 
     def first_free_rs_path(self, start: Sequence[float], paths: Sequence[ReedsSheppPath], spacing_m: float,
-                           first_batch: int = 2) -> tuple[int, FloatArray, FloatArray] | None:
+                           first_batch: int = 8) -> tuple[int, FloatArray, FloatArray] | None:
         """The index of the first of ``paths`` (Reeds-Shepp paths from ``start``) that is entirely
         free, with its :func:`sample_path` samples (poses from the start, gears), or None; see
         :meth:`first_free_word`."""

@@ -176,9 +176,10 @@ class HybridAStar:
             return "goal outside zone"
         if not grid.drivable.contains(_point(start)):
             return "start outside zone"
-        if not self.checker.all_free(_xyyaw(goal.pose)[None, :]):
+        goal_free, start_free = self.checker.free(np.stack([_xyyaw(goal.pose), _xyyaw(start)]))
+        if not goal_free:
             return "goal in collision"
-        if not self.checker.all_free(_xyyaw(start)[None, :]):
+        if not start_free:
             return "start in collision"
         return None
 
@@ -322,7 +323,7 @@ class HybridAStar:
         return poses[1:], directions[1:], self._cost(poses, directions[1:], _signed_lengths(path), d)
 
     def _first_free(self, start: tuple[float, float, float], paths: list[ReedsSheppPath],
-                    first_batch: int = 2) -> tuple[ReedsSheppPath, FloatArray, FloatArray] | None:
+                    first_batch: int = 8) -> tuple[ReedsSheppPath, FloatArray, FloatArray] | None:
         """The first collision-free path of ``paths`` (all from ``start``) and its samples
         (poses from the start, gears), coarse poses checked before any is sampled."""
         hit = self.checker.first_free_rs_path(start, paths, self.params.sample_spacing_m, first_batch)
@@ -436,9 +437,9 @@ class HybridAStar:
         per_step = max(1, round(step_m / spacing))
         out: list[tuple[float, FloatArray]] = []
         kmax = self.vehicle.max_curvature_1pm
-        for kappa in (0.0, kmax, -kmax):
-            line = arc_poses(x, y, yaw, kappa, s)
-            free = self.checker.free(line)
+        lines = [arc_poses(x, y, yaw, kappa, s) for kappa in (0.0, kmax, -kmax)]
+        free_all = self.checker.free(np.concatenate(lines)).reshape(len(lines), -1)  # one batch for the three
+        for line, free in zip(lines, free_all, strict=True):
             n = int(np.argmin(free)) if not np.all(free) else line.shape[0]
             out.extend((k * spacing, line[:k]) for k in range(per_step, n + 1, per_step))
         return out

@@ -3,6 +3,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from shapely.geometry import box
 
 from fsm_baseline.planning.costmap import build_grid
@@ -62,8 +63,13 @@ def test_first_free_path_agrees_with_path_free() -> None:
     assert checker.first_free_path([]) is None
 
 
-def test_first_free_word_agrees_with_path_free_on_each_word() -> None:
+@pytest.mark.parametrize("sparse_min_poses", [0, 10_000])  # with and without the sparse first stage
+def test_first_free_word_agrees_with_path_free_on_each_word(monkeypatch: pytest.MonkeyPatch,
+                                                            sparse_min_poses: int) -> None:
+    from fsm_baseline.planning import footprint
     from fsm_baseline.planning.reeds_shepp import path_words, reeds_shepp_paths, sample_path
+
+    monkeypatch.setattr(footprint, "SPARSE_STAGE_MIN_POSES", sparse_min_poses)
 
     grid = build_grid(box(0, 0, 40, 20), [box(18, 0, 22, 9), box(8, 14, 12, 20)], 0.1)
     checker = FootprintChecker(grid, VehicleParams())
@@ -75,7 +81,7 @@ def test_first_free_word_agrees_with_path_free_on_each_word() -> None:
         paths = reeds_shepp_paths(start, goal, 5.0)
         dense = [sample_path(start, p, 0.1)[0][1:] for p in paths]
         want = next((k for k, p in enumerate(dense) if checker.path_free(p)), None)
-        for first_batch in (1, 3):
+        for first_batch in (1, 3, 64):
             got = checker.first_free_word(path_words(start, paths, 0.1), lambda k, d=dense: d[k],
                                           first_batch=first_batch)
             assert (None if got is None else got[0]) == want
