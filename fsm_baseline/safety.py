@@ -191,35 +191,71 @@ class Footprints:
         return self._yaw
 
 
-def first_overlap(ego: Footprints, objects: Footprints, boxes_at: Callable[[np.ndarray, np.ndarray], tuple[
-        FloatArray, FloatArray]], eps_m: float = BOUND_EPS_M) -> tuple[int, int] | None:
-    """(time index, object index) of the first overlap of the ego's footprints (T,) with the objects' (T, M).
+def overlapping_pairs(ego: Footprints, objects: Footprints, boxes_at: Callable[[np.ndarray, np.ndarray], tuple[
+        FloatArray, FloatArray]], eps_m: float = BOUND_EPS_M) -> tuple[np.ndarray, np.ndarray]:
+    """(time indices, object indices) of every overlap of the ego's footprints (T,) with the objects' (T, M).
 
-    The answer of ``np.argwhere(boxes_overlap(ego_corners[:, None], object_corners))[0]``
-    without testing every pair: a pair whose circumcircles, or else whose covering discs, are
-    all more than ``eps_m`` apart cannot overlap (every point of each rectangle lies in one of
+    The pairs, in row-major order, where ``boxes_overlap(ego_corners[:, None], object_corners)``
+    is true, without testing every pair: a pair whose circumcircles, or else whose covering discs,
+    are all more than ``eps_m`` apart cannot overlap (every point of each rectangle lies in one of
     its discs; ``eps_m`` absorbs the rounding of the corners). The remaining pairs go through
     :func:`boxes_overlap` with the corners ``boxes_at(times, objects)`` gives for them (the
-    check's own corners), in row-major order, so the first overlap found is the first one.
+    check's own corners).
     """
+    none = np.zeros(0, dtype=np.int64)
     if objects.x.shape[1] == 0:
-        return None
+        return none, none
     gap = np.hypot(objects.x - ego.x[:, None], objects.y - ego.y[:, None])
     k, m = np.nonzero(gap <= ego.radius[:, None] + objects.radius + eps_m)
     if not len(k):
-        return None
+        return none, none
     ego_c, ego_r = ego.discs((k,))
     obj_c, obj_r = objects.discs((k, m))
     d = ego_c[:, :, None, :] - obj_c[:, None, :, :]  # (P, n, n, 2)
     close = np.hypot(d[..., 0], d[..., 1]).min(axis=(1, 2)) <= ego_r + obj_r + eps_m
     k, m = k[close], m[close]
     if not len(k):
-        return None
+        return none, none
     hit = boxes_overlap(*boxes_at(k, m))
-    if not hit.any():
-        return None
-    j = int(np.argmax(hit))
-    return int(k[j]), int(m[j])
+    return k[hit], m[hit]
+
+
+def first_overlap(ego: Footprints, objects: Footprints, boxes_at: Callable[[np.ndarray, np.ndarray], tuple[
+        FloatArray, FloatArray]], eps_m: float = BOUND_EPS_M) -> tuple[int, int] | None:
+    """(time index, object index) of the first overlap (:func:`overlapping_pairs`), or None: the
+    answer of ``np.argwhere(boxes_overlap(ego_corners[:, None], object_corners))[0]``."""
+    k, m = overlapping_pairs(ego, objects, boxes_at, eps_m)
+    return (int(k[0]), int(m[0])) if len(k) else None
+
+
+def overlap_survives_shifts(ego: Footprints, objects: Footprints, k: np.ndarray, m: np.ndarray, shift_m: float,
+                            eps_m: float = BOUND_EPS_M) -> bool:
+    """Whether one of the pairs (``k``, ``m``) overlaps however far (up to ``shift_m``) the ego moves sideways.
+
+    Sufficient condition: a point ``q`` at least ``2 eps_m`` inside the ego's rectangle such that
+    the whole sideways segment ``q +- shift_m n`` (``n`` the ego's left normal) lies at least
+    ``eps_m`` inside the object's. The ego moved by ``d n`` (``|d| <= shift_m``) then contains
+    ``q + d n``, which the object contains too: the two rectangles share a point, with margins
+    larger than the rounding of their corners, so the box test finds them overlapping for every
+    such shift. ``q`` is the object's centre clamped into the ego's rectangle (in its frame).
+    """
+    if not len(k):
+        return False
+    ex, ey, eyaw = ego.x[k], ego.y[k], ego.yaw[k]
+    ox, oy, oyaw = objects.x[k, m], objects.y[k, m], objects.yaw[k, m]
+    e_hl, e_hw = ego.half_length_m[k] - 2.0 * eps_m, ego.half_width_m[k] - 2.0 * eps_m
+    o_hl, o_hw = objects.half_length_m[k, m] - eps_m, objects.half_width_m[k, m] - eps_m
+    c, s = np.cos(eyaw), np.sin(eyaw)
+    dx, dy = ox - ex, oy - ey
+    lon = np.clip(dx * c + dy * s, -e_hl, e_hl)
+    lat = np.clip(-dx * s + dy * c, -e_hw, e_hw)
+    qx, qy = ex + c * lon - s * lat, ey + s * lon + c * lat
+    co, so = np.cos(oyaw), np.sin(oyaw)
+    inside = (e_hl > 0) & (e_hw > 0)
+    for side in (-shift_m, shift_m):
+        px, py = qx - s * side - ox, qy + c * side - oy
+        inside &= (np.abs(px * co + py * so) <= o_hl) & (np.abs(-px * so + py * co) <= o_hw)
+    return bool(inside.any())
 
 
 class CollisionCheckStage:
@@ -305,8 +341,10 @@ class CollisionCheckStage:
         """``check``'s decision without an area: keep, the first free shift, or a stop.
 
         The objects' footprints are predicted once (:func:`predict_objects`) and every candidate
-        (the trajectory, then each lateral shift) is searched for its first overlap by
-        :func:`first_overlap`, with the corners the check itself builds for the pairs it tests.
+        (the trajectory, then each lateral shift) is searched for its overlaps by
+        :func:`overlapping_pairs`, with the corners the check itself builds for the pairs it tests.
+        When one of the trajectory's overlaps survives every shift (:func:`overlap_survives_shifts`),
+        the shifts, which would all conflict, are not tried: the answer is the stop.
         """
         times = self._times
         pred = predict_objects(objects, times, lanes, stations)
@@ -325,7 +363,7 @@ class CollisionCheckStage:
                 yaw = np.interp(times, traj.t_s, np.unwrap(traj.yaw_rad))
             return yaw
 
-        def first(shift_m: float) -> tuple[int, int] | None:
+        def first(shift_m: float) -> tuple[Footprints, tuple[np.ndarray, np.ndarray]]:
             cx, cy = x, y
             if shift_m != 0.0 or off != 0.0:  # the centres as the check places them
                 h = headings()
@@ -338,15 +376,18 @@ class CollisionCheckStage:
                 return (checker._ego_boxes(traj, times[k], shift_m),
                         _boxes(pred[k, m, 0], pred[k, m, 1], pred[k, m, 2], hl[m], hw[m]))
 
-            return first_overlap(ego, others, boxes_at)
+            return ego, overlapping_pairs(ego, others, boxes_at)
 
-        hit = first(0.0)
-        if hit is None:
+        ego, (k, m) = first(0.0)
+        if not len(k):
             return "keep", traj, (None, None)
-        conflict = (float(times[hit[0]]), objects[hit[1]].object_id)
-        for shift in self.params.lateral_shifts_m:
-            if first(shift) is None:
-                return "shift", shifted(traj, shift), conflict
+        conflict = (float(times[k[0]]), objects[int(m[0])].object_id)
+        shifts = self.params.lateral_shifts_m
+        # an overlap no shift within the lane can undo: every shift conflicts, so the check stops
+        if not shifts or not overlap_survives_shifts(ego, others, k, m, max(abs(d) for d in shifts)):
+            for shift in shifts:
+                if not len(first(shift)[1][0]):
+                    return "shift", shifted(traj, shift), conflict
         return "stop", checker.stop_profile(traj, conflict[0]), conflict
 
     def _lane_of(self, ctx: PlannerContext, obj: TrackedObject, reach_m: float, stops: FloatArray,

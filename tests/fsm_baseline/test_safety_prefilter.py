@@ -241,3 +241,26 @@ def test_the_stage_keeps_a_clear_trajectory_without_a_map_search() -> None:
     traj = _straight(5.0)
     assert stage(traj, WorldSnapshot(0.0, ego, (far,)), ctx) is traj
     assert stage.last_action == "keep" and stage.last_candidates == 0 and not stage._lanes
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_an_overlap_said_to_survive_shifts_survives_every_shift(seed: int) -> None:
+    from fsm_baseline.safety import overlap_survives_shifts
+
+    rng = np.random.default_rng(seed)
+    shifts = np.concatenate([np.linspace(-0.75, 0.75, 31), [-0.75, 0.75]])
+    said = 0
+    for _ in range(300):
+        ex, ey, eyaw = rng.normal(0, 1, 3)
+        ox, oy = ex + rng.uniform(-6, 6), ey + rng.uniform(-4, 4)
+        oyaw = float(rng.choice([eyaw, eyaw + math.pi / 2, rng.uniform(-3, 3)]))
+        ego = Footprints(np.array([ex]), np.array([ey]), np.array([eyaw]), 2.7, 1.2)
+        obj = Footprints(np.array([[ox]]), np.array([[oy]]), np.array([[oyaw]]), np.array([[2.4]]), np.array([[0.9]]))
+        if not overlap_survives_shifts(ego, obj, np.array([0]), np.array([0]), 0.75):
+            continue
+        said += 1
+        for d in shifts:
+            e = _boxes(np.array([ex - math.sin(eyaw) * d]), np.array([ey + math.cos(eyaw) * d]), np.array([eyaw]),
+                       2.7, 1.2)
+            assert bool(boxes_overlap(e, _boxes(np.array([ox]), np.array([oy]), np.array([oyaw]), 2.4, 0.9))[0])
+    assert said > 20
