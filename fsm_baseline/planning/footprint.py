@@ -169,7 +169,7 @@ class FootprintChecker:
 
         The answer is the one :meth:`path_free` on ``dense(k)`` for each word in turn gives, but
         the coarse poses (every ``coarse_stride``-th) come straight from ``words`` for batches of
-        growing size (``first_batch``, twice that, ...), every ``sparse_every``-th of them first,
+        growing size (``first_batch``, four times that, ...), every ``sparse_every``-th of them first,
         so a word rejected there is never sampled densely; only words whose coarse poses are all
         free are sampled and checked in full. (Every stage only rejects, on poses of the word's
         dense samples, so the answer is the same.)
@@ -202,7 +202,7 @@ class FootprintChecker:
                 poses = dense(lo + k)
                 if self.all_free(poses):
                     return lo + k, poses
-            lo, size = hi, 2 * size
+            lo, size = hi, 4 * size
         return None
 
     def first_free_rs_path(self, start: Sequence[float], paths: Sequence[ReedsSheppPath], spacing_m: float,

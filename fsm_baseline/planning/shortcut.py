@@ -57,6 +57,10 @@ def shortcut_path(poses: FloatArray, directions: FloatArray, checker: FootprintC
     k = 0
     while k < anchors.size - 1:
         i = int(anchors[k])
+        if budget <= 0:  # nothing more is evaluated: the rest of the path stays as it is
+            out_poses.append(poses[i + 1:])
+            out_dirs.append(directions[i + 1:])
+            break
         # the pairs (i, j) worth a Reeds-Shepp evaluation, farthest first, as many as the budget allows
         ends: list[tuple[int, int]] = []
         for m in range(anchors.size - 1, k + 1, -1):
