@@ -58,6 +58,11 @@ def footprint_polygon(pose: Pose2D | tuple[float, float, float], vehicle: Vehicl
 SPARSE_STAGE_MIN_POSES = 400
 
 
+# the footprint's cells are gathered in TILES_ALONG x TILES_ACROSS tiles (see _cells_clear)
+TILES_ALONG = 4
+TILES_ACROSS = 2
+
+
 @dataclass(frozen=True)
 class _Circles:
     offsets_m: FloatArray  # positions along the car axis, from the rear axle
@@ -93,6 +98,8 @@ class FootprintChecker:
                                         & (self._circles.offsets_m <= vehicle.rear_axle_to_front_m)))
         self._offsets = _footprint_offsets(vehicle, self.inflation_m, res, bins)
         self._pad = int(np.max(np.abs(self._offsets))) + 1
+        self._tile_offsets, self._tile_centres, self._tile_radius_m = _footprint_tiles(
+            vehicle, self.inflation_m, res, bins, TILES_ALONG, TILES_ACROSS)
         self._set_grid(grid)
 
     def _set_grid(self, grid: ObstacleGrid) -> None:
@@ -102,7 +109,7 @@ class FootprintChecker:
         padded = np.pad(grid.occupied, pad, mode="constant", constant_values=True)
         self._occupied_flat = padded.ravel()
         self._stride = padded.shape[1]
-        self._flat_offsets = (self._offsets[:, :, 0] * self._stride + self._offsets[:, :, 1]).astype(np.intp)
+        self._flat_tiles = (self._tile_offsets[..., 0] * self._stride + self._tile_offsets[..., 1]).astype(np.intp)
 
     def with_grid(self, grid: ObstacleGrid) -> FootprintChecker:
         """The same checker on another grid of the same resolution (offsets are reused)."""
@@ -236,8 +243,21 @@ class FootprintChecker:
         ix, iy = self.grid.cell_index(poses[:, 0], poses[:, 1])
         base = (ix + self._pad) * self._stride + (iy + self._pad)
         bins = np.rint(poses[:, 2] / self._bin_width_rad).astype(np.intp) % self._offsets.shape[0]
-        cells = base[:, None] + self._flat_offsets[bins]
-        return np.asarray(~np.any(self._occupied_flat[cells], axis=1))
+        # the footprint's cells come in tiles; a tile whose covering circle (around the tile's
+        # centre, placed like the offsets at the reference cell's centre) is clear in the
+        # distance field holds no occupied cell and is not gathered
+        grid = self.grid
+        res = grid.resolution_m
+        cx = grid.origin_xy_m[0] + (ix + 0.5) * res
+        cy = grid.origin_xy_m[1] + (iy + 0.5) * res
+        centres = self._tile_centres[bins]
+        d = grid.distance_at(cx[:, None] + centres[:, :, 0], cy[:, None] + centres[:, :, 1])
+        pose_idx, tile_idx = np.nonzero(~(d - grid.cell_half_diagonal_m > self._tile_radius_m))
+        blocked = np.zeros(poses.shape[0], dtype=bool)
+        if pose_idx.size:
+            cells = base[pose_idx, None] + self._flat_tiles[bins[pose_idx], tile_idx]
+            blocked[pose_idx[self._occupied_flat[cells].any(axis=1)]] = True
+        return ~blocked
 
     def clearance_m(self, poses: FloatArray) -> FloatArray:
         """Approximate distance from the car's sides to the nearest obstacle (for the cost)."""
@@ -283,3 +303,59 @@ def _footprint_offsets(vehicle: VehicleParams, inflate_m: float, res: float, bin
         out[b, len(a):] = a[0]
     out.flags.writeable = False
     return out
+
+
+@functools.lru_cache(maxsize=8)
+def _footprint_tiles(vehicle: VehicleParams, inflate_m: float, res: float, bins: int, n_along: int,
+                     n_across: int) -> tuple[npt.NDArray[np.intp], FloatArray, float]:
+    """The cells of :func:`_footprint_offsets` (the same test, cell by cell), per heading bin,
+    split into ``n_along`` x ``n_across`` tiles of the inflated rectangle: offsets (bins, tiles,
+    K, 2) (each tile padded with repeats of one of its cells), the tile centres relative to the
+    reference cell's centre (bins, tiles, 2), and the radius of a circle around a centre that
+    covers its tile."""
+    reach = vehicle.corner_radius_m + inflate_m + res
+    n = math.ceil(reach / res)
+    mx, my = np.meshgrid(np.arange(-n, n + 1), np.arange(-n, n + 1), indexing="ij")
+    ox = mx.ravel()
+    oy = my.ravel()
+    px = ox * res
+    py = oy * res
+    rear = -vehicle.rear_overhang_m - inflate_m
+    front = vehicle.rear_axle_to_front_m + inflate_m
+    half = 0.5 * vehicle.width_m + inflate_m
+    tile_len = (front - rear) / n_along
+    tile_wid = 2.0 * half / n_across
+    n_tiles = n_along * n_across
+    lon_c = rear + (np.arange(n_along) + 0.5) * tile_len
+    lat_c = -half + (np.arange(n_across) + 0.5) * tile_wid
+    tl, tw = (g.ravel() for g in np.meshgrid(lon_c, lat_c, indexing="ij"))
+    centres = np.empty((bins, n_tiles, 2))
+    per_bin: list[tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]] = []
+    for b in range(bins):
+        yaw = b * 2 * math.pi / bins
+        c, s = math.cos(yaw), math.sin(yaw)
+        lon = c * px + s * py
+        lat = -s * px + c * py
+        inside = (lon >= rear) & (lon <= front) & (np.abs(lat) <= half)
+        i = np.minimum(np.maximum(np.floor((lon[inside] - rear) / tile_len).astype(np.intp), 0), n_along - 1)
+        j = np.minimum(np.maximum(np.floor((lat[inside] + half) / tile_wid).astype(np.intp), 0), n_across - 1)
+        tile = i * n_across + j
+        order = np.argsort(tile, kind="stable")
+        cells = np.column_stack([ox[inside], oy[inside]])[order]
+        per_bin.append((cells, np.bincount(tile, minlength=n_tiles)))
+        centres[b, :, 0] = c * tl - s * tw
+        centres[b, :, 1] = s * tl + c * tw
+    k = max(int(counts.max()) for _cells, counts in per_bin)
+    out = np.empty((bins, n_tiles, k, 2), dtype=np.intp)
+    for b, (cells, counts) in enumerate(per_bin):
+        start = 0
+        for t in range(n_tiles):
+            m = int(counts[t])
+            tile_cells = cells[start: start + m] if m else cells[:1]  # an empty tile: any footprint cell
+            out[b, t, : len(tile_cells)] = tile_cells
+            out[b, t, len(tile_cells):] = tile_cells[0]
+            start += m
+    out.flags.writeable = False
+    centres.flags.writeable = False
+    # the covering radius, with a margin for rounding: a tile is skipped only when provably clear
+    return out, centres, math.hypot(0.5 * tile_len, 0.5 * tile_wid) + 1e-9

@@ -106,3 +106,22 @@ def test_quick_reject_never_changes_a_verdict() -> None:
     want = quick | checker._cells_clear(poses)
     assert np.array_equal(checker.free(poses), want)
     assert 0.2 < want.mean() < 0.9 and (d <= 0.0).any(axis=1).sum() > 500
+
+
+@pytest.mark.parametrize("resolution_m", [0.1, 0.05])
+def test_tiled_cell_check_equals_gathering_every_cell(resolution_m: float) -> None:
+    """Tiles whose covering circle is clear are skipped; the verdict is the full gather's."""
+    grid = build_grid(box(0, 0, 30, 20), [box(10, 6, 14, 9), box(20, 12, 21, 20), box(5, 15, 5.3, 15.2)],
+                      resolution_m)
+    bins = 360 if resolution_m >= 0.1 else 720
+    checker = FootprintChecker(grid, VEHICLE, CollisionParams(resolution_m, bins), sweep_margin_m=0.03)
+    rng = np.random.default_rng(5)
+    poses = np.column_stack([rng.uniform(-1, 31, 3000), rng.uniform(-1, 21, 3000), rng.uniform(-7, 7, 3000)])
+    ix, iy = grid.cell_index(poses[:, 0], poses[:, 1])
+    pad, stride = checker._pad, checker._stride
+    base = (ix + pad) * stride + (iy + pad)
+    b = np.rint(poses[:, 2] / checker._bin_width_rad).astype(np.intp) % bins
+    flat = checker._offsets[:, :, 0] * stride + checker._offsets[:, :, 1]
+    want = ~checker._occupied_flat[base[:, None] + flat[b]].any(axis=1)
+    assert np.array_equal(checker._cells_clear(poses), want)
+    assert 0.2 < want.mean() < 0.95
