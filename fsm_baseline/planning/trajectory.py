@@ -52,16 +52,17 @@ def split_at_cusps(poses: FloatArray, directions: FloatArray) -> list[PathSegmen
         return []
     out: list[PathSegment] = []
     begin = 0
-    for i in range(1, poses.shape[0]):
-        last = i == poses.shape[0] - 1
-        if last or directions[i + 1] != directions[i]:
-            seg = PathSegment(poses[begin: i + 1].copy(), 1 if directions[i] >= 0 else -1)
-            if seg.length_m >= MIN_SEGMENT_LENGTH_M:
-                if out and out[-1].direction == seg.direction:  # a dropped sliver between two equal gears
-                    out[-1] = PathSegment(np.vstack([out[-1].poses, seg.poses[1:]]), seg.direction)
-                else:
-                    out.append(seg)
-            begin = i
+    # segment ends: every pose after which the gear changes, and the last pose
+    n = poses.shape[0]
+    ends = np.flatnonzero(directions[2:] != directions[1:-1]) + 1
+    for i in [*ends.tolist(), n - 1]:
+        seg = PathSegment(poses[begin: i + 1].copy(), 1 if directions[i] >= 0 else -1)
+        if seg.length_m >= MIN_SEGMENT_LENGTH_M:
+            if out and out[-1].direction == seg.direction:  # a dropped sliver between two equal gears
+                out[-1] = PathSegment(np.vstack([out[-1].poses, seg.poses[1:]]), seg.direction)
+            else:
+                out.append(seg)
+        begin = i
     return out
 
 

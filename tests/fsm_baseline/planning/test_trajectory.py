@@ -106,3 +106,34 @@ def test_smoothing_a_path_smooths_each_segment_as_alone(params: ZonePlannerParam
         alone = smooth_path([seg], None, 60, 0.05, kmax)[0]
         assert np.array_equal(got.poses, alone.poses)
     assert smooth_path(segs, None, 0, 0.05, kmax) == segs
+
+
+def _split_reference(poses: np.ndarray, directions: np.ndarray) -> list[PathSegment]:
+    """Pose by pose: a segment ends where the next pose's gear differs, or at the last pose."""
+    out: list[PathSegment] = []
+    begin = 0
+    for i in range(1, poses.shape[0]):
+        if i == poses.shape[0] - 1 or directions[i + 1] != directions[i]:
+            seg = PathSegment(poses[begin: i + 1].copy(), 1 if directions[i] >= 0 else -1)
+            if seg.length_m >= 0.01:
+                if out and out[-1].direction == seg.direction:
+                    out[-1] = PathSegment(np.vstack([out[-1].poses, seg.poses[1:]]), seg.direction)
+                else:
+                    out.append(seg)
+            begin = i
+    return out
+
+
+def test_split_at_cusps_matches_the_pose_by_pose_split() -> None:
+    rng = np.random.default_rng(8)
+    for trial in range(200):
+        n = int(rng.integers(2, 50))
+        poses = np.cumsum(rng.normal(0.0, 0.02, (n, 3)), axis=0)  # some segments below 1 cm: dropped
+        if trial % 2:
+            directions = rng.choice([-1.0, 1.0], n)
+        else:
+            directions = np.repeat(rng.choice([-1.0, 1.0], 4), (n + 3) // 4)[:n]
+        got = split_at_cusps(poses, directions)
+        want = _split_reference(poses, directions)
+        assert [s.direction for s in got] == [s.direction for s in want]
+        assert all(np.array_equal(a.poses, b.poses) for a, b in zip(got, want, strict=True))
