@@ -75,7 +75,7 @@ class LanePath:
         :func:`annieway_gym.world.geometry.project_on_polyline`, the same floats."""
         p = np.array([x_m, y_m])
         seg, seg_len2 = self.seg, self.seg_len2
-        t = np.clip(np.einsum("ij,ij->i", p - self.a, seg) / seg_len2, 0.0, 1.0)
+        t = np.minimum(np.maximum(np.einsum("ij,ij->i", p - self.a, seg) / seg_len2, 0.0), 1.0)
         closest = self.a + seg * t[:, None]
         dist = np.hypot(*(p - closest).T)
         i = int(np.argmin(dist))
@@ -104,7 +104,7 @@ def project_many(lanes: Sequence[LanePath], points: Sequence[tuple[float, float]
     seg = np.concatenate([lane.seg for lane in lanes])
     seg_len2 = np.concatenate([lane.seg_len2 for lane in lanes])
     p = np.asarray(points, dtype=np.float64)[owner]
-    t = np.clip(np.einsum("ij,ij->i", p - a, seg) / seg_len2, 0.0, 1.0)
+    t = np.minimum(np.maximum(np.einsum("ij,ij->i", p - a, seg) / seg_len2, 0.0), 1.0)
     closest = a + seg * t[:, None]
     dist = np.hypot(*(p - closest).T)
     lowest = np.minimum.reduceat(dist, starts)
@@ -143,7 +143,7 @@ def predict_objects(objects: Sequence[TrackedObject], times_s: FloatArray,
             length = float(st[-1])
             s0 = None if stations_m is None else stations_m.get(o.object_id)
             s0 = lane.locate(o.pose.x_m, o.pose.y_m) if s0 is None else s0
-            stations = np.clip(s0 + dist, 0.0, length)
+            stations = np.minimum(np.maximum(s0 + dist, 0.0), length)  # np.clip without its overhead
             ahead = np.minimum(stations + 0.5, length)
             x, y = np.interp(stations, st, line[:, 0]), np.interp(stations, st, line[:, 1])
             dx, dy = np.interp(ahead, st, line[:, 0]) - x, np.interp(ahead, st, line[:, 1]) - y
@@ -247,8 +247,8 @@ def overlap_survives_shifts(ego: Footprints, objects: Footprints, k: np.ndarray,
     o_hl, o_hw = objects.half_length_m[k, m] - eps_m, objects.half_width_m[k, m] - eps_m
     c, s = np.cos(eyaw), np.sin(eyaw)
     dx, dy = ox - ex, oy - ey
-    lon = np.clip(dx * c + dy * s, -e_hl, e_hl)
-    lat = np.clip(-dx * s + dy * c, -e_hw, e_hw)
+    lon = np.minimum(np.maximum(dx * c + dy * s, -e_hl), e_hl)
+    lat = np.minimum(np.maximum(-dx * s + dy * c, -e_hw), e_hw)
     qx, qy = ex + c * lon - s * lat, ey + s * lon + c * lat
     co, so = np.cos(oyaw), np.sin(oyaw)
     inside = (e_hl > 0) & (e_hw > 0)

@@ -49,7 +49,7 @@ def _headings(points: FloatArray, stations: FloatArray) -> tuple[FloatArray | No
 
 def _sample(points: FloatArray, stations: FloatArray, seg_heading: FloatArray | None, mids: FloatArray | None,
             s_query: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    s_q = np.clip(s_query, 0.0, stations[-1] if len(stations) else 0.0)
+    s_q = np.minimum(np.maximum(s_query, 0.0), stations[-1] if len(stations) else 0.0)  # np.clip, less overhead
     x = np.interp(s_q, stations, points[:, 0])
     y = np.interp(s_q, stations, points[:, 1])
     if seg_heading is None or mids is None:
@@ -104,7 +104,7 @@ def trajectory_along(points: FloatArray, start_station_m: float, profile: Profil
     stations = g.stations
     s = start_station_m + profile.s_m
     x, y, yaw = _sample(points, stations, g.seg_heading, g.mids, s)
-    k = np.interp(np.clip(s, 0, stations[-1]), stations, g.curvature)
+    k = np.interp(np.minimum(np.maximum(s, 0.0), stations[-1]), stations, g.curvature)
     if gear is Gear.REVERSE:
         yaw = yaw + math.pi  # the car faces against its direction of travel
         k = -k

@@ -47,7 +47,7 @@ def project_points(ahead: RouteAhead, points: FloatArray) -> tuple[FloatArray, F
     seg = line[1:] - a
     seg_len2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12)
     rel = points[:, None, :] - a[None, :, :]  # (N, M, 2)
-    t = np.clip(np.einsum("nmk,mk->nm", rel, seg) / seg_len2, 0.0, 1.0)
+    t = np.minimum(np.maximum(np.einsum("nmk,mk->nm", rel, seg) / seg_len2, 0.0), 1.0)  # np.clip, less overhead
     closest = a[None, :, :] + t[:, :, None] * seg[None, :, :]
     dist = np.hypot(points[:, None, 0] - closest[:, :, 0], points[:, None, 1] - closest[:, :, 1])
     j = np.argmin(dist, axis=1)
