@@ -357,51 +357,53 @@ class HybridAStar:
         goal_xyyaw = np.array([gx, gy, gyaw])
         a0, b0 = tuple(start_xyyaw.tolist()), tuple(goal_xyyaw.tolist())
         direct_words = reeds_shepp_paths(a0, b0, radius)
-        direct = self._first_free(a0, [path for path in direct_words if path.obeys(first_dir, final_dir, p.step_m)])
-        best_m = direct[0].length_m if direct is not None else math.inf
-        if best_m <= (direct_words[0].length_m if direct_words else math.inf) + 1e-6:  # the obstacle-free shortest
-            return self._candidate_tail(start_xyyaw, goal_xyyaw, direct, None, None, first_dir, final_dir, d0)
+        if direct_words and direct_words[0].obeys(first_dir, final_dir, p.step_m):
+            # the obstacle-free shortest curve obeys the rules: if it is free nothing can beat it
+            direct = self._first_free(a0, direct_words[:1])
+            if direct is not None:
+                return self._candidate_tail(start_xyyaw, goal_xyyaw, direct, None, None, first_dir, final_dir, d0)
         heads = self._lead(start.x_m, start.y_m, start.yaw_rad, first_dir, reach, step) if first_dir else []
         tails = self._lead(gx, gy, gyaw, -final_dir, reach, step) if final_dir else []
         heads = [(0.0, start_xyyaw[None, :]), *heads]
         tails = [(0.0, goal_xyyaw[None, :]), *tails]
+        # every word of every combination, (0, 0) being the direct curve, in one vectorised evaluation
         ii, jj = (g.ravel() for g in np.meshgrid(np.arange(len(heads)), np.arange(len(tails)), indexing="ij"))
-        ii, jj = ii[1:], jj[1:]  # (0, 0) is the direct curve
-        if ii.size == 0:
-            return self._candidate_tail(start_xyyaw, goal_xyyaw, direct, None, None, first_dir, final_dir, d0)
         d1 = np.array([h[0] for h in heads])[ii]
         d2 = np.array([t[0] for t in tails])[jj]
         a = np.array([h[1][-1] for h in heads])[ii]
         b = np.array([t[1][-1] for t in tails])[jj]
         table = reeds_shepp_table(a, b, radius)
         total = (d1 + d2)[:, None] + table.lengths
-        allowed = (total < best_m - 1e-9) & (table.lengths > 1e-9 * radius)
+        allowed = np.isfinite(total) & (table.lengths > 1e-9 * radius)
         if first_dir is not None:
             allowed &= (ii != 0)[:, None] | first_run_ok(table, first_dir, p.step_m)
         if final_dir is not None:
             allowed &= (jj != 0)[:, None] | first_run_ok(table, final_dir, p.step_m, from_end=True)
         rows, words = np.nonzero(allowed)
-        if rows.size:
-            # by total length; ties by combination (the order of their lower bounds), then word
-            bound = d1 + d2 + table.shortest_m
-            rank = np.empty(ii.size, dtype=np.intp)
-            rank[np.lexsort((jj, ii, bound))] = np.arange(ii.size)
-            order = np.lexsort((words, table.lengths[rows, words], rank[rows], total[rows, words]))
-            rows, words = rows[order], words[order]
-            paths: dict[int, tuple[ReedsSheppPath, FloatArray, FloatArray]] = {}
+        if rows.size == 0:
+            return None
+        # by total length; ties: the direct curve first, then the combinations in the order of
+        # their lower bounds, then by word
+        bound = d1 + d2 + table.shortest_m
+        bound[0] = -math.inf
+        rank = np.empty(ii.size, dtype=np.intp)
+        rank[np.lexsort((jj, ii, bound))] = np.arange(ii.size)
+        order = np.lexsort((words, table.lengths[rows, words], rank[rows], total[rows, words]))
+        rows, words = rows[order], words[order]
+        paths: dict[int, tuple[ReedsSheppPath, FloatArray, FloatArray]] = {}
 
-            def dense(k: int) -> FloatArray:
-                path = table_path(table, int(rows[k]), int(words[k]))
-                poses, dirs = sample_path(tuple(a[rows[k]].tolist()), path, p.sample_spacing_m)
-                paths[k] = (path, poses, dirs)
-                return poses[1:]
+        def dense(k: int) -> FloatArray:
+            path = table_path(table, int(rows[k]), int(words[k]))
+            poses, dirs = sample_path(tuple(a[rows[k]].tolist()), path, p.sample_spacing_m)
+            paths[k] = (path, poses, dirs)
+            return poses[1:]
 
-            hit = self.checker.first_free_word(table_words(table, rows, words, a[rows], p.sample_spacing_m), dense)
-            if hit is not None:
-                c = int(rows[hit[0]])
-                return self._candidate_tail(start_xyyaw, goal_xyyaw, paths[hit[0]], heads[ii[c]], tails[jj[c]],
-                                            first_dir, final_dir, d0)
-        return self._candidate_tail(start_xyyaw, goal_xyyaw, direct, None, None, first_dir, final_dir, d0)
+        hit = self.checker.first_free_word(table_words(table, rows, words, a[rows], p.sample_spacing_m), dense)
+        if hit is None:
+            return None
+        c = int(rows[hit[0]])
+        return self._candidate_tail(start_xyyaw, goal_xyyaw, paths[hit[0]], heads[ii[c]], tails[jj[c]],
+                                    first_dir, final_dir, d0)
 
     def _candidate_tail(self, start: FloatArray, goal: FloatArray,
                         word: tuple[ReedsSheppPath, FloatArray, FloatArray] | None,
