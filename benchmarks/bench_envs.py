@@ -7,7 +7,12 @@ excluded. Also prints ``Mission-v0`` on the NQE map with 20 traffic vehicles, ev
 time, and policy steps per second of ``gymnasium.make_vec(..., num_envs=8, vectorization_mode="sync")``.
 The ``continuous`` line (constant zero action) is the same scene without the kernel's trajectory
 controller, which the meta action runs every 0.1 s; the difference is the controller's cost.
-Usage: ``python benchmarks/bench_envs.py [--seconds S]``.
+
+The Intersection-v0 variants and ``intersection-v2`` are stepped in alternating blocks of about
+``--block`` wall seconds, all in one process, so that every rate is measured under the same
+machine load (on a shared machine the load can change by tens of percent between two measurements
+taken a few seconds apart); each ratio is of totals over the whole run.
+Usage: ``python benchmarks/bench_envs.py [--seconds S] [--block B]``.
 """
 
 from __future__ import annotations
@@ -22,6 +27,59 @@ import numpy as np
 import annieway_gym  # noqa: F401  (registers the envs)
 
 
+class Stepper:
+    """One env stepped in blocks (the idle action), with the wall and CPU time of its steps.
+
+    Resets after an episode end are excluded from the times, and recorded on their own.
+    """
+
+    def __init__(self, env_id: str, config: dict[str, Any], action: Any, seed: int = 0) -> None:
+        self.env = gym.make(env_id, config=config)
+        self.base: Any = self.env.unwrapped
+        self.policy_hz = float(self.base.config["policy_frequency"])
+        self.action = action
+        self.seed = seed
+        self.episode = 0
+        self.steps, self.wall_s, self.cpu_s = 0, 0.0, 0.0
+        self.counts: list[int] = []
+        t0 = time.perf_counter()
+        self.env.reset(seed=seed)
+        self.resets = [time.perf_counter() - t0]
+
+    def run(self, seconds: float) -> None:
+        """Step for about ``seconds`` of wall time."""
+        end = time.perf_counter() + seconds
+        while time.perf_counter() < end:
+            t, c = time.perf_counter(), time.process_time()
+            _, _, term, trunc, _ = self.env.step(self.action)
+            self.wall_s += time.perf_counter() - t
+            self.cpu_s += time.process_time() - c
+            self.steps += 1
+            self.counts.append(len(self.base.road.vehicles) - 1)
+            if term or trunc:
+                self.episode += 1
+                t = time.perf_counter()
+                self.env.reset(seed=self.seed + self.episode)
+                self.resets.append(time.perf_counter() - t)
+
+    def rates(self) -> tuple[float, float, float, float]:
+        """(simulated s per wall s, mean vehicles, mean reset ms, simulated s per CPU s)."""
+        sim_s = self.steps / self.policy_hz
+        return (sim_s / max(self.wall_s, 1e-9), float(np.mean(self.counts)), 1000.0 * float(np.mean(self.resets)),
+                sim_s / max(self.cpu_s, 1e-9))
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def interleaved(steppers: list[Stepper], seconds: float, block_s: float) -> None:
+    """Step every env for ``seconds`` in total, in turns of ``block_s``, so that all see the same load."""
+    rounds = max(1, round(seconds / block_s))
+    for _ in range(rounds):
+        for st in steppers:
+            st.run(seconds / rounds)
+
+
 def sim_rate(env_id: str, config: dict[str, Any], action: Any, seconds: float, seed: int = 0
              ) -> tuple[float, float, float, float]:
     """(simulated s per wall s, mean vehicles, mean reset ms, simulated s per CPU s), resets excluded.
@@ -29,30 +87,10 @@ def sim_rate(env_id: str, config: dict[str, Any], action: Any, seconds: float, s
     The CPU-time rate is what the wall rate would be on an otherwise idle core: on a shared machine
     the wall rates of two envs measured a few seconds apart can differ by the load, not the code.
     """
-    env = gym.make(env_id, config=config)
-    base: Any = env.unwrapped
-    policy_hz = float(base.config["policy_frequency"])
-    resets: list[float] = []
-    t0 = time.perf_counter()
-    env.reset(seed=seed)
-    resets.append(time.perf_counter() - t0)
-    steps, sim_wall, sim_cpu, counts = 0, 0.0, 0.0, []
-    episode = 0
-    while sim_wall < seconds:
-        t, c = time.perf_counter(), time.process_time()
-        _, _, term, trunc, _ = env.step(action)
-        sim_wall += time.perf_counter() - t
-        sim_cpu += time.process_time() - c
-        steps += 1
-        counts.append(len(base.road.vehicles) - 1)
-        if term or trunc:
-            episode += 1
-            t = time.perf_counter()
-            env.reset(seed=seed + episode)
-            resets.append(time.perf_counter() - t)
-    env.close()
-    return (steps / policy_hz / sim_wall, float(np.mean(counts)), 1000.0 * float(np.mean(resets)),
-            steps / policy_hz / max(sim_cpu, 1e-9))
+    st = Stepper(env_id, config, action, seed)
+    st.run(seconds)
+    st.close()
+    return st.rates()
 
 
 def reset_ms(env_id: str, config: dict[str, Any], n: int = 5) -> float:
@@ -81,23 +119,29 @@ def vec_rate(env_id: str, seconds: float) -> float:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=10.0, help="wall seconds of stepping per measurement")
+    parser.add_argument("--block", type=float, default=1.0, help="wall seconds per turn of the interleaved envs")
     args = parser.parse_args()
     import highway_env  # noqa: F401  (registers intersection-v2)
 
     common = {"simulation_frequency": 15, "policy_frequency": 1}
-    peer, peer_n, peer_reset, peer_cpu = sim_rate("intersection-v2", dict(common), 1, args.seconds)
     ours_cfg = {**common, "vehicles_count": 5, "max_vehicles": 10, "traffic_density": 8.0, "duration": 30.0}
-    print("                         sim-s/wall-s (sim-s/CPU-s)")
-    print(f"intersection-v2          {peer:8.1f} ({peer_cpu:6.1f})  ({peer_n:.1f} vehicles, reset {peer_reset:.0f} ms)")
     runs = (("annieway/Intersection-v0", ours_cfg, 0, ""),
             ("  same, judge off", {**ours_cfg, "judge": False}, 0, ""),
             ("  same, continuous [0,0]", {**ours_cfg, "action": {"type": "continuous"}}, np.zeros(2, dtype=np.float32),
              "  (no trajectory controller)"))
-    for label, cfg, action, note in runs:
-        rate, n, reset, cpu = sim_rate("annieway/Intersection-v0", cfg, action, args.seconds)
+    peer_st = Stepper("intersection-v2", dict(common), 1)
+    ours = [Stepper("annieway/Intersection-v0", cfg, action) for _, cfg, action, _ in runs]
+    interleaved([peer_st, *ours], args.seconds, args.block)
+    peer, peer_n, peer_reset, peer_cpu = peer_st.rates()
+    print("                         sim-s/wall-s (sim-s/CPU-s)")
+    print(f"intersection-v2          {peer:8.1f} ({peer_cpu:6.1f})  ({peer_n:.1f} vehicles, reset {peer_reset:.0f} ms)")
+    for (label, _, _, note), st in zip(runs, ours, strict=True):
+        rate, n, reset, cpu = st.rates()
         extra = f", reset {reset:.0f} ms" if not label.startswith(" ") else ""
         print(f"{label:24s} {rate:8.1f} ({cpu:6.1f})  ({n:.1f} vehicles{extra})  ratio {rate / peer:.1f}x "
               f"(CPU {cpu / peer_cpu:.1f}x, target >= 20x){note}")
+    for st in (peer_st, *ours):
+        st.close()
     mission, m_n, m_reset, m_cpu = sim_rate("annieway/Mission-v0", {**common, "vehicles_count": 20}, 0, args.seconds)
     print(f"annieway/Mission-v0 NQE  {mission:8.1f} ({m_cpu:6.1f})  ({m_n:.1f} vehicles, reset {m_reset:.0f} ms)")
     for env_id in ("annieway/Intersection-v0", "annieway/LaneChange-v0", "annieway/Zone-v0", "annieway/Mission-v0"):
