@@ -9,14 +9,19 @@ lanes heading against the ego (oncoming), a third on intersection connectors nea
 that falls more than ``RESPAWN_M`` behind or away is placed anew near the ego, all from one seed,
 so every run of one configuration sees the same scenes.
 
-Only ``planner.step`` is timed (``time.perf_counter``). The headline run has no instrumentation;
-the same closed loop is then replayed with small timing wrappers around the three stages (scene
-building, state machine dispatch with the trajectory generation inside it, collision check) for
-the breakdown. Peers in the same run: the same cycle with the low-level collision check off, and
-with no traffic; their ratios show what each stage costs. Target: p99 under 1 ms, i.e. under 1 %
-of the paper's 100 ms planning cycle.
+Only ``planner.step`` is timed (``time.perf_counter``, or the CPU clock, see below). The headline
+run has no instrumentation; the same closed loop is then replayed with small timing wrappers
+around the three stages (scene building, state machine dispatch with the trajectory generation
+and the moving traffic check inside it, collision check with its lane searches inside it) for
+the breakdown. The headline run also says in which leaf states the slowest 1 % of the cycles
+were, and each leaf state's median cycle. Peers in the same run: the same cycle with the
+low-level collision check off, and with no traffic; their ratios show what each stage costs.
+Target: p99 under 1 ms, i.e. under 1 % of the paper's 100 ms planning cycle.
 
-Usage: ``python benchmarks/bench_planner.py [--cycles N] [--seed S] [--json FILE]``.
+``--clock cpu`` times with the process's CPU clock instead of the wall clock: on a machine shared
+with other work it leaves out the time the process waits for a core.
+
+Usage: ``python benchmarks/bench_planner.py [--cycles N] [--seed S] [--clock wall|cpu] [--json FILE]``.
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ from typing import Any
 import numpy as np
 
 import fsm_baseline.planner as planner_module
+import fsm_baseline.safety as safety_module
 from annieway_gym import DARPA_DIR
 from annieway_gym.control import TrajectoryController
 from annieway_gym.types import EpisodeInit, Mission, Pose2D, TrackedObject, WorldSnapshot
@@ -44,6 +50,7 @@ from annieway_gym.world.geometry import cumulative_length
 from annieway_gym.world.mdf import read_mdf
 from annieway_gym.world.road_graph import EdgeKind, RoadGraph
 from fsm_baseline.context import PlannerContext
+from fsm_baseline.managers.traffic import MovingTrafficCheck
 from fsm_baseline.planner import AnnieWayPlanner
 
 RNDF = DARPA_DIR / "nqe_rndf_2007-10-15.txt"
@@ -159,9 +166,14 @@ class Traffic:
 class LoopResult:
     cycle_ms: np.ndarray
     leaves: Counter[str]
+    cycle_leaf: list[str]
     distance_m: float
     objects_mean: float
     goals: int
+
+
+CLOCKS: dict[str, Callable[[], float]] = {"wall": time.perf_counter, "cpu": time.process_time}
+clock = time.perf_counter  # what every timing of this module reads (``--clock``)
 
 
 def closed_loop(graph: RoadGraph, mission: Mission, start: Pose2D, cycles: int, seed: int, traffic: bool,
@@ -176,6 +188,7 @@ def closed_loop(graph: RoadGraph, mission: Mission, start: Pose2D, cycles: int, 
     npcs = Traffic(graph, N_TRAFFIC if traffic else 0, seed)
     times = np.zeros(cycles)
     leaves: Counter[str] = Counter()
+    cycle_leaf: list[str] = []
     t = distance = 0.0
     n_objects = goals = 0
     for k in range(cycles):
@@ -185,11 +198,12 @@ def closed_loop(graph: RoadGraph, mission: Mission, start: Pose2D, cycles: int, 
             if route_edges else ()
         n_objects += len(objects)
         snapshot = WorldSnapshot(t, car.ego_state(), objects)
-        t0 = time.perf_counter()
+        t0 = clock()
         traj = planner.step(snapshot)
-        times[k] = time.perf_counter() - t0
+        times[k] = clock() - t0
         leaf = planner.active_leaf
         leaves[leaf] += 1
+        cycle_leaf.append(leaf)
         if leaf in ("Goal", "Error"):
             goals += leaf == "Goal"
             planner.reset(EpisodeInit(graph, mission, start))
@@ -203,35 +217,39 @@ def closed_loop(graph: RoadGraph, mission: Mission, start: Pose2D, cycles: int, 
             car.step(controller.command(car.ego_state(), traj, t), CYCLE_S / 2)
             distance += before.distance_to(car.pose)
             t += CYCLE_S / 2
-    return LoopResult(1000.0 * times, leaves, distance, n_objects / max(cycles, 1), goals)
+    return LoopResult(1000.0 * times, leaves, cycle_leaf, distance, n_objects / max(cycles, 1), goals)
 
 
 # -- stage breakdown -------------------------------------------------------------------------------------
 
 
 class StageTimer:
-    """Wraps the cycle's stages with perf_counter: scene building, dispatch (trajectory within), check."""
+    """Wraps the cycle's stages with the clock: scene building, dispatch (trajectory, MTC within), check."""
 
     def __init__(self) -> None:
-        self.totals: dict[str, float] = {"scene": 0.0, "dispatch": 0.0, "trajectory": 0.0, "collision check": 0.0}
+        self.totals: dict[str, float] = {"scene": 0.0, "dispatch": 0.0, "trajectory": 0.0, "mtc": 0.0,
+                                         "collision check": 0.0, "lane search": 0.0}
 
     def _timed(self, key: str, fn: Callable[..., Any]) -> Callable[..., Any]:
         totals = self.totals
 
         def wrapper(*args: Any, **kwargs: Any) -> Any:
-            t0 = time.perf_counter()
+            t0 = clock()
             try:
                 return fn(*args, **kwargs)
             finally:
-                totals[key] += time.perf_counter() - t0
+                totals[key] += clock() - t0
         return wrapper
 
     @contextmanager
     def installed(self) -> Iterator[Callable[[AnnieWayPlanner], None]]:
         """Wrap the module-level stages for the duration; yield the per-episode installer."""
         saved_scene, saved_drive = planner_module.build_scene, PlannerContext.drive
+        saved_mtc, saved_lanes = MovingTrafficCheck.check, safety_module.predicted_path
         setattr(planner_module, "build_scene", self._timed("scene", saved_scene))  # noqa: B010
         setattr(PlannerContext, "drive", self._timed("trajectory", saved_drive))  # noqa: B010
+        setattr(MovingTrafficCheck, "check", self._timed("mtc", saved_mtc))  # noqa: B010
+        setattr(safety_module, "predicted_path", self._timed("lane search", saved_lanes))  # noqa: B010
 
         def instrument(planner: AnnieWayPlanner) -> None:
             """After each ``reset`` (it makes a new machine): time the machine's dispatch and the check."""
@@ -249,6 +267,8 @@ class StageTimer:
         finally:
             setattr(planner_module, "build_scene", saved_scene)  # noqa: B010
             setattr(PlannerContext, "drive", saved_drive)  # noqa: B010
+            setattr(MovingTrafficCheck, "check", saved_mtc)  # noqa: B010
+            setattr(safety_module, "predicted_path", saved_lanes)  # noqa: B010
 
 
 # -- report ---------------------------------------------------------------------------------------------
@@ -264,8 +284,12 @@ def main() -> None:
     ap.add_argument("--cycles", type=int, default=3000)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--warmup", type=int, default=50, help="cycles dropped from the statistics")
+    ap.add_argument("--clock", choices=sorted(CLOCKS), default="wall",
+                    help="wall: perf_counter; cpu: this process's CPU time (a shared machine's waits left out)")
     ap.add_argument("--json", type=str, default=None)
     args = ap.parse_args()
+    global clock
+    clock = CLOCKS[args.clock]
 
     graph = RoadGraph.from_files(RNDF, MDF)
     mission = read_mdf(MDF, graph.rndf).to_mission()
@@ -273,7 +297,8 @@ def main() -> None:
     start = Pose2D(cp0.x_m, cp0.y_m, cp0.heading_rad)
 
     print(f"planner cycle on the NQE map, area C mission, {args.cycles} cycles at {1000 * CYCLE_S:.0f} ms, "
-          f"seed {args.seed}; {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"seed {args.seed}, {args.clock} clock; {platform.processor() or platform.machine()}, "
+          f"{os.cpu_count()} cores, "
           f"Python {platform.python_version()}")
     configs = {"full cycle, 20 vehicles": (True, True), "collision check off": (True, False),
                "no traffic": (False, True)}
@@ -304,9 +329,19 @@ def main() -> None:
     mean_ms = 1000.0 * total / args.cycles
     for label, value in (("scene building", per["scene"]), ("state machine dispatch", per["dispatch"]),
                          ("  of which trajectory (drive)", per["trajectory"]),
-                         ("collision check", per["collision check"]), ("rest (input checks, bookkeeping)", other)):
+                         ("  of which moving traffic check", per["mtc"]),
+                         ("collision check", per["collision check"]),
+                         ("  of which lane search (misses)", per["lane search"]),
+                         ("rest (input checks, bookkeeping)", other)):
         print(f"  {label:<32}{value:>8.3f}  {100.0 * value / mean_ms:>5.1f} %")
 
+    slow = full.cycle_ms[w:] >= head["p99_ms"]
+    slow_leaves = Counter(leaf for leaf, is_slow in zip(full.cycle_leaf[w:], slow.tolist(), strict=True) if is_slow)
+    print("\nleaf states of the cycles at or above p99 (full cycle): "
+          + ", ".join(f"{k} {v}" for k, v in slow_leaves.most_common(4)))
+    by_leaf = {leaf: float(np.median(full.cycle_ms[w:][[x == leaf for x in full.cycle_leaf[w:]]]))
+               for leaf, _ in full.leaves.most_common(5)}
+    print("median ms by leaf state (full cycle): " + ", ".join(f"{k} {v:.2f}" for k, v in by_leaf.items()))
     print(f"\nego drove {full.distance_m:.0f} m, reached the goal {full.goals}x, "
           f"{full.objects_mean:.1f} objects per cycle; leaf states: "
           + ", ".join(f"{k} {v}" for k, v in full.leaves.most_common(6)))
@@ -315,7 +350,8 @@ def main() -> None:
           f"target p99 < {TARGET_P99_MS:.0f} ms: {'met' if head['p99_ms'] < TARGET_P99_MS else 'NOT met'}")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"configs": results, "stages_ms": per, "leaves": dict(full.leaves)}, fh, indent=2)
+            json.dump({"configs": results, "stages_ms": per, "leaves": dict(full.leaves),
+                       "p99_leaves": dict(slow_leaves), "median_ms_by_leaf": by_leaf}, fh, indent=2)
 
 
 if __name__ == "__main__":
