@@ -143,6 +143,11 @@ class PlannerContext:
                 stop_at_m = stop if stop_at_m is None else min(stop_at_m, stop)
             else:
                 lead_gap = lead.gap_m
+        if path is None:  # a static obstacle in the lane ahead is a stop point: never drive into it
+            ahead = [o.gap_m for o in scene.obstacles if o.in_lane and o.gap_m >= -1.0]
+            if ahead:
+                stop = max(min(ahead) - p.standstill_gap_m, 0.0)
+                stop_at_m = stop if stop_at_m is None else min(stop_at_m, stop)
         geometry = path_geometry(line) if len(line) > 1 else None
         stations = geometry.stations if geometry is not None else np.zeros(1)
         path_end = float(stations[-1] - start - 0.5 * self.ego.length_m)

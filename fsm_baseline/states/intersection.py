@@ -100,7 +100,7 @@ class Intersection(PlannerState):
             if info is not None and self.crossing.has_stop else None
 
     @reacts(EvProcess, targets=(("IntersectionRecover", "no progress"), ("Drive", "through the intersection"),
-                                ("Drive", "no intersection ahead")))
+                                ("Drive", "no intersection ahead"), ("LaneChange", "lane blocked before the entry")))
     def on_process(self, ev: EvProcess) -> Result:
         ctx = self.ctx
         scene = ctx.require_scene()
@@ -108,6 +108,14 @@ class Intersection(PlannerState):
             return self.transit("Drive", reason="no intersection ahead on the route")
         if passed(scene, self.crossing):
             return self.transit("Drive", reason="through the intersection")
+        # a static obstacle in the lane before the entry: get past it (or replan) as on any lane; a
+        # vehicle standing there is a queue, the intersection states' business
+        blockade = ctx.blockades.update(ctx.time_s, scene.objects, scene.obstacles)
+        static = blockade is not None and blockade.object_id is None
+        if blockade is not None and static and blockade.gap_m < entry_distance(scene, self.crossing):
+            ctx.extras["lane_change_cause"] = "blocked"
+            ctx.extras["blockade"] = blockade
+            return self.transit("LaneChange", reason=f"lane blocked before the intersection: {blockade.reason}")
         if self.observer is not None and ctx.snapshot is not None:
             self.observer.observe_arrivals(ctx.snapshot.objects, ctx.time_s, self.arrivals_s)
         self.progress.update(ctx.time_s, scene.progress.travelled_m)

@@ -126,3 +126,29 @@ def test_crossing_traffic_holds_the_ego_at_the_line(graph: RoadGraph) -> None:
     r = run(graph, MISSION, start_pose(graph), world, duration_s=60.0)
     assert r.first_time_in("IntersectionDriveInside") > clear.first_time_in("IntersectionDriveInside") + 1.0
     assert r.leaf[-1] == "Goal"
+
+
+def test_a_blockade_before_the_intersection_entry_is_a_blocked_lane_not_a_queue() -> None:
+    """Lane 3.1 ends at an intersection; a blockade 20 m before its end. The ego stops short of it
+    (never drives into a static obstacle) and treats it as a blocked lane (LaneChange), not a queue."""
+    import math
+
+    import numpy as np
+
+    from annieway_gym.types import Mission
+    from annieway_gym.world.road_graph import RoadGraph
+    from tests.conftest import SAMPLE_MDF, SAMPLE_RNDF
+    from tests.fsm_baseline.planner_loop import lane_length, pose_on_lane, run
+    from tests.fsm_baseline.states.test_lane_change_states import blockade_at
+
+    graph = RoadGraph.from_files(SAMPLE_RNDF, SAMPLE_MDF)
+    length = lane_length(graph, (3, 1))
+    block = blockade_at(graph, (3, 1), length - 20.0)
+    first_checkpoint = next(iter(graph.checkpoint_node))
+    r = run(graph, Mission((first_checkpoint,)), pose_on_lane(graph, (3, 1), length - 90.0),
+            lambda t: ([], [block], None), duration_s=30.0,
+            stop_when=lambda run_: run_.leaf[-1] not in ("DriveOnLane", "IntersectionApproach"))
+    seq = r.sequence()
+    assert "IntersectionApproach" in seq and "LaneChangePrepare" in seq[seq.index("IntersectionApproach"):]
+    centre = np.mean(block.polygon_m, axis=0)
+    assert min(math.dist((x, y), centre) for x, y in zip(r.x_m, r.y_m, strict=True)) > 8.0
