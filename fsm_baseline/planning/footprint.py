@@ -308,18 +308,11 @@ def _footprint_offsets(vehicle: VehicleParams, inflate_m: float, res: float, bin
 @functools.lru_cache(maxsize=8)
 def _footprint_tiles(vehicle: VehicleParams, inflate_m: float, res: float, bins: int, n_along: int,
                      n_across: int) -> tuple[npt.NDArray[np.intp], FloatArray, float]:
-    """The cells of :func:`_footprint_offsets` (the same test, cell by cell), per heading bin,
-    split into ``n_along`` x ``n_across`` tiles of the inflated rectangle: offsets (bins, tiles,
-    K, 2) (each tile padded with repeats of one of its cells), the tile centres relative to the
-    reference cell's centre (bins, tiles, 2), and the radius of a circle around a centre that
-    covers its tile."""
-    reach = vehicle.corner_radius_m + inflate_m + res
-    n = math.ceil(reach / res)
-    mx, my = np.meshgrid(np.arange(-n, n + 1), np.arange(-n, n + 1), indexing="ij")
-    ox = mx.ravel()
-    oy = my.ravel()
-    px = ox * res
-    py = oy * res
+    """The cells of :func:`_footprint_offsets`, per heading bin, split into ``n_along`` x
+    ``n_across`` tiles of the inflated rectangle: offsets (bins, tiles, K, 2) (each tile padded
+    with repeats of one of its cells), the tile centres relative to the reference cell's centre
+    (bins, tiles, 2), and the radius of a circle around a centre that covers its tile."""
+    offsets = _footprint_offsets(vehicle, inflate_m, res, bins)
     rear = -vehicle.rear_overhang_m - inflate_m
     front = vehicle.rear_axle_to_front_m + inflate_m
     half = 0.5 * vehicle.width_m + inflate_m
@@ -332,17 +325,20 @@ def _footprint_tiles(vehicle: VehicleParams, inflate_m: float, res: float, bins:
     centres = np.empty((bins, n_tiles, 2))
     per_bin: list[tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]] = []
     for b in range(bins):
+        row = offsets[b]
+        # the padding of a row repeats its first cell; every cell of the footprint occurs once
+        real = np.ones(row.shape[0], dtype=bool)
+        real[1:] = np.any(row[1:] != row[0], axis=1)
+        cells = row[real]
         yaw = b * 2 * math.pi / bins
         c, s = math.cos(yaw), math.sin(yaw)
+        px, py = cells[:, 0] * res, cells[:, 1] * res
         lon = c * px + s * py
         lat = -s * px + c * py
-        inside = (lon >= rear) & (lon <= front) & (np.abs(lat) <= half)
-        i = np.minimum(np.maximum(np.floor((lon[inside] - rear) / tile_len).astype(np.intp), 0), n_along - 1)
-        j = np.minimum(np.maximum(np.floor((lat[inside] + half) / tile_wid).astype(np.intp), 0), n_across - 1)
+        i = np.minimum(np.maximum(np.floor((lon - rear) / tile_len).astype(np.intp), 0), n_along - 1)
+        j = np.minimum(np.maximum(np.floor((lat + half) / tile_wid).astype(np.intp), 0), n_across - 1)
         tile = i * n_across + j
-        order = np.argsort(tile, kind="stable")
-        cells = np.column_stack([ox[inside], oy[inside]])[order]
-        per_bin.append((cells, np.bincount(tile, minlength=n_tiles)))
+        per_bin.append((cells[np.argsort(tile, kind="stable")], np.bincount(tile, minlength=n_tiles)))
         centres[b, :, 0] = c * tl - s * tw
         centres[b, :, 1] = s * tl + c * tw
     k = max(int(counts.max()) for _cells, counts in per_bin)
