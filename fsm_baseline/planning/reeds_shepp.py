@@ -473,6 +473,10 @@ def _word_layout() -> list[tuple[int, int, float, bool, bool, tuple[str, ...]]]:
 
 WORDS = _word_layout()
 WORD_KINDS: tuple[tuple[str, ...], ...] = tuple(w[5] for w in WORDS)
+_WORD_SIGN = np.array([w[2] for w in WORDS])  # the variant's sign of every segment length
+# the time-reversed words (their base's segments in reverse driving order), by segment count
+_REVERSED_WORDS = tuple((np.array([i for i, w in enumerate(WORDS) if w[4] and len(w[5]) == m], dtype=np.intp), m)
+                        for m in sorted({len(w[5]) for w in WORDS if w[4]}))
 
 
 @dataclass(frozen=True)
@@ -528,22 +532,23 @@ def reeds_shepp_table(starts: FloatArray, goals: FloatArray, radius_m: float) ->
     gy = np.concatenate([y, y, -y, -y, yb, yb, -yb, -yb])
     gp = np.concatenate([phi, -phi, -phi, phi, phi, -phi, -phi, phi])
     n = x.shape[0]
-    segments = np.zeros((n, len(WORDS), MAX_SEGMENTS))
-    lengths = np.empty((n, len(WORDS)))
+    # word-major while filling (one assignment per segment of a base), then signs, the
+    # time-reversed words' segment order and the totals for all 48 words at once
+    raw = np.zeros((len(WORDS), n, MAX_SEGMENTS))
+    ok_all = np.empty((len(WORDS), n), dtype=bool)
     w0 = 0
     for b, (_solver, _word, backwards) in enumerate(_BASE):
         k = 8 if backwards else 4
         ok, parts = _VBASE[b](gx[: k * n], gy[: k * n], gp[: k * n])
-        m = len(parts)
-        signed = np.stack(parts, axis=-1).reshape(k, n, m) * (_VARIANT_SIGN[:k, None, None] * radius_m)
-        if backwards:
-            signed[4:] = signed[4:, :, ::-1]
-        ok = ok.reshape(k, n)
-        signed = np.where(ok[:, :, None], signed, 0.0)
-        segments[:, w0: w0 + k, :m] = signed.transpose(1, 0, 2)
-        lengths[:, w0: w0 + k] = np.where(ok, np.sum(np.abs(signed), axis=2), np.inf).T
+        for j, part in enumerate(parts):
+            raw[w0: w0 + k, :, j] = part.reshape(k, n)
+        ok_all[w0: w0 + k] = ok.reshape(k, n)
         w0 += k
-    return WordTable(segments, lengths, radius_m)
+    for rows, m in _REVERSED_WORDS:
+        raw[rows, :, :m] = raw[rows, :, m - 1::-1]
+    signed = np.where(ok_all[:, :, None], raw * (_WORD_SIGN[:, None, None] * radius_m), 0.0)
+    lengths = np.where(ok_all, np.sum(np.abs(signed), axis=2), np.inf)
+    return WordTable(np.ascontiguousarray(signed.transpose(1, 0, 2)), np.ascontiguousarray(lengths.T), radius_m)
 
 
 def reeds_shepp_lengths(starts: FloatArray, goals: FloatArray, radius_m: float) -> FloatArray:
