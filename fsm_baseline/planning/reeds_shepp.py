@@ -224,10 +224,102 @@ def _base_lengths(x: float, y: float, phi: float) -> float:
     return best
 
 
+def _variant_shortest(x: float, y: float, phi: float, sphi: float, cphi: float, all_bases: bool) -> float:
+    """The shortest of the base words for one variant of the goal (``sphi``, ``cphi``: sine and
+    cosine of ``phi``), only those also tried time-reversed unless ``all_bases``: the formulas of
+    the base solvers above, inlined, with their common terms computed once (same arithmetic, so
+    the same lengths)."""
+    # terms of the words through the circle left of the start (L S L, L R L, L R S L) and right
+    # of it (L S R, L R L R, L R S R, L R S L R)
+    xi_a, eta_a = x - sphi, y - 1.0 + cphi
+    rho_a, theta_a = math.hypot(xi_a, eta_a), math.atan2(eta_a, xi_a)
+    xi_b, eta_b = x + sphi, y - 1.0 - cphi
+    rho_b = math.hypot(xi_b, eta_b)
+    best = _reversible_bases(phi, rho_a, theta_a, xi_b, eta_b)
+    if all_bases:
+        best = min(best, _other_bases(phi, rho_a, theta_a, xi_b, eta_b, rho_b))
+    return best
+
+
+def _reversible_bases(phi: float, rho_a: float, theta_a: float, xi_b: float, eta_b: float) -> float:
+    """L R L, L R S L, L R S R (the bases also tried on the time-reversed goal)."""
+    best = math.inf
+    if rho_a <= 4.0:  # L+ R- L
+        u = -2.0 * math.asin(0.25 * rho_a)
+        t = _mod2pi(theta_a + 0.5 * u + _PI)
+        v = _mod2pi(phi - t + u)
+        if t >= -_EPS and u <= _EPS:
+            best = min(best, abs(t) + abs(u) + abs(v))
+    if rho_a >= 2.0:  # L+ R- S- L-
+        r = math.sqrt(rho_a * rho_a - 4.0)
+        u = 2.0 - r
+        t = _mod2pi(theta_a + math.atan2(r, -2.0))
+        v = _mod2pi(phi - _HALF_PI - t)
+        if t >= -_EPS and u <= _EPS and v <= _EPS:
+            best = min(best, abs(t) + abs(-_HALF_PI) + abs(u) + abs(v))
+    rho, t = _polar(-eta_b, xi_b)  # L+ R- S- R-
+    if rho >= 2.0:
+        u = 2.0 - rho
+        v = _mod2pi(t + _HALF_PI - phi)
+        if t >= -_EPS and u <= _EPS and v <= _EPS:
+            best = min(best, abs(t) + abs(-_HALF_PI) + abs(u) + abs(v))
+    return best
+
+
+def _other_bases(phi: float, rho_a: float, theta_a: float, xi_b: float, eta_b: float, rho_b: float) -> float:
+    """L S L, L S R, L R L R (both forms), L R S L R."""
+    best = math.inf
+    t = theta_a  # L+ S+ L+
+    if t >= -_EPS:
+        v = _mod2pi(phi - t)
+        if v >= -_EPS:
+            best = min(best, abs(t) + abs(rho_a) + abs(v))
+    u1 = rho_b * rho_b  # L+ S+ R+
+    if u1 >= 4.0:
+        u = math.sqrt(u1 - 4.0)
+        t = _mod2pi(math.atan2(eta_b, xi_b) + math.atan2(2.0, u))
+        v = _mod2pi(t - phi)
+        if t >= -_EPS and v >= -_EPS:
+            best = min(best, abs(t) + abs(u) + abs(v))
+    rho = 0.25 * (2.0 + rho_b)  # L+ R+ L- R-
+    if rho <= 1.0:
+        u = math.acos(rho)
+        t, v = _tau_omega(u, -u, xi_b, eta_b, phi)
+        if t >= -_EPS and v <= _EPS:
+            best = min(best, abs(t) + abs(u) + abs(-u) + abs(v))
+    rho = (20.0 - xi_b * xi_b - eta_b * eta_b) / 16.0  # L+ R- L- R+
+    if 0.0 <= rho <= 1.0:
+        u = -math.acos(rho)
+        if u >= -_HALF_PI:
+            t, v = _tau_omega(u, u, xi_b, eta_b, phi)
+            if t >= -_EPS and v >= -_EPS:
+                best = min(best, abs(t) + abs(u) + abs(u) + abs(v))
+    if rho_b >= 2.0:  # L+ R- S- L- R+
+        u = 4.0 - math.sqrt(rho_b * rho_b - 4.0)
+        if u <= _EPS:
+            t = _mod2pi(math.atan2((4.0 - u) * xi_b - 2.0 * eta_b, -2.0 * xi_b + (u - 4.0) * eta_b))
+            v = _mod2pi(t - phi)
+            if t >= -_EPS and v >= -_EPS:
+                best = min(best, abs(t) + abs(-_HALF_PI) + abs(u) + abs(-_HALF_PI) + abs(v))
+    return best
+
+
+def _shortest_unit(x: float, y: float, phi: float) -> float:
+    """:func:`_base_lengths` with the per-variant work shared (see :func:`_variant_shortest`)."""
+    sp, cp = math.sin(phi), math.cos(phi)
+    sm, cm = math.sin(-phi), math.cos(-phi)
+    xb = x * cp + y * sp
+    yb = x * sp - y * cp
+    return min(_variant_shortest(x, y, phi, sp, cp, True), _variant_shortest(-x, y, -phi, sm, cm, True),
+               _variant_shortest(x, -y, -phi, sm, cm, True), _variant_shortest(-x, -y, phi, sp, cp, True),
+               _variant_shortest(xb, yb, phi, sp, cp, False), _variant_shortest(-xb, yb, -phi, sm, cm, False),
+               _variant_shortest(xb, -yb, -phi, sm, cm, False), _variant_shortest(-xb, -yb, phi, sp, cp, False))
+
+
 def reeds_shepp_length(start: Sequence[float], goal: Sequence[float], radius_m: float) -> float:
     """Length in metres of the shortest Reeds-Shepp path from ``start`` to ``goal`` (x, y, yaw)."""
     x, y, phi = _to_unit_frame(start, goal, radius_m)
-    return _base_lengths(x, y, phi) * radius_m
+    return _shortest_unit(x, y, phi) * radius_m
 
 
 @dataclass(frozen=True, slots=True)

@@ -133,3 +133,15 @@ def test_table_path_is_the_word_table_paths_gives() -> None:
         only = table.paths(0, allowed=np.arange(table.lengths.shape[1]) == w)
         if only:
             assert table_path(table, 0, int(w)) == only[0]
+
+
+def test_shortest_length_with_shared_terms_is_the_solvers_minimum() -> None:
+    """reeds_shepp_length inlines the base solvers with their common terms computed once; it must
+    give exactly the minimum over the solvers' words (degenerate goals included)."""
+    from fsm_baseline.planning.reeds_shepp import _base_lengths, _shortest_unit, _to_unit_frame
+
+    probs = _problems(400, seed=9)
+    probs += [((0.0, 0.0, 0.0), (dx, 0.0, yaw)) for dx in (0.0, 1e-9, 0.5) for yaw in (0.0, math.pi, -math.pi / 2)]
+    for s, g in probs:
+        x, y, phi = _to_unit_frame(s, g, RADIUS_M)
+        assert _shortest_unit(x, y, phi) == _base_lengths(x, y, phi)
