@@ -6,7 +6,8 @@ parking zone 3, with cars parked in the neighbouring spots. For each spot: zone 
 OMPL's RRT-Connect (time to first solution) and RRT* (path length after its full time budget) in
 OMPL's Reeds-Shepp state space, with *our* footprint checker as their state validity checker
 (motions checked every ``sample_spacing_m``), on the same problems, measured in the same run.
-Also: a K-turn on a 2-lane road of 7 m total width.
+Also: a K-turn on a 2-lane road of 7 m total width (timed twice: the first call in a process also
+builds the footprint cells that later calls reuse).
 
 What is timed, so that both sides do the same work from the same inputs: the per-zone set-up is
 outside the clock for both (ours: building the ``ZonePlanner`` — grid, distance field, footprint
@@ -249,10 +250,13 @@ def main(argv: list[str] | None = None) -> int:
     lane = 3.5
     cur = np.array([[-40, -lane / 2], [40, -lane / 2]])
     onc = np.array([[40, lane / 2], [-40, lane / 2]])
-    t0 = time.perf_counter()
-    kt = plan_kturn(Pose2D(0.0, -lane / 2, 0.0), cur, onc, lane)
+    times = []
+    for _ in range(2):  # the first call in a process also builds the footprint cells it keeps
+        t0 = time.perf_counter()
+        kt = plan_kturn(Pose2D(0.0, -lane / 2, 0.0), cur, onc, lane)
+        times.append(time.perf_counter() - t0)
     print(f"K-turn, 2-lane road 7.0 m wide: found={kt.found} direction_changes={kt.direction_changes} "
-          f"length={kt.length_m:.1f} m time={time.perf_counter() - t0:.2f} s")
+          f"length={kt.length_m:.1f} m time={times[0]:.2f} s (first call in the process), {times[1]:.2f} s (next)")
     sys.stdout.flush()
     os._exit(0)  # skip nanobind's leak report at interpreter exit
     return 0
