@@ -88,7 +88,7 @@ def path_geometry(points: FloatArray) -> PathGeometry:
         return hit
     geometry = PathGeometry.of(points)
     if len(_GEOMETRY) >= GEOMETRY_CACHE_SIZE:
-        del _GEOMETRY[next(iter(_GEOMETRY))]
+        _GEOMETRY.clear()
     _GEOMETRY[id(points)] = geometry
     return geometry
 
