@@ -124,15 +124,22 @@ def smooth_path(segments: Sequence[PathSegment], checker: FootprintChecker | Non
         ramp = np.clip((rank - 1.0) / SMOOTHING_RAMP_SAMPLES, 0.0, 1.0) * min(weight, 1.0 / 16.0)
         ramp[:2] = ramp[-2:] = 0.0
         ramps.append(ramp)
-    # x + iy as one complex array; the fourth difference as np.diff(z, 4)
+    # x + iy as one complex array; the fourth difference as four differences
     z = np.concatenate([segments[k].poses[:, 0] + 1j * segments[k].poses[:, 1] for k in todo])
     ramp_c = np.concatenate(ramps)[2:-2]
     inner = z[2:-2]
     snapshots: list[npt.NDArray[np.complex128]] = []
     done = 0
+    sub = np.subtract
     for level in smoothing_levels(iterations):
         for _ in range(level - done):
-            inner -= ramp_c * np.diff(z, 4)
+            # np.diff(z, 4), written out (its Python wrapper is a fifth of a pass)
+            d = sub(z[1:], z[:-1])
+            d = sub(d[1:], d[:-1])
+            d = sub(d[1:], d[:-1])
+            d = sub(d[1:], d[:-1])
+            d *= ramp_c
+            inner -= d
         done = level
         snapshots.append(z.copy())
     levels = np.stack(snapshots[::-1])  # largest level first
