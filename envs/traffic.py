@@ -357,6 +357,13 @@ class TrafficManager:
         self._s0_l = [q.min_gap_m for q in idms]
         self._delta_l = [q.delta for q in idms]
         self._root_l = [2.0 * math.sqrt(a * b) for a, b in zip(self._a_l, self._b_l, strict=True)]
+        # per NPC: its route's edge starts and edges, and the desired speed on every route edge
+        # (``min(desired, cap)``, 0 when stalled: the caps are fixed at spawn, a stall rebuilds this)
+        self._starts_l: list[list[float]] = [veh.path.edge_starts for veh in self.vehicles]
+        self._edges_l: list[list[int]] = [veh.path.edges for veh in self.vehicles]
+        self._v0_l: list[list[float]] = [
+            [0.0] * len(caps) if veh.stalled else [min(veh.idm.desired_speed_mps, c) for c in caps]
+            for veh, caps in zip(self.vehicles, self._caps, strict=True)]
         # two NPCs further apart than this along x can neither touch nor lead one another: the
         # corridor reaches 40 m ahead and a width across, a contact needs the half diagonals
         self._pair_reach_m = max(40.0 + max(self._width_l, default=0.0) + 1.3, max(self._diag_l, default=0.0) + 1.0)
@@ -400,17 +407,19 @@ class TrafficManager:
         gap, lead_v, lead_s = self._route_leaders(ego, s_l, v_l)
         # speed: the edge's limit, slower through turns, braking ahead of a slower edge (the caps of
         # every route edge are fixed at spawn, see ``_caps``)
-        v0 = [0.0] * n
+        v0 = []
         speed_cap_accel = [math.inf] * n
-        for i, (veh, k0, caps) in enumerate(zip(self.vehicles, self._edge_k_list, self._caps, strict=True)):
-            v0[i] = 0.0 if veh.stalled else min(veh.idm.desired_speed_mps, caps[k0])
+        i = 0
+        for k0, caps, v0s, starts in zip(self._edge_k_list, self._caps, self._v0_l, self._starts_l, strict=True):
+            v0.append(v0s[k0])
             if k0 + 1 < len(caps):
                 nxt = caps[k0 + 1]
                 vi = v_l[i]
                 if vi > nxt:
-                    d = veh.path.edge_starts[k0 + 1] - s_l[i] - half_l[i]
+                    d = starts[k0 + 1] - s_l[i] - half_l[i]
                     if d < 40.0:
                         speed_cap_accel[i] = (nxt * nxt - vi * vi) / (2.0 * max(d, 0.5))
+            i += 1
         # intersection rules, in vehicle order (a go reserves lanes for the vehicles after it); only
         # vehicles with a crossing in reach or under way can change any rule state this frame
         stop_gap = [1e6] * n
@@ -501,18 +510,20 @@ class TrafficManager:
         lengths = self._length_l
         halves = self._half_l
         n = len(s)
-        edge_k = [0] * n
+        edge_k = []
         occ: dict[int, list[tuple[int, float, float, float]]] = {}
         low = 0.0  # the lowest station on its edge of any candidate, for the cut-off below
-        for i, veh in enumerate(self.vehicles):
-            path = veh.path
-            starts = path.edge_starts
-            k = bisect.bisect_right(starts, s[i]) - 1 if len(starts) > 1 else 0
-            k = max(k, 0)
-            edge_k[i] = k
-            on_edge = s[i] - starts[k]
-            low = min(low, on_edge)
-            occ.setdefault(path.edges[k], []).append((i, on_edge, v[i], lengths[i]))
+        bisect_right = bisect.bisect_right
+        all_starts, all_edges = self._starts_l, self._edges_l
+        i = 0
+        for starts, edges, si, vi, li in zip(all_starts, all_edges, s, v, lengths, strict=True):
+            k = bisect_right(starts, si) - 1 if len(starts) > 1 else 0
+            k = 0 if 0 > k else k  # max(k, 0)
+            edge_k.append(k)
+            on_edge = si - starts[k]
+            low = on_edge if on_edge < low else low  # min(low, on_edge)
+            occ.setdefault(edges[k], []).append((i, on_edge, vi, li))
+            i += 1
         longest = max(lengths)
         if ego is not None and ego.edge is not None:
             occ.setdefault(ego.edge, []).append((-1, ego.station_m, max(ego.speed_mps, 0.0), ego.length_m))
@@ -525,12 +536,10 @@ class TrafficManager:
         gap = [1e6] * n
         lead_v = [0.0] * n
         lead_s = [math.inf] * n
-        for i, veh in enumerate(self.vehicles):
-            si, hi = s[i], halves[i]
-            path = veh.path
-            starts, edges = path.edge_starts, path.edges
+        i = 0
+        for starts, edges, si, hi, k0 in zip(all_starts, all_edges, s, halves, edge_k, strict=True):
             g, lv, ls = 1e6, 0.0, math.inf
-            for k in range(edge_k[i], len(edges)):
+            for k in range(k0, len(edges)):
                 start = starts[k]
                 if start - si > LOOKAHEAD_M:
                     break
@@ -553,6 +562,7 @@ class TrafficManager:
                         if st > si - hi and st - si - hi < g:
                             g, lv, ls = st - si - hi, 0.0, st
             gap[i], lead_v[i], lead_s[i] = g, lv, ls
+            i += 1
         return gap, lead_v, lead_s
 
     def _rule_candidates(self, s: list[float]) -> list[int]:
