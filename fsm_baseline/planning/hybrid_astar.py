@@ -15,6 +15,7 @@ Bad input never raises from inside the search; it comes back as ``found=False`` 
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import math
 import time
@@ -91,6 +92,10 @@ class SearchResult:
     expansions: int = 0
     planning_time_s: float = 0.0
     analytic: bool = False
+    # indices i of ``poses`` from which every Reeds-Shepp word to the last pose that is shorter
+    # than the rest of the path (and obeys the goal's gear rules) was found blocked: the candidate
+    # stage checked all of them, shortest total first, before its answer (see the shortcut)
+    ruled_out_to_end: tuple[int, ...] = ()
 
     @property
     def length_m(self) -> float:
@@ -163,7 +168,7 @@ class HybridAStar:
         except (ValueError, FloatingPointError, IndexError) as exc:  # defensive: report, never raise
             result = SearchResult(False, f"search error: {exc}")
         return SearchResult(result.found, result.reason, result.poses, result.directions, result.cost,
-                            result.expansions, self.clock() - t0, result.analytic)
+                            result.expansions, self.clock() - t0, result.analytic, result.ruled_out_to_end)
 
     def check_problem(self, start: Pose2D, goal: SearchGoal) -> str | None:
         """The reason the problem cannot be searched (bad pose, in collision, outside), or None."""
@@ -197,9 +202,11 @@ class HybridAStar:
         # far the goal: in open zones it is the answer, and it saves the holonomic heuristic's
         # Dijkstra and the search (the analytic expansions inside the search stay limited to
         # ``analytic_expansion_max_length_m``)
+        self._ruled_out: tuple[int, ...] = ()
         tail = self._root_candidates(start, goal, store.dirs[0], first_dir)
         if tail is not None:
-            return self._result(0, store, tail[2], 0, tail)
+            found = self._result(0, store, tail[2], 0, tail)
+            return dataclasses.replace(found, ruled_out_to_end=self._ruled_out)
         hol = self._holonomic(gx, gy)
         if hol is not None:
             if not math.isfinite(hol(start.x_m, start.y_m)):
@@ -402,6 +409,13 @@ class HybridAStar:
         if hit is None:
             return None
         c = int(rows[hit[0]])
+        # every combination shorter in total than the answer was checked and found blocked, among
+        # them the direct words (lead-in 0, final gear rule applied) from the start and from every
+        # pose of the answer's lead-out that is a candidate head itself (a multiple of the step):
+        # path indices 0, per_step, 2 per_step, ... up to the end of the lead-out
+        n_head = heads[ii[c]][1].shape[0] if ii[c] != 0 else 0
+        per_step = max(1, round(step / p.sample_spacing_m))
+        self._ruled_out = (0, *range(per_step, n_head + 1, per_step))
         return self._candidate_tail(start_xyyaw, goal_xyyaw, paths[hit[0]], heads[ii[c]], tails[jj[c]],
                                     first_dir, final_dir, d0)
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Collection
 
 import numpy as np
 
@@ -34,12 +35,16 @@ MIN_GAIN_M = 0.05
 
 def shortcut_path(poses: FloatArray, directions: FloatArray, checker: FootprintChecker, radius_m: float,
                   spacing_m: float, start_direction: int | None = None, final_direction: int | None = None,
-                  max_evaluations: int = 30, min_gear_run_m: float = 0.8) -> tuple[FloatArray, FloatArray]:
+                  max_evaluations: int = 30, min_gear_run_m: float = 0.8,
+                  ruled_out_to_end: Collection[int] = ()) -> tuple[FloatArray, FloatArray]:
     """A path no longer than ``poses`` (N, 3) with gears ``directions`` (N,); see the module doc.
 
     A gear rule is only met by a first (last) run of at least ``min_gear_run_m`` in that gear.
     ``max_evaluations`` bounds the stretches (start, end pairs) evaluated; the pairs from one start
-    are evaluated together (see :func:`_replacement`).
+    are evaluated together (see :func:`_replacement`). ``ruled_out_to_end`` are the pose indices
+    i from which every word to the last pose shorter than the rest of the path, obeying the gear
+    rules, is already known to be blocked (``SearchResult.ruled_out_to_end``): the stretch from
+    such an i to the end counts as evaluated (same budget, same path) but is not computed.
     """
     n = poses.shape[0]
     if n < 3:
@@ -54,6 +59,7 @@ def shortcut_path(poses: FloatArray, directions: FloatArray, checker: FootprintC
     out_poses: list[FloatArray] = [poses[:1]]
     out_dirs: list[FloatArray] = [directions[:1]]
     budget = max_evaluations
+    ruled_out = frozenset(ruled_out_to_end)
     k = 0
     while k < anchors.size - 1:
         i = int(anchors[k])
@@ -73,7 +79,8 @@ def shortcut_path(poses: FloatArray, directions: FloatArray, checker: FootprintC
         # then the others in one vectorised evaluation
         before = out_dirs[-1][-1] if i > 0 else 0.0
         rules = (checker, radius_m, spacing_m, start_direction, final_direction, min_gear_run_m)
-        found = _replacement(poses, directions, along, changes, i, ends[:1], before, *rules)
+        skip = bool(ends) and ends[0][1] == n - 1 and i in ruled_out
+        found = None if skip else _replacement(poses, directions, along, changes, i, ends[:1], before, *rules)
         if found is None and len(ends) > 1:
             found = _replacement(poses, directions, along, changes, i, ends[1:], before, *rules)
             if found is not None:

@@ -23,6 +23,10 @@ from fsm_baseline.planning.params import SpeedParams
 MIN_SEGMENT_LENGTH_M = 0.01
 GEAR_CHANGE_DWELL_S = 1.0
 SMOOTHING_RAMP_SAMPLES = 10.0
+# a smoothed pose this close to a pose found free (per coordinate; the footprint moves by at most
+# about 5 micrometres) is not checked again: the checker's inflation keeps a 5 cm safety margin
+UNMOVED_POSITION_M = 1e-6
+UNMOVED_HEADING_RAD = 1e-6
 
 
 @dataclass(frozen=True)
@@ -104,12 +108,19 @@ def smooth_segment(seg: PathSegment, checker: FootprintChecker | None, iteration
 
 
 def smooth_path(segments: Sequence[PathSegment], checker: FootprintChecker | None, iterations: int = 60,
-                weight: float = 0.05, max_curvature_1pm: float = math.inf) -> list[PathSegment]:
+                weight: float = 0.05, max_curvature_1pm: float = math.inf,
+                segments_free: bool = False) -> list[PathSegment]:
     """Smooth every gear segment (see :func:`smooth_segment`); curvature kept within 2 % of the limit.
 
     The passes run on all segments at once, laid end to end in one array: a segment's first and
     last two poses have weight zero and every other pose's 5-point stencil stays inside its own
     segment, so each segment gets exactly what smoothing it alone gives.
+
+    ``segments_free``: every pose of ``segments`` is already known to be free under ``checker``
+    (a searched path on the same checker). Then a smoothed level is checked only at the poses that
+    moved by more than :data:`UNMOVED_POSITION_M` or turned by more than :data:`UNMOVED_HEADING_RAD`
+    (on a long Reeds-Shepp segment, the few around each arc / straight junction); the others are
+    within a micrometre of a pose the checker found free, well inside its safety margin.
     """
     out = list(segments)
     todo = [k for k, seg in enumerate(segments) if seg.poses.shape[0] >= 6] if iterations > 0 else []
@@ -147,22 +158,33 @@ def smooth_path(segments: Sequence[PathSegment], checker: FootprintChecker | Non
     for k in todo:
         seg = segments[k]
         n = seg.poses.shape[0]
-        out[k] = _pick_level(seg, levels[:, begin: begin + n], checker, max_curvature_1pm)
+        out[k] = _pick_level(seg, levels[:, begin: begin + n], checker, max_curvature_1pm, segments_free)
         begin += n
     return out
 
 
 def _pick_level(seg: PathSegment, levels: npt.NDArray[np.complex128], checker: FootprintChecker | None,
-                max_curvature_1pm: float) -> PathSegment:
+                max_curvature_1pm: float, seg_free: bool = False) -> PathSegment:
     """The first row of ``levels`` (smoothed positions of ``seg``, largest level first) within the
-    curvature limit and collision-free, with headings; ``seg`` itself when there is none."""
+    curvature limit and collision-free, with headings; ``seg`` itself when there is none.
+    ``seg_free``: ``seg`` is known to be free, so only the poses that moved are checked."""
     kappa_limit = max(max_curvature_1pm * 1.02, float(np.max(_seg_curvature(seg))))
     yaw, kappa_max = _headings_and_curvature(levels, seg.direction, float(seg.poses[0, 2]), float(seg.poses[-1, 2]))
     for r in np.flatnonzero(kappa_max <= kappa_limit).tolist():
         poses = np.column_stack([levels[r].real, levels[r].imag, yaw[r]])
-        if checker is None or checker.all_free(poses):
+        if checker is None or checker.all_free(poses[_moved(seg.poses, poses)] if seg_free else poses):
             return PathSegment(poses, seg.direction)
     return seg
+
+
+def _moved(before: FloatArray, after: FloatArray) -> npt.NDArray[np.bool_]:
+    """Which poses of ``after`` are more than :data:`UNMOVED_POSITION_M` / :data:`UNMOVED_HEADING_RAD`
+    from the same pose of ``before``."""
+    turn = after[:, 2] - before[:, 2]
+    turn -= 2.0 * math.pi * np.rint(turn / (2.0 * math.pi))
+    return np.asarray((np.abs(after[:, 0] - before[:, 0]) > UNMOVED_POSITION_M)
+                      | (np.abs(after[:, 1] - before[:, 1]) > UNMOVED_POSITION_M)
+                      | (np.abs(turn) > UNMOVED_HEADING_RAD))
 
 
 def _headings_and_curvature(z: npt.NDArray[np.complex128], direction: int, yaw0: float,

@@ -200,7 +200,9 @@ class ZonePlanner:
         result = search.search(start, sgoal, start_direction=start_dir)
         if not result.found:
             return ZonePlan(False, result.reason, planning_time_s=self.clock() - t0, expansions=result.expansions)
-        return self.finish(self.shorten(result, checker, sgoal), checker, start_speed_mps, start_time_s, t0)
+        # every pose of the search's and the shortcut's path was checked with this checker
+        return self.finish(self.shorten(result, checker, sgoal), checker, start_speed_mps, start_time_s, t0,
+                           checked=True)
 
     def shorten(self, result: SearchResult, checker: FootprintChecker, goal: SearchGoal) -> SearchResult:
         """Shortcut the path with Reeds-Shepp curves (gear rules kept), unless it already has the
@@ -211,17 +213,20 @@ class ZonePlanner:
             return result
         poses, directions = shortcut_path(result.poses, result.directions, checker, v.turning_radius_m,
                                           self.params.search.sample_spacing_m, goal.start_direction,
-                                          goal.final_direction, min_gear_run_m=self.params.search.step_m)
+                                          goal.final_direction, min_gear_run_m=self.params.search.step_m,
+                                          ruled_out_to_end=result.ruled_out_to_end)
         return SearchResult(True, result.reason, poses, directions, result.cost, result.expansions,
                             result.planning_time_s, result.analytic)
 
     def finish(self, result: SearchResult, checker: FootprintChecker, start_speed_mps: float = 0.0,
-               start_time_s: float = 0.0, t0: float | None = None) -> ZonePlan:
-        """Smooth a found search result and turn it into one trajectory per gear."""
+               start_time_s: float = 0.0, t0: float | None = None, checked: bool = False) -> ZonePlan:
+        """Smooth a found search result and turn it into one trajectory per gear. ``checked``: every
+        pose of ``result`` was found free by ``checker`` (the smoothing then checks only the poses it
+        moves)."""
         t0 = self.clock() - result.planning_time_s if t0 is None else t0
         segments = split_at_cusps(result.poses, result.directions)
         segments = smooth_path(segments, checker, self.params.smoothing_iterations, self.params.smoothing_weight,
-                               self.params.vehicle.max_curvature_1pm)
+                               self.params.vehicle.max_curvature_1pm, segments_free=checked)
         trajectories = segments_to_trajectories(segments, self.params.speed, start_time_s, start_speed_mps)
         poses, directions = _join(segments)
         return ZonePlan(True, "found", poses, directions, tuple(trajectories), self.clock() - t0, result.expansions)

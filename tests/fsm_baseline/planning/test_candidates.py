@@ -6,10 +6,12 @@ import math
 
 import numpy as np
 import pytest
+from shapely.geometry import Polygon, box
 
-from annieway_gym.types import Gear
+from annieway_gym.types import Gear, Pose2D
+from fsm_baseline.planning.hybrid_astar import HybridAStar, SearchGoal, SearchResult
 from fsm_baseline.planning.params import ZonePlannerParams
-from fsm_baseline.planning.reeds_shepp import reeds_shepp_length, reeds_shepp_paths
+from fsm_baseline.planning.reeds_shepp import reeds_shepp_length, reeds_shepp_paths, sample_path
 from fsm_baseline.planning.shortcut import shortcut_path
 from fsm_baseline.planning.zone_map import ZoneMap, port_pose
 from fsm_baseline.planning.zone_planner import ZoneGoal, ZonePlanner, footprints_along
@@ -73,3 +75,52 @@ def test_shortcut_never_lengthens_and_keeps_the_ends(sample_zone: ZoneMap, param
     assert abs(math.remainder(new[-1, 2] - poses[-1, 2], 2 * math.pi)) < 1e-6
     assert planner.base_checker.all_free(new)
     assert set(np.unique(new_dirs)) <= {1.0}
+
+
+def _leave_search(zone: ZoneMap, params: ZonePlannerParams,
+                  spot_id: str) -> tuple[ZonePlanner, SearchGoal, SearchResult]:
+    zone = zone.with_parked_cars(zone.neighbour_spots(spot_id), params.vehicle)
+    planner = ZonePlanner.from_zone_map(zone, params)
+    exit_pose = port_pose(zone.exits[0], planner.base_checker, params.vehicle, entering=False)
+    assert exit_pose is not None
+    goal = ZoneGoal.leave_spot(exit_pose)
+    sgoal = SearchGoal(goal.pose, goal.final_direction, goal.start_direction, "leave")
+    search = HybridAStar(planner.base_checker, params.vehicle, params.search)
+    return planner, sgoal, search.search(zone.spot(spot_id).parked_pose(params.vehicle), sgoal)
+
+
+@pytest.mark.parametrize("spot_id", ["14.1", "14.2", "14.5"])
+def test_ruled_out_stretches_are_blocked_and_skipping_them_keeps_the_shortcut(
+        sample_zone: ZoneMap, params: ZonePlannerParams, spot_id: str) -> None:
+    """From every pose index the candidate stage reports, every Reeds-Shepp word to the path's end
+    that is shorter than the rest of the path and obeys the gear rule is blocked (checked densely
+    here, word by word); the shortcut that skips those stretches returns the same path."""
+    planner, goal, result = _leave_search(sample_zone, params, spot_id)
+    assert result.found and result.expansions == 0  # the candidate stage's answer
+    assert result.ruled_out_to_end and result.ruled_out_to_end[0] == 0
+    poses, checker, step = result.poses, planner.base_checker, params.search.step_m
+    along = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(poses[:, 0]), np.diff(poses[:, 1])))])
+    end = tuple(poses[-1])
+    for i in result.ruled_out_to_end:
+        start = tuple(poses[i])
+        for path in reeds_shepp_paths(start, end, 5.0):
+            if path.length_m >= along[-1] - along[i] - 0.05:
+                break
+            if not path.obeys(goal.start_direction if i == 0 else None, goal.final_direction, step):
+                continue
+            assert not checker.path_free(sample_path(start, path, params.search.sample_spacing_m)[0][1:])
+    args = (result.poses, result.directions, checker, 5.0, params.search.sample_spacing_m, goal.start_direction,
+            goal.final_direction)
+    full = shortcut_path(*args, min_gear_run_m=step)
+    skipped = shortcut_path(*args, min_gear_run_m=step, ruled_out_to_end=result.ruled_out_to_end)
+    for a, b in zip(full, skipped, strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_a_searched_path_reports_no_ruled_out_stretches(open_lot: Polygon, params: ZonePlannerParams) -> None:
+    # a wall across the lot with a gap: no Reeds-Shepp word or lead combination gets through
+    planner = ZonePlanner(open_lot, [box(18.0, 0.0, 20.0, 15.0)], params)
+    search = HybridAStar(planner.base_checker, params.vehicle, params.search)
+    result = search.search(Pose2D(5.0, 5.0, 0.0), SearchGoal(Pose2D(33.0, 5.0, 0.0), final_direction=1))
+    assert result.found and result.expansions > 0
+    assert result.ruled_out_to_end == ()

@@ -137,3 +137,74 @@ def test_split_at_cusps_matches_the_pose_by_pose_split() -> None:
         want = _split_reference(poses, directions)
         assert [s.direction for s in got] == [s.direction for s in want]
         assert all(np.array_equal(a.poses, b.poses) for a, b in zip(got, want, strict=True))
+
+
+@pytest.mark.parametrize("spot_id", ["14.1", "14.5"])
+def test_smoothing_known_free_segments_checks_only_moved_poses(sample_zone: ZoneMap, params: ZonePlannerParams,
+                                                               spot_id: str) -> None:
+    """On the planner's own (checked) segments, checking only the poses smoothing moves picks
+    the level that checking every pose picks."""
+    from fsm_baseline.planning.trajectory import smooth_path
+
+    zone = sample_zone.with_parked_cars(sample_zone.neighbour_spots(spot_id), params.vehicle)
+    planner = ZonePlanner.from_zone_map(zone, params)
+    checker = planner.base_checker
+    spot = zone.spot(spot_id)
+    exit_pose = port_pose(zone.exits[0], checker, params.vehicle, entering=False)
+    assert exit_pose is not None
+    search = planner.plan(spot.parked_pose(params.vehicle), ZoneGoal.leave_spot(exit_pose))
+    assert search.found
+    kmax = params.vehicle.max_curvature_1pm
+    raw = split_at_cusps(search.poses, search.directions)
+    wiggled = []
+    for seg in raw:
+        w = seg.poses.copy()
+        w[3:-3, 1] += 0.02 * np.sin(np.arange(w.shape[0] - 6))
+        if checker.all_free(w):
+            wiggled.append(PathSegment(w, seg.direction))
+    for segs in (raw, wiggled):
+        full = smooth_path(segs, checker, params.smoothing_iterations, params.smoothing_weight, kmax)
+        fast = smooth_path(segs, checker, params.smoothing_iterations, params.smoothing_weight, kmax,
+                           segments_free=True)
+        for a, b in zip(full, fast, strict=True):
+            assert np.array_equal(a.poses, b.poses)
+
+
+class _FarMoveChecker:
+    """A stand-in checker: a pose is blocked when it lies farther than ``limit_m`` from every pose
+    of ``reference`` (an obstacle wherever smoothing moves the car too far); counts checked poses."""
+
+    def __init__(self, reference: np.ndarray, limit_m: float) -> None:
+        self.reference, self.limit_m, self.checked = reference, limit_m, 0
+
+    def all_free(self, poses: np.ndarray) -> bool:
+        self.checked += poses.shape[0]
+        d = np.hypot(poses[:, None, 0] - self.reference[None, :, 0], poses[:, None, 1] - self.reference[None, :, 1])
+        return bool(np.all(d.min(axis=1) <= self.limit_m))
+
+
+def test_smoothing_known_free_segment_still_rejects_a_move_into_an_obstacle(params: ZonePlannerParams) -> None:
+    """A kinked segment: the poses smoothing moves are checked, so a level that moves the car into
+    an obstacle is not taken, with or without ``segments_free``; the unmoved ones are not checked."""
+    from fsm_baseline.planning.trajectory import _moved, smooth_path
+
+    s = np.linspace(0.0, 12.0, 121)
+    yaw = np.where(s < 6.0, 0.0, 0.3)
+    x = np.concatenate([[0.0], np.cumsum(0.1 * np.cos(yaw[:-1]))]) + 5.0
+    y = np.concatenate([[0.0], np.cumsum(0.1 * np.sin(yaw[:-1]))]) + 10.0
+    seg = PathSegment(np.column_stack([x, y, yaw]), 1)
+    kmax = params.vehicle.max_curvature_1pm
+    unchecked = smooth_path([seg], None, 60, 0.05, kmax)[0]
+    moved = _moved(seg.poses, unchecked.poses)
+    assert 0 < int(np.count_nonzero(moved)) < seg.poses.shape[0]
+    largest_move = float(np.max(np.hypot(*(unchecked.poses[:, :2] - seg.poses[:, :2]).T)))
+    assert largest_move > 1e-3
+    outs = []
+    for flag in (False, True):
+        checker = _FarMoveChecker(seg.poses, 0.5 * largest_move)
+        out = smooth_path([seg], checker, 60, 0.05, kmax, segments_free=flag)[0]  # type: ignore[arg-type]
+        assert checker.all_free(out.poses)
+        assert not np.array_equal(out.poses, unchecked.poses)
+        outs.append((out, checker.checked))
+    assert np.array_equal(outs[0][0].poses, outs[1][0].poses)
+    assert outs[1][1] < outs[0][1]
