@@ -131,7 +131,8 @@ class _Polyline:
     compressed, so the segments that overlap an arc-length window are one contiguous slice.
     """
 
-    __slots__ = ("ax", "ay", "count", "dx", "dy", "index", "length_sq", "s_hi", "s_lo", "t_hi", "t_lo", "x", "y")
+    __slots__ = ("_columns", "ax", "ay", "count", "dx", "dy", "index", "length_sq", "s_hi", "s_lo", "t_hi", "t_lo",
+                 "x", "y")
 
     def __init__(self, x: FloatArray, y: FloatArray, s_m: FloatArray,
                  delta: tuple[FloatArray, FloatArray] | None = None) -> None:
@@ -155,6 +156,14 @@ class _Polyline:
         self.t_lo, self.t_hi = np.zeros(self.count), np.ones(self.count)
         if self.count:
             self.t_lo[0], self.t_hi[-1] = -math.inf, math.inf
+        self._columns: tuple[list[float], ...] | None = None
+
+    def columns(self) -> tuple[list[float], ...]:
+        """(ax, ay, dx, dy, length_sq, t_lo, t_hi) as Python lists, built on the first projection."""
+        if self._columns is None:
+            self._columns = (self.ax.tolist(), self.ay.tolist(), self.dx.tolist(), self.dy.tolist(),
+                             self.length_sq.tolist(), self.t_lo.tolist(), self.t_hi.tolist())
+        return self._columns
 
 
 class _Path:
@@ -239,16 +248,27 @@ def _project(line: _Polyline, heading_rad: list[float], s_m: list[float], qx: fl
         lo, hi = bisect_left(line.s_hi, window[0]), bisect_right(line.s_lo, window[1])
         if lo >= hi:
             lo, hi = 0, line.count
-        ax, ay, dx, dy = line.ax[lo:hi], line.ay[lo:hi], line.dx[lo:hi], line.dy[lo:hi]
-        t = np.minimum(np.maximum(((qx - ax) * dx + (qy - ay) * dy) / line.length_sq[lo:hi], line.t_lo[lo:hi]),
-                       line.t_hi[lo:hi])
-        off_x = qx - (ax + dx * t)
-        off_y = qy - (ay + dy * t)
-        k = int((off_x * off_x + off_y * off_y).argmin())
-        tk, ex, ey = float(t[k]), float(off_x[k]), float(off_y[k])
-        dx_k, dy_k = float(dx[k]), float(dy[k])
-        i = line.index[lo + k]
-        seg_len = math.sqrt(float(line.length_sq[lo + k]))
+        # one pass over the window's segments on Python floats: the element-wise operations of the
+        # array form in the same order (the same IEEE results), the first nearest segment as argmin's
+        ax, ay, dx, dy, length_sq, t_lo, t_hi = line.columns()
+        best = math.inf
+        k = lo
+        tk = ex = ey = 0.0
+        for j in range(lo, hi):
+            axj, ayj, dxj, dyj = ax[j], ay[j], dx[j], dy[j]
+            t = ((qx - axj) * dxj + (qy - ayj) * dyj) / length_sq[j]
+            bound = t_lo[j]
+            t = t if t >= bound else bound  # np.maximum
+            bound = t_hi[j]
+            t = t if t <= bound else bound  # np.minimum
+            off_x = qx - (axj + dxj * t)
+            off_y = qy - (ayj + dyj * t)
+            d2 = off_x * off_x + off_y * off_y
+            if d2 < best:
+                best, k, tk, ex, ey = d2, j, t, off_x, off_y
+        dx_k, dy_k = dx[k], dy[k]
+        i = line.index[k]
+        seg_len = math.sqrt(length_sq[k])
         ux, uy = dx_k / seg_len, dy_k / seg_len
         h = heading_rad[i]
         if ux * math.cos(h) + uy * math.sin(h) < 0.0:  # reverse: the path runs against the body heading
