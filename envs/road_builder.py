@@ -51,6 +51,8 @@ class GraphLane(AbstractLane):
         self._ax, self._ay = pts[:-1, 0].copy(), pts[:-1, 1].copy()
         self._sx, self._sy = seg[:, 0].copy(), seg[:, 1].copy()
         self._l2_list: list[float] = self._l2.tolist()
+        self._seg_rows: list[tuple[float, float, float, float, float]] = list(zip(
+            self._ax.tolist(), self._ay.tolist(), self._sx.tolist(), self._sy.tolist(), self._l2_list, strict=True))
         self.seg_heading = np.arctan2(seg[:, 1], seg[:, 0])
         self.heading_list: list[float] = self.seg_heading.tolist()
         self.length = float(self.cum[-1])
@@ -83,18 +85,27 @@ class GraphLane(AbstractLane):
 
     def local_xy(self, x_m: float, y_m: float) -> tuple[float, float]:
         """(station, signed lateral offset) of a point: the first nearest segment, the end segments
-        extended. The ego locates itself every frame, so this is a short run of array calls on
-        precomputed columns."""
-        sx, sy = self._sx, self._sy
-        rx, ry = x_m - self._ax, y_m - self._ay
-        t = (rx * sx + ry * sy) / self._l2
-        tc = np.minimum(np.maximum(t, 0.0), 1.0)
-        ex, ey = rx - sx * tc, ry - sy * tc
-        i = int((ex * ex + ey * ey).argmin())
-        ln = math.sqrt(self._l2_list[i])
-        ti = float(t[i]) if i in (0, len(self._l2_list) - 1) else float(tc[i])
+        extended. The ego locates itself every frame (on lanes of a few tens of segments), so this is
+        one pass over precomputed per-segment rows on Python floats: the element-wise operations of
+        the array form in the same order, the first nearest segment as ``argmin`` picks it."""
+        best = math.inf
+        i = 0
+        bt = btc = brx = bry = 0.0
+        for j, (ax, ay, sx, sy, l2) in enumerate(self._seg_rows):
+            rx, ry = x_m - ax, y_m - ay
+            t = (rx * sx + ry * sy) / l2
+            tc = t if t >= 0.0 else 0.0  # np.maximum(t, 0.0)
+            tc = tc if tc <= 1.0 else 1.0  # np.minimum(tc, 1.0)
+            ex, ey = rx - sx * tc, ry - sy * tc
+            d2 = ex * ex + ey * ey
+            if d2 < best:
+                best, i, bt, btc, brx, bry = d2, j, t, tc, rx, ry
+        rows = self._seg_rows
+        ln = math.sqrt(rows[i][4])
+        ti = bt if i in (0, len(rows) - 1) else btc
         lon = self.cum_list[i] + ti * ln
-        lat = (float(sx[i]) * float(ry[i]) - float(sy[i]) * float(rx[i])) / ln
+        _, _, sx, sy, _ = rows[i]
+        lat = (sx * bry - sy * brx) / ln
         return lon, lat
 
     @classmethod
