@@ -169,9 +169,9 @@ def _pick_level(seg: PathSegment, levels: npt.NDArray[np.complex128], checker: F
     curvature limit and collision-free, with headings; ``seg`` itself when there is none.
     ``seg_free``: ``seg`` is known to be free, so only the poses that moved are checked."""
     kappa_limit = max(max_curvature_1pm * 1.02, float(np.max(_seg_curvature(seg))))
-    yaw, kappa_max = _headings_and_curvature(levels, seg.direction, float(seg.poses[0, 2]), float(seg.poses[-1, 2]))
+    mid, kappa_max = _headings_and_curvature(levels, seg.direction, float(seg.poses[0, 2]), float(seg.poses[-1, 2]))
     for r in np.flatnonzero(kappa_max <= kappa_limit).tolist():
-        poses = np.column_stack([levels[r].real, levels[r].imag, yaw[r]])
+        poses = np.column_stack([levels[r].real, levels[r].imag, np.unwrap(mid[r])])
         if checker is None or checker.all_free(poses[_moved(seg.poses, poses)] if seg_free else poses):
             return PathSegment(poses, seg.direction)
     return seg
@@ -190,7 +190,9 @@ def _moved(before: FloatArray, after: FloatArray) -> npt.NDArray[np.bool_]:
 def _headings_and_curvature(z: npt.NDArray[np.complex128], direction: int, yaw0: float,
                             yaw1: float) -> tuple[FloatArray, FloatArray]:
     """For positions ``z`` (L, N) (x + iy, one path per row): the headings :func:`_headings` gives
-    each row (ends held at ``yaw0``, ``yaw1``) and each row's largest curvature |dyaw| / ds."""
+    each row (ends held at ``yaw0``, ``yaw1``) before unwrapping (``np.unwrap`` of a row gives
+    them), and each row's largest curvature |dyaw| / ds. The heading steps are wrapped into
+    [-pi, pi] as ``np.unwrap`` would, so no row is unwrapped here."""
     dz = np.diff(z, axis=1)
     chord = np.arctan2(dz.imag, dz.real) + (0.0 if direction > 0 else math.pi)
     mid = np.empty(z.shape)
@@ -199,14 +201,23 @@ def _headings_and_curvature(z: npt.NDArray[np.complex128], direction: int, yaw0:
     if z.shape[1] > 2:
         a, b = chord[:, :-1], chord[:, 1:]
         mid[:, 1:-1] = a + 0.5 * np.angle(np.exp(1j * (b - a)))
-    yaw = np.unwrap(mid, axis=1)
     ds = np.hypot(dz.real, dz.imag)
-    return yaw, np.max(np.abs(np.diff(yaw, axis=1)) / np.maximum(ds, 1e-9), axis=1)
+    return mid, np.max(_wrapped_step(mid[:, 1:] - mid[:, :-1]) / np.maximum(ds, 1e-9), axis=1)
+
+
+def _wrapped_step(step: FloatArray) -> FloatArray:
+    """|step| of headings after ``np.unwrap``: steps of at least pi are taken modulo 2 pi."""
+    a = np.abs(step)
+    big = a >= math.pi
+    if np.any(big):
+        a[big] = np.abs(np.mod(step[big] + math.pi, 2.0 * math.pi) - math.pi)
+    return a
 
 
 def _seg_curvature(seg: PathSegment) -> FloatArray:
     ds = np.hypot(np.diff(seg.poses[:, 0]), np.diff(seg.poses[:, 1]))
-    return np.asarray(np.abs(np.diff(np.unwrap(seg.poses[:, 2]))) / np.maximum(ds, 1e-9))
+    yaw = seg.poses[:, 2]
+    return np.asarray(_wrapped_step(yaw[1:] - yaw[:-1]) / np.maximum(ds, 1e-9))
 
 
 def _speed_profile(ds: FloatArray, curvature: FloatArray, v_max: float, speed: SpeedParams,

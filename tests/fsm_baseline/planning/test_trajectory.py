@@ -208,3 +208,15 @@ def test_smoothing_known_free_segment_still_rejects_a_move_into_an_obstacle(para
         outs.append((out, checker.checked))
     assert np.array_equal(outs[0][0].poses, outs[1][0].poses)
     assert outs[1][1] < outs[0][1]
+
+
+def test_wrapped_heading_steps_match_unwrap() -> None:
+    from fsm_baseline.planning.trajectory import _wrapped_step
+
+    rng = np.random.default_rng(7)
+    yaw = np.cumsum(rng.normal(0.0, 0.8, 400))
+    wrapped = np.angle(np.exp(1j * yaw))  # jumps of about 2 pi where the heading crosses +-pi
+    wrapped[::37] += 2.0 * math.pi  # and some whole turns
+    want = np.abs(np.diff(np.unwrap(wrapped)))
+    np.testing.assert_allclose(_wrapped_step(np.diff(wrapped)), want, atol=1e-9)
+    assert np.array_equal(_wrapped_step(np.array([0.1, -0.2, math.pi, -math.pi])), [0.1, 0.2, math.pi, math.pi])
