@@ -597,12 +597,14 @@ class TrafficManager:
         """The ego in the box 40 m ahead of an NPC (and beside its path) leads it, if nearer than its leader."""
         ex, ey, elen, ewid = ego.x_m, ego.y_m, ego.length_m, ego.width_m
         s_l = self._s_l
-        for i, (x, y, ci, si, hi, wi, li) in enumerate(zip(self._x, self._y, self._cos, self._sin, self._h,
-                                                          self._width_l, self._length_l, strict=True)):
+        i = -1
+        for x, y, ci, si in zip(self._x, self._y, self._cos, self._sin, strict=True):
+            i += 1
             dx, dy = ex - x, ey - y
             lon = dx * ci + dy * si
             if not 0 < lon < 40.0:
                 continue
+            hi, wi, li = self._h[i], self._width_l[i], self._length_l[i]
             lat = -dx * si + dy * ci
             rel = ego.yaw_rad - hi  # the ego's half extent across this NPC's heading
             across_e = 0.5 * (abs(math.sin(rel)) * elen + abs(math.cos(rel)) * ewid)
@@ -630,14 +632,14 @@ class TrafficManager:
         cut = self._pair_reach_m
         cut2 = cut * cut
         order = sorted(range(n), key=xs.__getitem__)
-        rows = [(j, xs[j], ys[j], cs[j], sns[j]) for j in order]
+        rows = [(j, xs[j], ys[j], cs[j], sns[j], diag[j], widths[j], lengths[j]) for j in order]
         best_g = [1e6] * n
         best_j = [-1] * n
         contacts: list[tuple[int, int]] = []
         for a in range(n - 1):
-            i, xi, yi, ci, si = rows[a]
+            i, xi, yi, ci, si, diag_i, width_i, length_i = rows[a]
             for b in range(a + 1, n):
-                j, xj, yj, cj, sj = rows[b]
+                j, xj, yj, cj, sj, diag_j, width_j, length_j = rows[b]
                 if xj - xi > cut:
                     break
                 dx, dy = xj - xi, yj - yi
@@ -646,23 +648,23 @@ class TrafficManager:
                 d2 = dx * dx + dy * dy
                 if d2 > cut2:
                     continue
-                dd = (diag[i] + diag[j]) / 2
+                dd = (diag_i + diag_j) / 2
                 if d2 < dd * dd:
                     contacts.append((i, j) if i < j else (j, i))
                 if not ci * cj + si * sj > _COS_40:
                     continue  # not heading the same way: neither leads the other
-                reach = (widths[i] + widths[j]) / 2 + 0.3
+                reach = (width_i + width_j) / 2 + 0.3
                 # j ahead of i
                 lon = dx * ci + dy * si
                 if 0 < lon < 40.0 and abs(-dx * si + dy * ci) < reach:
-                    g = lon - (lengths[i] + lengths[j]) / 2
+                    g = lon - (length_i + length_j) / 2
                     if g < best_g[i] or (g == best_g[i] and j < best_j[i]):
                         best_g[i], best_j[i] = g, j
                 # i ahead of j
                 rdx, rdy = xi - xj, yi - yj
                 lon = rdx * cj + rdy * sj
                 if 0 < lon < 40.0 and abs(-rdx * sj + rdy * cj) < reach:
-                    g = lon - (lengths[j] + lengths[i]) / 2
+                    g = lon - (length_j + length_i) / 2
                     if g < best_g[j] or (g == best_g[j] and i < best_j[j]):
                         best_g[j], best_j[j] = g, i
         v = self._v_l
