@@ -155,26 +155,58 @@ def smooth_path(segments: Sequence[PathSegment], checker: FootprintChecker | Non
         snapshots.append(z.copy())
     levels = np.stack(snapshots[::-1])  # largest level first
     begin = 0
+    picks: list[_LevelPick] = []
     for k in todo:
-        seg = segments[k]
-        n = seg.poses.shape[0]
-        out[k] = _pick_level(seg, levels[:, begin: begin + n], checker, max_curvature_1pm, segments_free)
+        n = segments[k].poses.shape[0]
+        picks.append(_LevelPick(segments[k], levels[:, begin: begin + n], max_curvature_1pm, segments_free))
         begin += n
+    # every segment's first candidate level in one check, then (rarely) the next levels one by one
+    first = [pick.next_poses() for pick in picks]
+    verdicts = _checks(checker, [pick.to_check(poses) for pick, poses in zip(picks, first, strict=True)])
+    for k, pick, poses, ok in zip(todo, picks, first, verdicts, strict=True):
+        while poses is not None and not ok:
+            poses = pick.next_poses()
+            ok = poses is not None and _checks(checker, [pick.to_check(poses)])[0]
+        out[k] = pick.seg if poses is None else PathSegment(poses, pick.seg.direction)
     return out
 
 
-def _pick_level(seg: PathSegment, levels: npt.NDArray[np.complex128], checker: FootprintChecker | None,
-                max_curvature_1pm: float, seg_free: bool = False) -> PathSegment:
-    """The first row of ``levels`` (smoothed positions of ``seg``, largest level first) within the
-    curvature limit and collision-free, with headings; ``seg`` itself when there is none.
-    ``seg_free``: ``seg`` is known to be free, so only the poses that moved are checked."""
-    kappa_limit = max(max_curvature_1pm * 1.02, float(np.max(_seg_curvature(seg))))
-    mid, kappa_max = _headings_and_curvature(levels, seg.direction, float(seg.poses[0, 2]), float(seg.poses[-1, 2]))
-    for r in np.flatnonzero(kappa_max <= kappa_limit).tolist():
-        poses = np.column_stack([levels[r].real, levels[r].imag, np.unwrap(mid[r])])
-        if checker is None or checker.all_free(poses[_moved(seg.poses, poses)] if seg_free else poses):
-            return PathSegment(poses, seg.direction)
-    return seg
+class _LevelPick:
+    """The rows of ``levels`` (smoothed positions of ``seg``, largest level first) within the
+    curvature limit, one by one with headings; the first collision-free one is the segment's
+    smoothed result (``seg`` itself when there is none). ``seg_free``: ``seg`` is known to be
+    free, so only the poses that moved are checked."""
+
+    def __init__(self, seg: PathSegment, levels: npt.NDArray[np.complex128], max_curvature_1pm: float,
+                 seg_free: bool) -> None:
+        self.seg, self.levels, self.seg_free = seg, levels, seg_free
+        kappa_limit = max(max_curvature_1pm * 1.02, float(np.max(_seg_curvature(seg))))
+        self.mid, kappa_max = _headings_and_curvature(levels, seg.direction, float(seg.poses[0, 2]),
+                                                      float(seg.poses[-1, 2]))
+        self.rows = np.flatnonzero(kappa_max <= kappa_limit).tolist()
+
+    def next_poses(self) -> FloatArray | None:
+        if not self.rows:
+            return None
+        r = self.rows.pop(0)
+        return np.column_stack([self.levels[r].real, self.levels[r].imag, np.unwrap(self.mid[r])])
+
+    def to_check(self, poses: FloatArray | None) -> FloatArray:
+        if poses is None:
+            return np.zeros((0, 3))
+        return poses[_moved(self.seg.poses, poses)] if self.seg_free else poses
+
+
+def _checks(checker: FootprintChecker | None, poses: list[FloatArray]) -> list[bool]:
+    """Whether each of ``poses`` is entirely free, all in one call of the checker."""
+    if checker is None:
+        return [True] * len(poses)
+    sizes = np.array([p.shape[0] for p in poses])
+    if not sizes.sum():
+        return [True] * len(poses)
+    blocked = np.concatenate([[0], np.cumsum(~checker.free(np.concatenate(poses)))])
+    ends = np.cumsum(sizes)
+    return (blocked[ends] == blocked[ends - sizes]).tolist()
 
 
 def _moved(before: FloatArray, after: FloatArray) -> npt.NDArray[np.bool_]:

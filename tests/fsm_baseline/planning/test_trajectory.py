@@ -177,10 +177,13 @@ class _FarMoveChecker:
     def __init__(self, reference: np.ndarray, limit_m: float) -> None:
         self.reference, self.limit_m, self.checked = reference, limit_m, 0
 
-    def all_free(self, poses: np.ndarray) -> bool:
+    def free(self, poses: np.ndarray) -> np.ndarray:
         self.checked += poses.shape[0]
         d = np.hypot(poses[:, None, 0] - self.reference[None, :, 0], poses[:, None, 1] - self.reference[None, :, 1])
-        return bool(np.all(d.min(axis=1) <= self.limit_m))
+        return np.asarray(d.min(axis=1) <= self.limit_m)
+
+    def all_free(self, poses: np.ndarray) -> bool:
+        return bool(np.all(self.free(poses)))
 
 
 def test_smoothing_known_free_segment_still_rejects_a_move_into_an_obstacle(params: ZonePlannerParams) -> None:
@@ -220,3 +223,21 @@ def test_wrapped_heading_steps_match_unwrap() -> None:
     want = np.abs(np.diff(np.unwrap(wrapped)))
     np.testing.assert_allclose(_wrapped_step(np.diff(wrapped)), want, atol=1e-9)
     assert np.array_equal(_wrapped_step(np.array([0.1, -0.2, math.pi, -math.pi])), [0.1, 0.2, math.pi, math.pi])
+
+
+def test_one_check_for_many_pose_sets_splits_the_verdicts() -> None:
+    from fsm_baseline.planning.trajectory import _checks
+
+    class Blocks:
+        calls = 0
+
+        def free(self, poses: np.ndarray) -> np.ndarray:
+            Blocks.calls += 1
+            return np.asarray(poses[:, 0] < 10.0)
+
+    sets = [np.zeros((3, 3)), np.zeros((0, 3)), np.full((2, 3), 11.0), np.zeros((1, 3)), np.zeros((0, 3))]
+    sets[3][0, 0] = 10.5
+    assert _checks(Blocks(), sets) == [True, True, False, False, True]  # type: ignore[arg-type]
+    assert Blocks.calls == 1
+    assert _checks(None, sets) == [True] * 5
+    assert _checks(Blocks(), [np.zeros((0, 3))]) == [True]  # type: ignore[arg-type]
