@@ -22,7 +22,7 @@ from shapely.geometry import LineString, Point
 
 from annieway_gym.routing import RouteError
 from annieway_gym.types import FloatArray, Pose2D, StaticObstacle, TrackedObject, TurnSignal
-from annieway_gym.world.road_graph import NodeKind
+from annieway_gym.world.road_graph import Edge, EdgeKind, NodeKind
 from fsm_baseline.hsm.engine import Result, reacts
 from fsm_baseline.hsm.events import EvProcess
 from fsm_baseline.planning.free_navigation import FreeNavigator, reentry_pose
@@ -163,6 +163,24 @@ class FreeSpaceManoeuvre(PlannerState):
         assert lane_xy_m is not None
         return self.navigator.plan_to_lane(rear, lane_xy_m, static, objects, min_ahead_m)
 
+    def kturn(self, rear: Pose2D, before: Edge, after: Edge) -> ZonePlan:
+        """A K-turn from ``before``'s lane onto ``after``'s (its oncoming lane), planned in the B-shaped
+        space of the two lane strips (paper §IV-B4)."""
+        ctx = self.ctx
+        graph = ctx.require_graph()
+        cur = graph.lane_polyline(before.lane_id) if before.lane_id is not None else before.polyline
+        onc = graph.lane_polyline(after.lane_id) if after.lane_id is not None else after.polyline
+        w_cur, w_onc = before.width_m, after.width_m
+        # the B-shaped space is the union of the two lane strips: where the RNDF leaves a gap between
+        # the centre lines (a median, or coarse geometry), widen both strips until they meet
+        gap = LineString(onc).distance(Point(rear.x_m, rear.y_m))
+        if gap > 0.5 * (w_cur + w_onc) - 0.2:
+            w_cur = w_onc = gap + 0.4
+        static, objects = self.obstacles()
+        params = kturn_params(planner_params(ctx.params, ctx.ego))
+        return plan_kturn(rear, cur, onc, w_cur, w_onc, [*static, *objects], params=params,
+                          goal_ahead_m=0.5 * ctx.ego.length_m)
+
     def count_failure(self) -> bool:
         """Count a failed recovery; true when the specific recoveries are exhausted."""
         ctx = self.ctx
@@ -223,18 +241,7 @@ class DriveKTurn(FreeSpaceManoeuvre):
             return ZonePlan(False, "the U-turn has no lane before or after it on the route")
         before = graph.edges[route.edges[self.uturn_index - 1]]
         after = graph.edges[route.edges[self.uturn_index + 1]]
-        cur = graph.lane_polyline(before.lane_id) if before.lane_id is not None else before.polyline
-        onc = graph.lane_polyline(after.lane_id) if after.lane_id is not None else after.polyline
-        w_cur, w_onc = before.width_m, after.width_m
-        # the B-shaped space is the union of the two lane strips: where the RNDF leaves a gap between
-        # the centre lines (a median, or coarse geometry), widen both strips until they meet
-        gap = LineString(onc).distance(Point(rear.x_m, rear.y_m))
-        if gap > 0.5 * (w_cur + w_onc) - 0.2:
-            w_cur = w_onc = gap + 0.4
-        static, objects = self.obstacles()
-        params = kturn_params(planner_params(ctx.params, ctx.ego))
-        return plan_kturn(rear, cur, onc, w_cur, w_onc, [*static, *objects], params=params,
-                          goal_ahead_m=0.5 * ctx.ego.length_m)
+        return self.kturn(rear, before, after)
 
 
 class DriveRecover(FreeSpaceManoeuvre):
@@ -259,6 +266,9 @@ class DriveRecover(FreeSpaceManoeuvre):
     def make_plan(self, rear: Pose2D) -> ZonePlan | None:
         scene = self.ctx.require_scene()
         return self.navigate(rear, None, scene.ahead.polyline, self.ctx.params.recover_distance_m)
+
+
+UTURN_HEADING_RAD = 2.3  # the route's first lane runs this far against the car's heading: a U-turn
 
 
 class GetBackOnTrack(FreeSpaceManoeuvre):
@@ -288,8 +298,36 @@ class GetBackOnTrack(FreeSpaceManoeuvre):
     def make_plan(self, rear: Pose2D) -> ZonePlan | None:
         ctx = self.ctx
         scene = ctx.require_scene()
+        uturn = self.uturn_lanes()
+        if uturn is not None:  # the new route starts on the oncoming lane beside the car: a U-turn
+            return self.kturn(rear, *uturn)
         ahead = ctx.params.reentry_ahead_m * (1.0 + 0.5 * self.failed_plans)  # further out on every retry
         return self.navigate(rear, None, scene.ahead.polyline, ahead)
+
+    def uturn_lanes(self) -> tuple[Edge, Edge] | None:
+        """(the car's lane, the route's first lane) when that lane runs against the car right beside it.
+
+        A reroute around a blockade typically starts on the oncoming lane: turning there is the
+        K-turn planner's job (two lane strips), which free navigation over the whole road area does
+        not find within its budget.
+        """
+        ctx = self.ctx
+        graph = ctx.require_graph()
+        route = ctx.route
+        if route is None or not route.edges:
+            return None
+        first = graph.edges[route.edges[0]]
+        if first.kind is not EdgeKind.LANE:
+            return None
+        matches = graph.nearest_edges(ctx.ego.pose, max_distance_m=2.0 * first.width_m)
+        on_first = next((m for m in matches if m.edge == first.index), None)
+        if on_first is None or on_first.heading_error_rad < UTURN_HEADING_RAD:
+            return None
+        own = next((graph.edges[m.edge] for m in matches if m.edge != first.index and m.heading_error_rad < 0.6
+                    and graph.edges[m.edge].kind is EdgeKind.LANE), None)
+        if own is None or on_first.distance_m > 0.5 * (own.width_m + first.width_m) + own.width_m:
+            return None
+        return own, first
 
 
 class GlobalRecover(FreeSpaceManoeuvre):

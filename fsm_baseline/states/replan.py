@@ -3,8 +3,9 @@
 ``Reroute`` marks the blocked edge (set by whoever detected the blockade), plans a new route from
 the current pose and heading through the remaining checkpoints (the start edge is the first
 edge by distance and direction that is not blocked and reaches the next checkpoint) and hands
-over to ``GetBackOnTrack``, which brings the car onto the new route's first lane (a U-turn when
-that lane is the oncoming one) with free navigation. No route at all: ``GlobalRecover``.
+over to ``GetBackOnTrack``, which brings the car onto the new route's first lane: with the K-turn
+planner when that lane is the oncoming one beside the car (a U-turn at a blockade), else with free
+navigation. No route at all: ``GlobalRecover``.
 """
 
 from __future__ import annotations
