@@ -165,6 +165,45 @@ def boxes_overlap(a: np.ndarray, b: np.ndarray) -> bool:
     return True
 
 
+def _corners(x: float, y: float, h: float, length: float, width: float) -> list[tuple[float, float]]:
+    """:func:`_box`'s corners (the same floats) as Python tuples."""
+    c, s = math.cos(h), math.sin(h)
+    dx, dy = length / 2, width / 2
+    return [(x + c * dx - s * dy, y + s * dx + c * dy), (x - c * dx - s * dy, y - s * dx + c * dy),
+            (x - c * dx + s * dy, y - s * dx - c * dy), (x + c * dx + s * dy, y + s * dx - c * dy)]
+
+
+def corners_overlap(a: list[tuple[float, float]], b: list[tuple[float, float]]) -> bool:
+    """:func:`boxes_overlap` of two corner lists, with its decision.
+
+    The separating-axis test on Python floats, deciding only where the result is beyond doubt:
+    numpy's products of the corners with the edge normals can differ from these in the last bits
+    (a matrix product may fuse a multiply-add), by far less than ``tol``; any axis whose gap or
+    overlap is within ``tol`` goes to :func:`boxes_overlap` itself, so the answer is always its answer.
+    """
+    scale = 1.0
+    for px, py in a + b:
+        m = abs(px) + abs(py)
+        scale = m if m > scale else scale
+    tol = 1e-9 * scale * scale
+    doubt = False
+    for poly in (a, b):
+        for k in range(4):
+            x0, y0 = poly[k]
+            x1, y1 = poly[(k + 1) % 4]
+            nx, ny = -(y1 - y0), x1 - x0
+            pa = [px * nx + py * ny for px, py in a]
+            pb = [px * nx + py * ny for px, py in b]
+            gap = max(min(pb) - max(pa), min(pa) - max(pb))
+            if gap > tol:
+                return False
+            if gap >= -tol:
+                doubt = True
+    if doubt:
+        return boxes_overlap(np.array(a), np.array(b))
+    return True
+
+
 class TrafficManager:
     """All NPCs of one env (see the module docstring)."""
 
@@ -854,8 +893,8 @@ class TrafficManager:
             dx, dy = x - ex, y - ey
             if dx * dx + dy * dy < r * r:
                 if eb is None:
-                    eb = _box(ex, ey, ego.yaw_rad, ego.length_m, ego.width_m)
-                if boxes_overlap(eb, _box(x, y, self._h[i], self._length_l[i], self._width_l[i])):
+                    eb = _corners(ex, ey, ego.yaw_rad, ego.length_m, ego.width_m)
+                if corners_overlap(eb, _corners(x, y, self._h[i], self._length_l[i], self._width_l[i])):
                     hits.append(self.vehicles[i].vehicle_id)
         return hits
 
@@ -864,8 +903,8 @@ class TrafficManager:
         recorded for the tests and the info dict."""
         xs, ys, hs, lengths, widths = self._x, self._y, self._h, self._length_l, self._width_l
         for a, b in pairs:
-            if boxes_overlap(_box(xs[a], ys[a], hs[a], lengths[a], widths[a]),
-                             _box(xs[b], ys[b], hs[b], lengths[b], widths[b])):
+            if corners_overlap(_corners(xs[a], ys[a], hs[a], lengths[a], widths[a]),
+                               _corners(xs[b], ys[b], hs[b], lengths[b], widths[b])):
                 pair = CollisionPair(self.time_s, self.vehicles[a].vehicle_id, self.vehicles[b].vehicle_id)
                 if not any(p.a == pair.a and p.b == pair.b for p in self.npc_collisions[-20:]):
                     self.npc_collisions.append(pair)
