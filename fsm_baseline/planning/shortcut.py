@@ -135,6 +135,8 @@ def _replacement(poses: FloatArray, directions: FloatArray, along: FloatArray, c
     last = js == n - 1
     if final_direction is not None and np.any(last):
         allowed &= ~last[:, None] | first_run_ok(table, final_direction, min_gear_run_m, from_end=True)
+    if not np.any(allowed):  # as a rule when leaving a spot: no shorter word backs out first
+        return None
     allowed &= gear_changes(table, np.full(js.size, before), after) <= old[:, None]
     # every allowed word, by stretch (farthest first) then length; coarse poses are checked
     # before any word is sampled (FootprintChecker.first_free_word)
