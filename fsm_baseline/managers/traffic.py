@@ -23,7 +23,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from annieway_gym.types import Pose2D, TrackedObject
-from annieway_gym.world.geometry import FloatArray, cumulative_length, resample_polyline, wrap_angle
+from annieway_gym.world.geometry import FloatArray, cumulative_length, resample_polyline
 from annieway_gym.world.road_graph import MATCHABLE_KINDS, EdgeKind, RoadGraph
 
 
@@ -297,7 +297,8 @@ def _predicted_lines(graph: RoadGraph, obj: TrackedObject, horizon_m: float, ste
                      max_branches: int, first_only: bool) -> list[FloatArray]:
     index = _lane_index(graph)
     match = index.best_match(obj.pose, 4.0, 4.0)
-    return [b.line(graph, step_m) for b in _branches(graph, index, obj, match, horizon_m, step_m, max_branches, first_only)]
+    branches = _branches(graph, index, obj, match, horizon_m, step_m, max_branches, first_only)
+    return [b.line(graph, step_m) for b in branches]
 
 
 def predicted_paths(graph: RoadGraph, obj: TrackedObject, horizon_m: float, step_m: float = 2.0,
