@@ -31,6 +31,7 @@ from fsm_baseline.planning.reeds_shepp import (
 
 ANCHOR_SPACING_M = 1.0
 MIN_GAIN_M = 0.05
+SHORTCUT_FIRST_BATCH = 32
 
 
 def shortcut_path(poses: FloatArray, directions: FloatArray, checker: FootprintChecker, radius_m: float,
@@ -152,7 +153,10 @@ def _replacement(poses: FloatArray, directions: FloatArray, along: FloatArray, c
         sampled[k] = sample_path(start, table_path(table, int(rows[k]), int(words[k])), spacing_m)
         return sampled[k][0][1:]
 
-    hit = checker.first_free_word(table_words(table, rows, words, poses[i], spacing_m), dense)
+    # one batch of up to 32 words: past the farthest stretch most words are blocked (on the
+    # benchmark's leave paths all are), and a second batch would cost a second call of the checker
+    hit = checker.first_free_word(table_words(table, rows, words, poses[i], spacing_m), dense,
+                                  first_batch=SHORTCUT_FIRST_BATCH)
     if hit is None:
         return None
     new_poses, new_dirs = sampled[hit[0]]
