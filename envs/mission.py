@@ -44,7 +44,8 @@ class MissionEnv(AnnieAbstractEnv):
 
     ## Episode End
     Terminated on a collision, after the last checkpoint, or off road; truncated at ``duration``
-    (default "auto": 1.5 x the route's expected travel time plus 60 s).
+    (default "auto": 1.5 x the route's expected travel time plus 60 s; with blockades also 1.5 x the
+    expected time of the route around them plus a minute per blockade).
 
     ## Arguments
     ``rndf``, ``mdf`` (file paths), ``vehicles_count``, ``blockades_count``, ``pauses``, plus the
@@ -131,6 +132,7 @@ class MissionEnv(AnnieAbstractEnv):
         order = [int(k) for k in rng.permutation(len(lanes))] if lanes else []
         start = self.vehicle.pose
         planner = MissionPlanner(g)
+        detour_s = 0.0
         for k in order:
             if len(self._blockaded) >= count:
                 break
@@ -138,7 +140,7 @@ class MissionEnv(AnnieAbstractEnv):
             for e in (*self._blockaded, edge):
                 g.mark_blocked(e)
             try:
-                planner.plan(self._mission, start)
+                detour_s = planner.plan(self._mission, start).expected_time_s
                 feasible = True
             except RouteError:
                 feasible = False
@@ -147,6 +149,10 @@ class MissionEnv(AnnieAbstractEnv):
             if feasible:
                 self._blockaded.add(edge)
                 self.place_blockade(edge, g.edges[edge].length_m / 2)
+        if self._blockaded and self.config["duration"] == "auto":
+            # the car finds a blockade only when it gets there, then turns and takes the way round: allow
+            # for the whole route around the blockades on top of the route itself, and a minute at each
+            self.episode_duration_s += 1.5 * detour_s + 60.0 * len(self._blockaded)
 
     def _spawn(self, dt_s: float) -> None:
         missing = int(self.config["vehicles_count"]) - len(self.traffic.vehicles)

@@ -24,3 +24,14 @@ def test_blockades_lie_on_the_route_leave_the_mission_feasible_and_are_not_told(
         finally:
             init.road_graph.clear_blocked()
         env.close()
+
+
+def test_auto_duration_allows_for_the_way_round_the_blockades() -> None:
+    mdf = str(DARPA_DIR / "nqe_area_c_mdf.txt")
+    plain = make("annieway/Mission-v0", mdf=mdf, vehicles_count=0)
+    plain.reset(seed=0)
+    blocked = make("annieway/Mission-v0", mdf=mdf, vehicles_count=0, blockades_count=1)
+    blocked.reset(seed=0)
+    route_s = plain.unwrapped.route.expected_time_s
+    assert plain.unwrapped.episode_duration_s == max(60.0, 1.5 * route_s + 60.0)
+    assert blocked.unwrapped.episode_duration_s >= plain.unwrapped.episode_duration_s + 1.5 * route_s
