@@ -95,6 +95,7 @@ class EpisodeJudge:
         self._limit: float | None = None
         self.min_ttc_s = math.inf
         self._ttc_steps = np.arange(1, round(self.p.ttc_horizon_s / self.p.ttc_step_s) + 1) * self.p.ttc_step_s
+        self._ttc_first_s = float(self._ttc_steps[0]) if len(self._ttc_steps) else math.inf
         self.collisions: list[dict[str, object]] = []
         self._contact: dict[tuple[str, int], int] = {}  # key -> index into collisions
         self._static_polys: dict[int, Polygon] = {}
@@ -298,6 +299,8 @@ class EpisodeJudge:
         p = self.p
         if f.speed_mps < p.stop_speed_mps or not len(f.ids):
             return
+        if not self._ttc_first_s < self.min_ttc_s:
+            return  # only a step before the smallest TTC so far can lower it (``near`` below): none is left
         lon, lat = ego_frame(f.x_m, f.y_m, f.yaw_rad, f.ox, f.oy)
         reach = (f.speed_mps + f.ov) * p.ttc_horizon_s + (f.length_m + f.olen) / 2.0 + (f.width_m + f.owid) / 2.0
         changing = f.fix is None or abs(f.fix.offset_m) > p.pass_offset_m
