@@ -96,6 +96,10 @@ class SearchResult:
     # than the rest of the path (and obeys the goal's gear rules) was found blocked: the candidate
     # stage checked all of them, shortest total first, before its answer (see the shortcut)
     ruled_out_to_end: tuple[int, ...] = ()
+    # (first, last) indices of ``poses`` sampled along one obstacle-free shortest Reeds-Shepp word:
+    # a part of a shortest path is a shortest path, so no word between two of these poses is
+    # shorter than the path between them (see the shortcut)
+    shortest_span: tuple[int, int] | None = None
 
     @property
     def length_m(self) -> float:
@@ -168,7 +172,8 @@ class HybridAStar:
         except (ValueError, FloatingPointError, IndexError) as exc:  # defensive: report, never raise
             result = SearchResult(False, f"search error: {exc}")
         return SearchResult(result.found, result.reason, result.poses, result.directions, result.cost,
-                            result.expansions, self.clock() - t0, result.analytic, result.ruled_out_to_end)
+                            result.expansions, self.clock() - t0, result.analytic, result.ruled_out_to_end,
+                            result.shortest_span)
 
     def check_problem(self, start: Pose2D, goal: SearchGoal) -> str | None:
         """The reason the problem cannot be searched (bad pose, in collision, outside), or None."""
@@ -203,10 +208,11 @@ class HybridAStar:
         # Dijkstra and the search (the analytic expansions inside the search stay limited to
         # ``analytic_expansion_max_length_m``)
         self._ruled_out: tuple[int, ...] = ()
+        self._shortest_span: tuple[int, int] | None = None
         tail = self._root_candidates(start, goal, store.dirs[0], first_dir)
         if tail is not None:
             found = self._result(0, store, tail[2], 0, tail)
-            return dataclasses.replace(found, ruled_out_to_end=self._ruled_out)
+            return dataclasses.replace(found, ruled_out_to_end=self._ruled_out, shortest_span=self._shortest_span)
         hol = self._holonomic(gx, gy)
         if hol is not None:
             if not math.isfinite(hol(start.x_m, start.y_m)):
@@ -416,6 +422,11 @@ class HybridAStar:
         n_head = heads[ii[c]][1].shape[0] if ii[c] != 0 else 0
         per_step = max(1, round(step / p.sample_spacing_m))
         self._ruled_out = (0, *range(per_step, n_head + 1, per_step))
+        w = int(words[hit[0]])
+        if table.lengths[c, w] <= table.shortest_m[c] + 1e-9 * radius:
+            # the word is the shortest of its pair: it runs from path index n_head (the end of the
+            # lead-out, or the start) over its samples after the start
+            self._shortest_span = (n_head, n_head + paths[hit[0]][1].shape[0] - 1)
         return self._candidate_tail(start_xyyaw, goal_xyyaw, paths[hit[0]], heads[ii[c]], tails[jj[c]],
                                     first_dir, final_dir, d0)
 

@@ -37,7 +37,8 @@ SHORTCUT_FIRST_BATCH = 32
 def shortcut_path(poses: FloatArray, directions: FloatArray, checker: FootprintChecker, radius_m: float,
                   spacing_m: float, start_direction: int | None = None, final_direction: int | None = None,
                   max_evaluations: int = 30, min_gear_run_m: float = 0.8,
-                  ruled_out_to_end: Collection[int] = ()) -> tuple[FloatArray, FloatArray]:
+                  ruled_out_to_end: Collection[int] = (),
+                  shortest_span: tuple[int, int] | None = None) -> tuple[FloatArray, FloatArray]:
     """A path no longer than ``poses`` (N, 3) with gears ``directions`` (N,); see the module doc.
 
     A gear rule is only met by a first (last) run of at least ``min_gear_run_m`` in that gear.
@@ -45,7 +46,9 @@ def shortcut_path(poses: FloatArray, directions: FloatArray, checker: FootprintC
     are evaluated together (see :func:`_replacement`). ``ruled_out_to_end`` are the pose indices
     i from which every word to the last pose shorter than the rest of the path, obeying the gear
     rules, is already known to be blocked (``SearchResult.ruled_out_to_end``): the stretch from
-    such an i to the end counts as evaluated (same budget, same path) but is not computed.
+    such an i to the end counts as evaluated (same budget, same path) but is not computed; so does
+    every stretch within ``shortest_span`` (``SearchResult.shortest_span``: poses along one
+    obstacle-free shortest word, between any two of which no word is shorter).
     """
     n = poses.shape[0]
     if n < 3:
@@ -80,12 +83,19 @@ def shortcut_path(poses: FloatArray, directions: FloatArray, checker: FootprintC
         # then the others in one vectorised evaluation
         before = out_dirs[-1][-1] if i > 0 else 0.0
         rules = (checker, radius_m, spacing_m, start_direction, final_direction, min_gear_run_m)
-        skip = bool(ends) and ends[0][1] == n - 1 and i in ruled_out
+        def known(j: int, i: int = i) -> bool:  # no shorter rule-keeping free word can replace i..j
+            return ((j == n - 1 and i in ruled_out)
+                    or (shortest_span is not None and shortest_span[0] <= i and j <= shortest_span[1]))
+
+        skip = bool(ends) and known(ends[0][1])
         found = None if skip else _replacement(poses, directions, along, changes, i, ends[:1], before, *rules)
         if found is None and len(ends) > 1:
-            found = _replacement(poses, directions, along, changes, i, ends[1:], before, *rules)
+            # the others, less those already known, in one vectorised evaluation (as for all of them)
+            rest = [r for r in range(1, len(ends)) if not known(ends[r][1])]
+            found = _replacement(poses, directions, along, changes, i, [ends[r] for r in rest], before, *rules,
+                                 vectorised=True)
             if found is not None:
-                found = (found[0] + 1, found[1], found[2])
+                found = (rest[found[0]], found[1], found[2])
         if found is not None:
             r, new_poses, new_dirs = found
             budget -= r + 1
@@ -108,7 +118,7 @@ def shortcut_path(poses: FloatArray, directions: FloatArray, checker: FootprintC
 def _replacement(poses: FloatArray, directions: FloatArray, along: FloatArray, changes: FloatArray, i: int,
                  ends: list[tuple[int, int]], before: float, checker: FootprintChecker, radius_m: float,
                  spacing_m: float, start_direction: int | None, final_direction: int | None,
-                 min_gear_run_m: float) -> tuple[int, FloatArray, FloatArray] | None:
+                 min_gear_run_m: float, vectorised: bool = False) -> tuple[int, FloatArray, FloatArray] | None:
     """The first of ``ends`` (anchor index, pose index j) whose stretch i..j a shorter free
     Reeds-Shepp word can replace without a new direction change or a broken gear rule, as
     (position in ``ends``, poses, gears) of the shortest such word; None when there is none.
@@ -126,7 +136,7 @@ def _replacement(poses: FloatArray, directions: FloatArray, along: FloatArray, c
     after = np.where(js + 1 < n, directions[np.minimum(js + 1, n - 1)], 0.0)
     old = changes[np.minimum(js + 1, n - 1)] - changes[i + 1]
     old = old + float(before != 0.0 and before != directions[i + 1])
-    if len(ends) == 1:
+    if len(ends) == 1 and not vectorised:
         return _single_replacement(poses, i, int(js[0]), float(limit[0]), before, float(after[0]), float(old[0]),
                                    checker, radius_m, spacing_m, start_direction, final_direction, min_gear_run_m)
     table = reeds_shepp_table(poses[i], poses[js], radius_m)

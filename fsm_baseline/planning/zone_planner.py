@@ -214,7 +214,8 @@ class ZonePlanner:
         poses, directions = shortcut_path(result.poses, result.directions, checker, v.turning_radius_m,
                                           self.params.search.sample_spacing_m, goal.start_direction,
                                           goal.final_direction, min_gear_run_m=self.params.search.step_m,
-                                          ruled_out_to_end=result.ruled_out_to_end)
+                                          ruled_out_to_end=result.ruled_out_to_end,
+                                          shortest_span=result.shortest_span)
         return SearchResult(True, result.reason, poses, directions, result.cost, result.expansions,
                             result.planning_time_s, result.analytic)
 

@@ -112,9 +112,26 @@ def test_ruled_out_stretches_are_blocked_and_skipping_them_keeps_the_shortcut(
     args = (result.poses, result.directions, checker, 5.0, params.search.sample_spacing_m, goal.start_direction,
             goal.final_direction)
     full = shortcut_path(*args, min_gear_run_m=step)
-    skipped = shortcut_path(*args, min_gear_run_m=step, ruled_out_to_end=result.ruled_out_to_end)
+    skipped = shortcut_path(*args, min_gear_run_m=step, ruled_out_to_end=result.ruled_out_to_end,
+                            shortest_span=result.shortest_span)
     for a, b in zip(full, skipped, strict=True):
         assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("spot_id", ["14.1", "14.3"])
+def test_shortest_span_holds_no_shorter_word(sample_zone: ZoneMap, params: ZonePlannerParams, spot_id: str) -> None:
+    """Between any two poses of the reported span (one obstacle-free shortest word) no Reeds-Shepp
+    word, free or not, is shorter than the path between them."""
+    _planner, _goal, result = _leave_search(sample_zone, params, spot_id)
+    assert result.found and result.shortest_span is not None
+    lo, hi = result.shortest_span
+    assert 0 <= lo < hi < result.poses.shape[0]
+    poses = result.poses
+    along = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(poses[:, 0]), np.diff(poses[:, 1])))])
+    rng = np.random.default_rng(3)
+    pairs = [(lo, hi)] + [tuple(sorted(rng.choice(np.arange(lo, hi + 1), 2, replace=False))) for _ in range(40)]
+    for i, j in pairs:
+        assert reeds_shepp_length(tuple(poses[i]), tuple(poses[j]), 5.0) >= along[j] - along[i] - 0.05
 
 
 def test_a_searched_path_reports_no_ruled_out_stretches(open_lot: Polygon, params: ZonePlannerParams) -> None:
