@@ -229,9 +229,10 @@ class StageTimer:
     def __init__(self) -> None:
         self.totals: dict[str, float] = {"scene": 0.0, "dispatch": 0.0, "trajectory": 0.0, "mtc": 0.0,
                                          "collision check": 0.0, "lane search": 0.0}
+        self.calls: dict[str, int] = dict.fromkeys(self.totals, 0)
 
     def _timed(self, key: str, fn: Callable[..., Any]) -> Callable[..., Any]:
-        totals = self.totals
+        totals, calls = self.totals, self.calls
 
         def wrapper(*args: Any, **kwargs: Any) -> Any:
             t0 = clock()
@@ -239,6 +240,7 @@ class StageTimer:
                 return fn(*args, **kwargs)
             finally:
                 totals[key] += clock() - t0
+                calls[key] += 1
         return wrapper
 
     @contextmanager
@@ -335,6 +337,10 @@ def main() -> None:
                          ("rest (input checks, bookkeeping)", other)):
         print(f"  {label:<32}{value:>8.3f}  {100.0 * value / mean_ms:>5.1f} %")
 
+    n_mtc = timer.calls["mtc"]
+    mtc_call_ms = 1000.0 * timer.totals["mtc"] / max(n_mtc, 1)
+    print(f"  moving traffic check per call: {mtc_call_ms:.3f} ms over {n_mtc} calls")
+
     slow = full.cycle_ms[w:] >= head["p99_ms"]
     slow_leaves = Counter(leaf for leaf, is_slow in zip(full.cycle_leaf[w:], slow.tolist(), strict=True) if is_slow)
     print("\nleaf states of the cycles at or above p99 (full cycle): "
@@ -350,7 +356,8 @@ def main() -> None:
           f"target p99 < {TARGET_P99_MS:.0f} ms: {'met' if head['p99_ms'] < TARGET_P99_MS else 'NOT met'}")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"configs": results, "stages_ms": per, "leaves": dict(full.leaves),
+            json.dump({"configs": results, "stages_ms": per, "mtc_calls": n_mtc, "mtc_ms_per_call": mtc_call_ms,
+                       "leaves": dict(full.leaves),
                        "p99_leaves": dict(slow_leaves), "median_ms_by_leaf": by_leaf}, fh, indent=2)
 
 

@@ -23,7 +23,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from annieway_gym.types import Pose2D, TrackedObject
-from annieway_gym.world.geometry import FloatArray, cumulative_length, resample_polyline
+from annieway_gym.world.geometry import FloatArray, cumulative_length, resample_polyline, wrap_angle
 from annieway_gym.world.road_graph import MATCHABLE_KINDS, EdgeKind, RoadGraph
 
 
@@ -107,7 +107,33 @@ class _LaneIndex:
     def best_match(self, pose: Pose2D, max_distance_m: float, heading_weight_m_per_rad: float
                    ) -> tuple[int, float, float] | None:
         """(edge, station, |heading error|) of the best-scoring edge, or None if none is near."""
-        return self.best_matches([pose], max_distance_m, heading_weight_m_per_rad)[0]
+        if self.single:  # one-point edges: leave the odd map to the graph's own search
+            matches = self.graph.nearest_edges(pose, max_distance_m, heading_weight_m_per_rad)
+            return (matches[0].edge, matches[0].station_m, matches[0].heading_error_rad) if matches else None
+        idx = self.tree.query_ball_point([pose.x_m, pose.y_m], r=max_distance_m + 0.5 + 1e-6)
+        if not idx:
+            return None
+        segs = _sorted_unique(self.tree_seg[idx])
+        p = np.array([pose.x_m, pose.y_m])
+        a, seg, seg_len2 = self.a[segs], self.seg[segs], self.seg_len2[segs]
+        t = np.minimum(np.maximum(np.einsum("ij,ij->i", p - a, seg) / seg_len2, 0.0), 1.0)  # np.clip's values
+        closest = a + seg * t[:, None]
+        dist = np.hypot(*(p - closest).T)
+        # per edge its nearest segment, the first of equals (as the edge's own projection picks)
+        order = np.lexsort((self.local[segs], dist, self.owner[segs]))
+        owners = self.owner[segs][order]
+        first = order[np.concatenate([[True], owners[1:] != owners[:-1]])]
+        best: tuple[float, int, float, float] | None = None
+        for k in first.tolist():
+            d = float(dist[k])
+            if d > max_distance_m:
+                continue
+            err = abs(wrap_angle(pose.yaw_rad - float(self.heading[segs[k]])))
+            score = d + heading_weight_m_per_rad * err
+            edge = int(self.owner[segs[k]])
+            if best is None or (score, edge) < (best[0], best[1]):
+                best = (score, edge, float(self.cum0[segs[k]] + t[k] * math.sqrt(seg_len2[k])), err)
+        return None if best is None else (best[1], best[2], best[3])
 
     def best_matches(self, poses: Sequence[Pose2D], max_distance_m: float, heading_weight_m_per_rad: float
                      ) -> list[tuple[int, float, float] | None]:
@@ -136,7 +162,7 @@ class _LaneIndex:
         who, segs = keys // n_seg, keys % n_seg
         p = xy[who]
         a, seg, seg_len2 = self.a[segs], self.seg[segs], self.seg_len2[segs]
-        t = np.clip(np.einsum("ij,ij->i", p - a, seg) / seg_len2, 0.0, 1.0)
+        t = np.minimum(np.maximum(np.einsum("ij,ij->i", p - a, seg) / seg_len2, 0.0), 1.0)  # np.clip's values
         closest = a + seg * t[:, None]
         dist = np.hypot(*(p - closest).T)
         # per pose and edge its nearest segment, the first of equals (as the edge's own projection picks)
