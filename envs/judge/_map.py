@@ -15,7 +15,9 @@
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import shapely
@@ -30,6 +32,38 @@ from envs.judge.params import JudgeParams
 TRACK_KINDS = (EdgeKind.LANE, EdgeKind.VIRTUAL, EdgeKind.UTURN)
 DEFAULT_HALF_WIDTH_M = 1.83
 CORRIDOR_AHEAD_M = 130.0
+_SHARED_BUNDLES_MAX = 4096  # a graph's bundle cache is emptied when it holds this many
+
+
+class _GraphCaches:
+    """What a :class:`MapIndex` derives from the graph alone (centre lines, bundles, lane-tracking
+    candidates), shared by every episode on the same graph object: an env keeps its graph across
+    resets, and each episode's judge would otherwise build the same bundles again."""
+
+    __slots__ = ("bundles", "candidates", "graph_ref", "lines")
+
+    def __init__(self, graph: RoadGraph) -> None:
+        self.graph_ref = weakref.ref(graph)
+        self.lines: dict[int, Polyline] = {}
+        self.bundles: dict[tuple[int, ...], tuple[PolylineBundle, FloatArray]] = {}
+        self.candidates: dict[int, tuple[int, ...]] = {}
+
+
+_GRAPH_CACHES: dict[int, _GraphCaches] = {}  # id(graph) -> caches (graphs compare by value, so no hashing)
+
+
+def _caches_of(graph: RoadGraph) -> _GraphCaches:
+    key = id(graph)
+    caches = _GRAPH_CACHES.get(key)
+    if caches is None or caches.graph_ref() is not graph:
+        caches = _GRAPH_CACHES[key] = _GraphCaches(graph)
+
+        def _drop(_ref: Any, key: int = key, caches: _GraphCaches = caches) -> None:
+            if _GRAPH_CACHES.get(key) is caches:
+                del _GRAPH_CACHES[key]
+
+        weakref.finalize(graph, _drop, None)
+    return caches
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,10 +95,11 @@ class MapIndex:
         self.mission = mission
         self.route = route
         self.p = params
-        self._lines: dict[int, Polyline] = {}
+        shared = _caches_of(graph)
+        self._lines: dict[int, Polyline] = shared.lines
         self._corridors: dict[tuple[int, int], Corridor] = {}
-        self._candidates: dict[int, tuple[int, ...]] = {}
-        self._bundles: dict[tuple[int, ...], tuple[PolylineBundle, FloatArray]] = {}
+        self._candidates: dict[int, tuple[int, ...]] = shared.candidates
+        self._bundles: dict[tuple[int, ...], tuple[PolylineBundle, FloatArray]] = shared.bundles
         self.route_pos: dict[int, list[int]] = {}
         if route is not None:
             for i, e in enumerate(route.edges):
@@ -84,6 +119,8 @@ class MapIndex:
         """The edges' centre lines stacked for one-pass projection, with their half widths (cached)."""
         cached = self._bundles.get(edges)
         if cached is None:
+            if len(self._bundles) >= _SHARED_BUNDLES_MAX:
+                self._bundles.clear()
             cached = (PolylineBundle([self.line(e) for e in edges]), np.array([self.half_width(e) for e in edges]))
             self._bundles[edges] = cached
         return cached
