@@ -261,11 +261,11 @@ def _project(line: _Polyline, heading_rad: list[float], s_m: list[float], qx: fl
             t = t if t >= bound else bound  # np.maximum
             bound = t_hi[j]
             t = t if t <= bound else bound  # np.minimum
-            off_x = qx - (axj + dxj * t)
-            off_y = qy - (ayj + dyj * t)
-            d2 = off_x * off_x + off_y * off_y
+            ox_j = qx - (axj + dxj * t)
+            oy_j = qy - (ayj + dyj * t)
+            d2 = ox_j * ox_j + oy_j * oy_j
             if d2 < best:
-                best, k, tk, ex, ey = d2, j, t, off_x, off_y
+                best, k, tk, ex, ey = d2, j, t, ox_j, oy_j
         dx_k, dy_k = dx[k], dy[k]
         i = line.index[k]
         seg_len = math.sqrt(length_sq[k])
