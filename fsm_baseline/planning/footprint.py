@@ -56,6 +56,8 @@ def footprint_polygon(pose: Pose2D | tuple[float, float, float], vehicle: Vehicl
 # below this many coarse poses in a batch, checking a sparse subset first costs more (one more
 # call) than it spares
 SPARSE_STAGE_MIN_POSES = 400
+# words whose remaining coarse poses are checked in one call after the sparse stage
+REST_STAGE_WORDS = 8
 
 
 # the footprint's cells are gathered in TILES_ALONG x TILES_ACROSS tiles (see _cells_clear)
@@ -199,17 +201,46 @@ class FootprintChecker:
                 q = half + 1 + coarse_stride * rank
                 # the sparse stage pays for its call only when it can spare many coarse poses
                 sparse = rank % sparse_every == sparse_every // 2
-                stages = (sparse, ~sparse) if total > SPARSE_STAGE_MIN_POSES else (np.ones(total, dtype=bool),)
-                for stage in stages:
-                    pick = stage & ~bad[rows - lo]
-                    if np.any(pick):
-                        blocked = ~self.free(words.poses(rows[pick], q[pick]))
-                        bad[np.unique(rows[pick][blocked]) - lo] = True
-            for k in np.flatnonzero(~bad).tolist():
-                poses = dense(lo + k)
-                if self.all_free(poses):
-                    return lo + k, poses
+                if total <= SPARSE_STAGE_MIN_POSES:
+                    self._reject_coarse(words, rows, q, np.ones(total, dtype=bool), bad, lo)
+                else:
+                    self._reject_coarse(words, rows, q, sparse, bad, lo)
+                    # the rest of the coarse poses for the survivors in order, a few words at a
+                    # time: the first word that passes everything is the answer, so the coarse
+                    # poses of the words after it need not be computed
+                    survivors = np.flatnonzero(~bad)
+                    for c in range(0, survivors.size, REST_STAGE_WORDS):
+                        chunk = survivors[c: c + REST_STAGE_WORDS]
+                        in_chunk = np.zeros(hi - lo, dtype=bool)
+                        in_chunk[chunk] = True
+                        self._reject_coarse(words, rows, q, ~sparse & in_chunk[rows - lo], bad, lo)
+                        hit = self._first_dense(chunk[~bad[chunk]], lo, dense)
+                        if hit is not None:
+                            return hit
+                    lo, size = hi, 4 * size
+                    continue
+            hit = self._first_dense(np.flatnonzero(~bad), lo, dense)
+            if hit is not None:
+                return hit
             lo, size = hi, 4 * size
+        return None
+
+    def _reject_coarse(self, words: WordSamples, rows: npt.NDArray[np.intp], q: npt.NDArray[np.intp],
+                       stage: BoolArray, bad: BoolArray, lo: int) -> None:
+        """Mark ``bad`` (words ``lo`` ...) the words with a blocked pose among their ``stage``
+        coarse poses (those of words not already bad), in one call."""
+        pick = stage & ~bad[rows - lo]
+        if np.any(pick):
+            blocked = ~self.free(words.poses(rows[pick], q[pick]))
+            bad[np.unique(rows[pick][blocked]) - lo] = True
+
+    def _first_dense(self, candidates: npt.NDArray[np.intp], lo: int,
+                     dense: Callable[[int], FloatArray]) -> tuple[int, FloatArray] | None:
+        """The first of words ``lo + candidates`` (in order) whose dense poses are all free."""
+        for k in candidates.tolist():
+            poses = dense(lo + k)
+            if self.all_free(poses):
+                return lo + k, poses
         return None
 
     def first_free_rs_path(self, start: Sequence[float], paths: Sequence[ReedsSheppPath], spacing_m: float,

@@ -64,12 +64,14 @@ def test_first_free_path_agrees_with_path_free() -> None:
 
 
 @pytest.mark.parametrize("sparse_min_poses", [0, 10_000])  # with and without the sparse first stage
+@pytest.mark.parametrize("rest_words", [1, 8, 1000])  # the rest of the coarse poses, word by word or all at once
 def test_first_free_word_agrees_with_path_free_on_each_word(monkeypatch: pytest.MonkeyPatch,
-                                                            sparse_min_poses: int) -> None:
+                                                            sparse_min_poses: int, rest_words: int) -> None:
     from fsm_baseline.planning import footprint
     from fsm_baseline.planning.reeds_shepp import path_words, reeds_shepp_paths, sample_path
 
     monkeypatch.setattr(footprint, "SPARSE_STAGE_MIN_POSES", sparse_min_poses)
+    monkeypatch.setattr(footprint, "REST_STAGE_WORDS", rest_words)
 
     grid = build_grid(box(0, 0, 40, 20), [box(18, 0, 22, 9), box(8, 14, 12, 20)], 0.1)
     checker = FootprintChecker(grid, VehicleParams())
