@@ -725,10 +725,7 @@ class TrafficManager:
             if e.kind is EdgeKind.LANE and g.nodes[e.dst].is_stop:
                 to_line = e.length_m - ego.station_m - ego.length_m / 2
                 inter = self._stop_inter.get(e.dst)
-                # it joins the arrival order standing at the line, and stays in it while it creeps up
-                # to the line (a stop short of it, then the last metre): it leaves by passing the line
-                waiting_here = self.ego_waiting is not None and self.ego_waiting[0] == inter
-                if inter is not None and -1.0 < to_line < 3.0 and (abs(ego.speed_mps) < 0.3 or waiting_here):
+                if inter is not None and -1.0 < to_line < 3.0 and abs(ego.speed_mps) < 0.3:
                     near = inter
         if near is None:
             if self.ego_waiting is not None:

@@ -82,26 +82,3 @@ def test_idm_parameters_are_per_instance() -> None:
     assert len(params) == len(env.traffic.vehicles)  # drawn per vehicle
     assert (IDMVehicle.DISTANCE_WANTED, IDMVehicle.COMFORT_ACC_MAX, IDMVehicle.COMFORT_ACC_MIN) == before
 
-
-def test_the_ego_creeping_up_to_its_stop_line_keeps_its_place_in_the_arrival_order() -> None:
-    """Stopped 2.5 m short, the ego rolls up to the line: it has not pulled away into the intersection."""
-    from envs.traffic import EgoView
-
-    env = _env(layout="all_way_stop", vehicles_count=0, traffic_density=0.0)
-    env.reset(seed=0)
-    tm = env.traffic
-    g = env.graph
-    entry = g.node("4.1.4").index  # the south arm's stop line
-    lane = next(e for e in g.in_edges[entry] if g.edges[e].kind.value == "lane")
-    length = g.edges[lane].length_m
-
-    def ego(to_line_m: float, speed_mps: float) -> EgoView:
-        return EgoView(0.0, 0.0, 0.0, speed_mps, 5.0, 2.0, lane, length - 2.5 - to_line_m)
-
-    tm._update_ego_registry(ego(2.5, 0.0))
-    assert tm.ego_waiting is not None
-    for to_line in (2.0, 1.2, 0.5):  # rolling at 1 m/s
-        tm._update_ego_registry(ego(to_line, 1.0))
-        assert tm.ego_waiting is not None and tm.ego_crossing is None
-    tm._update_ego_registry(ego(-1.5, 1.5))  # past the line: now it crosses
-    assert tm.ego_waiting is None and tm.ego_crossing is not None
