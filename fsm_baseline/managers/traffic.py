@@ -367,8 +367,8 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
     out: list[Conflict] = []
     stops = np.zeros((0, 2)) if stop_lines_xy_m is None else np.asarray(stop_lines_xy_m, dtype=float).reshape(-1, 2)
     todo = [obj for obj in objects if not (exclude and obj.object_id in exclude)]
-    if not todo:
-        return out
+    if not todo or not len(ego_path):
+        return out  # (no ego vertex: no distance under any radius)
     ego_s = cumulative_length(ego_path)
     index = _lane_index(graph)
     matches = index.best_matches([obj.pose for obj in todo], 4.0, 4.0)

@@ -141,4 +141,5 @@ def test_excluded_and_absent_objects(graph: RoadGraph) -> None:
     obj = TrackedObject(1, Pose2D(float(path[0, 0]), float(path[0, 1]), 0.0), 5.0)
     assert conflicts_with(path, clear, graph, [], 15.0, 4.0) == []
     assert conflicts_with(path, clear, graph, [obj], 15.0, 4.0, exclude={1}) == []
+    assert conflicts_with(np.zeros((0, 2)), np.zeros(0), graph, [obj], 15.0, 4.0) == []
     assert conflicts_with(path, clear, graph, [obj], 15.0, 4.0)  # on the ego's own path
