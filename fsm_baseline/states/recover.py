@@ -269,6 +269,7 @@ class DriveRecover(FreeSpaceManoeuvre):
 
 
 UTURN_HEADING_RAD = 2.3  # the route's first lane runs this far against the car's heading: a U-turn
+UTURN_ROUTE_EDGES = 3  # an oncoming lane beside the car among the route's first edges: a U-turn onto it
 
 
 class GetBackOnTrack(FreeSpaceManoeuvre):
@@ -317,15 +318,22 @@ class GetBackOnTrack(FreeSpaceManoeuvre):
         if route is None or not route.edges:
             return None
         first = graph.edges[route.edges[0]]
-        if first.kind is not EdgeKind.LANE:
-            return None
         matches = graph.nearest_edges(ctx.ego.pose, max_distance_m=2.0 * first.width_m)
-        on_first = next((m for m in matches if m.edge == first.index), None)
-        if on_first is None or on_first.heading_error_rad < UTURN_HEADING_RAD:
-            return None
-        own = next((graph.edges[m.edge] for m in matches if m.edge != first.index and m.heading_error_rad < 0.6
+        own = next((graph.edges[m.edge] for m in matches if m.heading_error_rad < 0.6
                     and graph.edges[m.edge].kind is EdgeKind.LANE), None)
-        if own is None or on_first.distance_m > 0.5 * (own.width_m + first.width_m) + own.width_m:
+        if own is None:
+            return None
+        # the start edge is picked by distance and heading: on a curve it can be the edge before the
+        # one beside the car, so the route's first few edges count
+        soon = route.edges[:UTURN_ROUTE_EDGES]
+        beside = next((graph.edges[o] for o in own.oncoming if o in soon), None)
+        if beside is not None:
+            return own, beside
+        on_first = next((m for m in matches if m.edge == first.index), None)
+        if first.kind is not EdgeKind.LANE or on_first is None or on_first.heading_error_rad < UTURN_HEADING_RAD \
+                or first.index == own.index:
+            return None
+        if on_first.distance_m > 0.5 * (own.width_m + first.width_m) + own.width_m:
             return None
         return own, first
 
