@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import pytest
 
 from annieway_gym.types import Mission, OperatorSignal, Pose2D, StaticObstacle, TrackedObject
+from annieway_gym.world.geometry import project_on_polyline
 from annieway_gym.world.road_graph import RoadGraph
 from tests.conftest import SAMPLE_MDF, SAMPLE_RNDF
-from tests.fsm_baseline.planner_loop import Run, pose_on_lane, run
+from tests.fsm_baseline.planner_loop import Run, lane_length, pose_on_lane, run
+from tests.fsm_baseline.states.test_lane_change_states import blockade_at
 
 LENGTH_M = 4.8
 
@@ -128,58 +130,41 @@ def test_crossing_traffic_holds_the_ego_at_the_line(graph: RoadGraph) -> None:
     assert r.leaf[-1] == "Goal"
 
 
-def test_a_blockade_before_the_intersection_entry_is_a_blocked_lane_not_a_queue() -> None:
-    """Lane 3.1 ends at an intersection; a blockade 20 m before its end. The ego stops short of it
-    (never drives into a static obstacle) and treats it as a blocked lane (LaneChange), not a queue."""
-    import math
-
-    import numpy as np
-
-    from annieway_gym.types import Mission
-    from annieway_gym.world.road_graph import RoadGraph
-    from tests.conftest import SAMPLE_MDF, SAMPLE_RNDF
-    from tests.fsm_baseline.planner_loop import lane_length, pose_on_lane, run
-    from tests.fsm_baseline.states.test_lane_change_states import blockade_at
-
-    graph = RoadGraph.from_files(SAMPLE_RNDF, SAMPLE_MDF)
+def _blocked_before_the_intersection(graph: RoadGraph, duration_s: float, stop_when: Callable[[Run], bool]
+                                     ) -> tuple[Run, StaticObstacle]:
+    """Lane 3.1 ends at an intersection; a blockade 20 m before its end; the ego starts 90 m before it."""
     length = lane_length(graph, (3, 1))
     block = blockade_at(graph, (3, 1), length - 20.0)
     first_checkpoint = next(iter(graph.checkpoint_node))
     r = run(graph, Mission((first_checkpoint,)), pose_on_lane(graph, (3, 1), length - 90.0),
-            lambda t: ([], [block], None), duration_s=30.0,
-            stop_when=lambda run_: run_.leaf[-1] not in ("DriveOnLane", "IntersectionApproach"))
+            lambda t: ([], [block], None), duration_s=duration_s, stop_when=stop_when)
+    return r, block
+
+
+def _closest_to_m(r: Run, block: StaticObstacle) -> float:
+    centre = np.mean(block.polygon_m, axis=0)
+    return min(math.dist((x, y), centre) for x, y in zip(r.x_m, r.y_m, strict=True))
+
+
+def test_a_blockade_before_the_intersection_entry_is_a_blocked_lane_not_a_queue(graph: RoadGraph) -> None:
+    """The ego stops short of the blockade (never drives into a static obstacle) and treats it as a
+    blocked lane (LaneChange), not a queue."""
+    r, block = _blocked_before_the_intersection(
+        graph, 30.0, lambda run_: run_.leaf[-1] not in ("DriveOnLane", "IntersectionApproach"))
     seq = r.sequence()
     assert "IntersectionApproach" in seq and "LaneChangePrepare" in seq[seq.index("IntersectionApproach"):]
-    centre = np.mean(block.polygon_m, axis=0)
-    assert min(math.dist((x, y), centre) for x, y in zip(r.x_m, r.y_m, strict=True)) > 8.0
+    assert _closest_to_m(r, block) > 8.0
 
 
-def test_a_blockade_that_leaves_no_lane_to_pass_on_is_a_u_turn_onto_the_new_route() -> None:
-    """Lane 3.1 blocked 20 m before its intersection: no room to pass before the entry, so Replan
-    reroutes from the oncoming lane 3.2 and GetBackOnTrack turns the car there with the K-turn planner."""
-    import math
-
-    import numpy as np
-
-    from annieway_gym.types import Mission
-    from annieway_gym.world.geometry import project_on_polyline
-    from annieway_gym.world.road_graph import RoadGraph
-    from tests.conftest import SAMPLE_MDF, SAMPLE_RNDF
-    from tests.fsm_baseline.planner_loop import lane_length, pose_on_lane, run
-    from tests.fsm_baseline.states.test_lane_change_states import blockade_at
-
-    graph = RoadGraph.from_files(SAMPLE_RNDF, SAMPLE_MDF)
-    length = lane_length(graph, (3, 1))
-    block = blockade_at(graph, (3, 1), length - 20.0)
-    first_checkpoint = next(iter(graph.checkpoint_node))
-    r = run(graph, Mission((first_checkpoint,)), pose_on_lane(graph, (3, 1), length - 90.0),
-            lambda t: ([], [block], None), duration_s=90.0,
-            stop_when=lambda run_: "GetBackOnTrack" in run_.leaf and run_.leaf[-1] == "DriveOnLane")
+def test_a_blockade_that_leaves_no_lane_to_pass_on_is_a_u_turn_onto_the_new_route(graph: RoadGraph) -> None:
+    """No room to pass before the entry, so Replan reroutes from the oncoming lane 3.2 and
+    GetBackOnTrack turns the car there with the K-turn planner."""
+    r, block = _blocked_before_the_intersection(
+        graph, 90.0, lambda run_: "GetBackOnTrack" in run_.leaf and run_.leaf[-1] == "DriveOnLane")
     seq = r.sequence()
     assert "GetBackOnTrack" in seq and seq[-1] == "DriveOnLane", seq
     assert "GlobalRecover" not in seq
     x, y = r.x_m[-1], r.y_m[-1]
     line32 = graph.lane_polyline((3, 2))
     assert project_on_polyline(line32, x, y)[0] < 1.0  # on the oncoming lane 3.2, turned
-    centre = np.mean(block.polygon_m, axis=0)
-    assert min(math.dist((a, b), centre) for a, b in zip(r.x_m, r.y_m, strict=True)) > 5.0
+    assert _closest_to_m(r, block) > 5.0
