@@ -11,19 +11,26 @@ builds the footprint cells that later calls reuse).
 
 What is timed, so that both sides do the same work from the same inputs: the per-zone set-up is
 outside the clock for both (ours: building the ``ZonePlanner`` — grid, distance field, footprint
-offsets; OMPL: the state space, bounds, validity checker, ``SimpleSetup.setup()``). Inside the
-clock: ours is the whole ``ZonePlanner.plan`` (problem checks, candidates / search, shortcut,
-smoothing and trajectories — more than the first path); RRT-Connect is ``SimpleSetup.solve`` until
-its first solution (no simplification). The warm-up runs on a separate planner, so no measured
-problem finds a cache filled by it. OMPL calls the checker once per state through Python; the
-summary prints the share of RRT-Connect's time spent in that callback.
+offsets; OMPL: the state space, bounds, validity checker, ``SimpleSetup.setup()``). RRT-Connect's
+time is ``SimpleSetup.solve`` until its first solution (no simplification). Ours is timed twice,
+in the same ``ZonePlanner.plan`` call, on the planner's injected clock: to the first solution
+(``ZonePlan.time_to_first_solution_s``: obstacle input, problem checks and the candidate stage /
+search, up to the moment the planner holds its first complete collision-free path from start to
+goal that keeps the goal's gear rules) and the whole plan (``planning_time_s``: also the
+shortcut, smoothing and trajectories). Both ratios are printed: RRT-Connect / ours-first is the
+issue's "faster to the first solution", RRT-Connect / ours-whole compares our finished product
+with RRT-Connect's raw first path. ``--clock cpu`` times both sides with ``time.thread_time``
+(OMPL's solve runs in the calling thread) instead of the wall clock, which a loaded machine
+disturbs less. The warm-up runs on a separate planner, so no measured problem finds a cache
+filled by it. OMPL calls the checker once per state through Python; the summary prints the share
+of RRT-Connect's time spent in that callback.
 
 Gear rules: ours must park forward in and leave a spot in reverse first (each for at least one
 search step, 0.8 m); OMPL's Reeds-Shepp planners have no such rule. Each OMPL path is decomposed
 into its Reeds-Shepp words (ours, which match OMPL's lengths) and checked against the problem's
 rule; the length target is judged against RRT* paths that obey it, and the others are listed.
 
-Run: ``.venv/bin/python benchmarks/bench_zone_planner.py [--budget-s 2.0] [--quick]``
+Run: ``.venv/bin/python benchmarks/bench_zone_planner.py [--budget-s 2.0] [--quick] [--clock cpu]``
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ import os
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -67,20 +75,21 @@ class Problem:
 @dataclass
 class Outcome:
     found: bool
-    time_s: float
+    time_s: float  # ours: the whole plan; OMPL: solve (RRT-Connect: until its first solution)
     length_m: float
     obeys: bool = True
     callback_s: float = 0.0
+    first_s: float = math.nan  # time to the first solution (ours: before shortcut and smoothing)
 
 
-def problems(params: ZonePlannerParams) -> list[Problem]:
+def problems(params: ZonePlannerParams, clock: Callable[[], float] = time.perf_counter) -> list[Problem]:
     out: list[Problem] = []
     v = params.vehicle
     for fname, zone_id in ZONES:
         zone = build_zone_map(read_rndf(DARPA_DIR / fname, strict=False), zone_id)
         for sid in sorted(zone.spots):
             z = zone.with_parked_cars(zone.neighbour_spots(sid), v)
-            planner = ZonePlanner.from_zone_map(z, params)
+            planner = ZonePlanner.from_zone_map(z, params, clock)
             entry = port_pose(z.entries[0], planner.base_checker, v, entering=True)
             exit_pose = port_pose(z.exits[0], planner.base_checker, v, entering=False)
             assert entry is not None and exit_pose is not None
@@ -92,10 +101,11 @@ def problems(params: ZonePlannerParams) -> list[Problem]:
 
 def run_ours(p: Problem) -> Outcome:
     plan = p.planner.plan(p.start, p.goal)
-    return Outcome(plan.found, plan.planning_time_s, plan.length_m)
+    return Outcome(plan.found, plan.planning_time_s, plan.length_m, first_s=plan.time_to_first_solution_s)
 
 
-def run_ompl(p: Problem, planner_name: str, budget_s: float, seed: int) -> Outcome:
+def run_ompl(p: Problem, planner_name: str, budget_s: float, seed: int,
+             clock: Callable[[], float] = time.perf_counter) -> Outcome:
     from ompl import base as ob
     from ompl import geometric as og
     from ompl import util as ou
@@ -115,7 +125,6 @@ def run_ompl(p: Problem, planner_name: str, budget_s: float, seed: int) -> Outco
     ss = og.SimpleSetup(space)
     buf = np.zeros((1, 3))
     spent = [0.0]
-    clock = time.perf_counter
 
     def valid(state: object) -> bool:
         t = clock()
@@ -142,15 +151,15 @@ def run_ompl(p: Problem, planner_name: str, budget_s: float, seed: int) -> Outco
     ss.setPlanner(planner)
     ss.setup()  # per-zone set-up, outside the clock like building our ZonePlanner
     spent[0] = 0.0
-    t0 = time.perf_counter()
+    t0 = clock()
     ss.solve(budget_s)
-    elapsed = time.perf_counter() - t0
+    elapsed = clock() - t0
     if not ss.haveExactSolutionPath():
         return Outcome(False, elapsed, math.nan, callback_s=spent[0])
     path = ss.getSolutionPath()
     states = [(s.getX(), s.getY(), s.getYaw()) for s in path.getStates()]
     return Outcome(True, elapsed, float(path.length()), obeys_gear_rules(states, p.goal, params),
-                   callback_s=spent[0])
+                   callback_s=spent[0], first_s=elapsed)
 
 
 def obeys_gear_rules(states: list[tuple[float, float, float]], goal: ZoneGoal, params: ZonePlannerParams) -> bool:
@@ -183,61 +192,80 @@ def _pct(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else math.nan
 
 
+def _ratio_line(label: str, ratios: list[tuple[str, float]]) -> str:
+    values = [x for _n, x in ratios]
+    low = sorted(ratios, key=lambda r: r[1])[:3]
+    below = [n for n, x in ratios if x < 5.0]
+    return (f"{label}: median {statistics.median(values):.1f}x, min {min(values):.1f}x, geometric mean "
+            f"{math.exp(statistics.mean(map(math.log, values))):.1f}x (target >= 5x on every problem: "
+            f"{sum(x >= 5.0 for x in values)}/{len(values)} met; lowest "
+            + ", ".join(f"{n} {x:.1f}x" for n, x in low) + (f"; below 5x: {below})" if below else ")"))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
     ap.add_argument("--budget-s", type=float, default=2.0, help="OMPL time budget per problem")
     ap.add_argument("--quick", action="store_true", help="only the first 4 problems")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                    help="time both sides with the wall clock (perf_counter) or this thread's CPU time")
     args = ap.parse_args(argv)
+    clock = time.perf_counter if args.clock == "wall" else time.thread_time
     params = ZonePlannerParams()
-    probs = problems(params)
+    probs = problems(params, clock)
     if args.quick:
         probs = probs[:4]
     # warm up (imports, first numpy calls) so that no problem pays for them, on a planner of its
     # own: the measured problems' planners start with empty caches
     warm = probs[0]
-    run_ours(Problem(warm.name, ZonePlanner(warm.planner.base_grid.drivable, [], params), warm.start, warm.goal))
-    print(f"{'problem':<12} {'ours s':>8} {'ours m':>8} {'RRTC s':>8} {'RRTC m':>8} {'RRT* m':>8} {'RS lb m':>8} "
-          f"{'RRTC/ours':>9} {'ours/RRT*':>9}  gear rule kept by RRTC / RRT*")
+    run_ours(Problem(warm.name, ZonePlanner(warm.planner.base_grid.drivable, [], params, clock), warm.start,
+                     warm.goal))
+    print(f"times: {args.clock} clock ({'time.perf_counter' if args.clock == 'wall' else 'time.thread_time'})")
+    print(f"{'problem':<12} {'ours 1st':>8} {'ours s':>8} {'ours m':>8} {'RRTC s':>8} {'RRTC m':>8} {'RRT* m':>8} "
+          f"{'RS lb m':>8} {'RRTC/1st':>8} {'RRTC/all':>8} {'ours/RRT*':>9}  gear rule kept by RRTC / RRT*")
     rows = []
     for k, p in enumerate(probs):
         ours = run_ours(p)
-        rrtc = run_ompl(p, "rrtconnect", args.budget_s, args.seed + k)
-        rrts = run_ompl(p, "rrtstar", args.budget_s, args.seed + k)
+        rrtc = run_ompl(p, "rrtconnect", args.budget_s, args.seed + k, clock)
+        rrts = run_ompl(p, "rrtstar", args.budget_s, args.seed + k, clock)
         g = p.goal.pose
         lb = reeds_shepp_length((p.start.x_m, p.start.y_m, p.start.yaw_rad), (g.x_m, g.y_m, g.yaw_rad),
                                 params.vehicle.turning_radius_m)
         rows.append((p, ours, rrtc, rrts))
-        print(f"{p.name:<12} {ours.time_s:8.3f} {ours.length_m:8.1f} {rrtc.time_s:8.3f} {rrtc.length_m:8.1f} "
-              f"{rrts.length_m:8.1f} {lb:8.1f} {rrtc.time_s / ours.time_s:8.1f}x {ours.length_m / rrts.length_m:9.3f}  "
-              f"{_yes(rrtc)} / {_yes(rrts)}", flush=True)
+        print(f"{p.name:<12} {ours.first_s:8.4f} {ours.time_s:8.4f} {ours.length_m:8.1f} {rrtc.time_s:8.3f} "
+              f"{rrtc.length_m:8.1f} {rrts.length_m:8.1f} {lb:8.1f} {rrtc.time_s / ours.first_s:7.1f}x "
+              f"{rrtc.time_s / ours.time_s:7.1f}x {ours.length_m / rrts.length_m:9.3f}  {_yes(rrtc)} / {_yes(rrts)}",
+              flush=True)
     ours_ok = [r for r in rows if r[1].found]
     times = [r[1].time_s for r in ours_ok]
+    firsts = [r[1].first_s for r in ours_ok]
     print()
     print(f"ours: success {len(ours_ok)}/{len(rows)} ({100.0 * len(ours_ok) / len(rows):.0f}%), "
-          f"median {statistics.median(times):.3f} s, p95 {_pct(times, 95):.3f} s, "
-          f"median length {statistics.median([r[1].length_m for r in ours_ok]):.1f} m")
+          f"whole plan median {statistics.median(times):.4f} s, p95 {_pct(times, 95):.4f} s, total {sum(times):.3f} s; "
+          f"first solution median {statistics.median(firsts):.4f} s, p95 {_pct(firsts, 95):.4f} s, "
+          f"total {sum(firsts):.3f} s; median length {statistics.median([r[1].length_m for r in ours_ok]):.1f} m")
     ompl_solved = [r for r in rows if r[2].found or r[3].found]
     missed = [r[0].name for r in ompl_solved if not r[1].found]
     print(f"OMPL solved {len(ompl_solved)}/{len(rows)}; ours missed {len(missed)} of those {missed if missed else ''}")
     both_c = [r for r in rows if r[1].found and r[2].found]
     if both_c:
-        speed = [r[2].time_s / r[1].time_s for r in both_c]
-        print(f"time to first solution, RRT-Connect / ours: median {statistics.median(speed):.1f}x, "
-              f"min {min(speed):.1f}x, geometric mean {math.exp(statistics.mean(map(math.log, speed))):.1f}x "
-              f"(target >= 5x on every problem: {sum(s >= 5 for s in speed)}/{len(speed)} met); "
-              f"aggregate (total RRT-Connect time / total ours): "
-              f"{sum(r[2].time_s for r in both_c) / sum(r[1].time_s for r in both_c):.1f}x")
+        print(_ratio_line("time to first solution, RRT-Connect / ours (first solution)",
+                          [(r[0].name, r[2].time_s / r[1].first_s) for r in both_c])
+              + f"; aggregate {sum(r[2].time_s for r in both_c) / sum(r[1].first_s for r in both_c):.1f}x")
+        print(_ratio_line("RRT-Connect first solution / ours whole plan",
+                          [(r[0].name, r[2].time_s / r[1].time_s) for r in both_c])
+              + f"; aggregate {sum(r[2].time_s for r in both_c) / sum(r[1].time_s for r in both_c):.1f}x")
         share = sum(r[2].callback_s for r in both_c) / sum(r[2].time_s for r in both_c)
         kept = [r for r in both_c if r[2].obeys]
         print(f"RRT-Connect spent {100 * share:.0f}% of its time in the Python validity callback; its first path "
               f"keeps the goal's gear rule on {len(kept)}/{len(both_c)} problems"
-              + (f" (on those, RRT-Connect / ours: median "
-                 f"{statistics.median([r[2].time_s / r[1].time_s for r in kept]):.1f}x)" if kept else ""))
+              + (f" (on those, RRT-Connect / ours first solution: median "
+                 f"{statistics.median([r[2].time_s / r[1].first_s for r in kept]):.1f}x)" if kept else ""))
     both_s = [r for r in rows if r[1].found and r[3].found]
     if both_s:
         ratio = [r[1].length_m / r[3].length_m for r in both_s]
-        print(f"path length, ours / RRT* after {args.budget_s:.1f} s: median {statistics.median(ratio):.3f}, "
+        print(f"path length, ours (final path) / RRT* after {args.budget_s:.1f} s: "
+              f"median {statistics.median(ratio):.3f}, "
               f"max {max(ratio):.3f} (target <= 1.0 on every problem: {sum(x <= 1.0 for x in ratio)}/{len(ratio)} met; "
               f"not met: {[r[0].name for r, x in zip(both_s, ratio, strict=True) if x > 1.0]}); aggregate "
               f"(total ours / total RRT*): "
@@ -252,9 +280,9 @@ def main(argv: list[str] | None = None) -> int:
     onc = np.array([[40, lane / 2], [-40, lane / 2]])
     times = []
     for _ in range(2):  # the first call in a process also builds the footprint cells it keeps
-        t0 = time.perf_counter()
+        t0 = clock()
         kt = plan_kturn(Pose2D(0.0, -lane / 2, 0.0), cur, onc, lane)
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     print(f"K-turn, 2-lane road 7.0 m wide: found={kt.found} direction_changes={kt.direction_changes} "
           f"length={kt.length_m:.1f} m time={times[0]:.2f} s (first call in the process), {times[1]:.2f} s (next)")
     sys.stdout.flush()

@@ -90,6 +90,14 @@ class ZonePlan:
     trajectories: tuple[Trajectory, ...] = ()
     planning_time_s: float = 0.0
     expansions: int = 0
+    # from the start of planning (the planner's clock) to the moment the planner held its first
+    # complete collision-free path from start to goal that keeps the goal's gear rules: the
+    # search's (or candidate stage's) answer, before shortcut, smoothing and trajectories
+    time_to_first_solution_s: float = 0.0
+    # the planning time by stage, in order: "search" (obstacle input, problem checks, candidates /
+    # search: ends at the first solution), "shortcut", "smoothing", "trajectories"; they sum to
+    # ``planning_time_s`` up to the few clock reads between them
+    stage_times_s: tuple[tuple[str, float], ...] = ()
 
     @property
     def length_m(self) -> float:
@@ -103,7 +111,9 @@ class ZonePlan:
 
     def summary(self) -> dict[str, object]:
         return {"found": self.found, "reason": self.reason, "length_m": round(self.length_m, 3),
-                "planning_time_s": round(self.planning_time_s, 4), "direction_changes": self.direction_changes}
+                "planning_time_s": round(self.planning_time_s, 4),
+                "time_to_first_solution_s": round(self.time_to_first_solution_s, 4),
+                "direction_changes": self.direction_changes}
 
 
 class PlannerStatus(enum.Enum):
@@ -198,11 +208,15 @@ class ZonePlanner:
         sgoal = SearchGoal(goal.pose, goal.final_direction, goal.start_direction, goal.label or goal.kind.value,
                            goal.along_tolerance_m)
         result = search.search(start, sgoal, start_direction=start_dir)
+        t_first = self.clock()  # the first solution (or none) is in hand
         if not result.found:
-            return ZonePlan(False, result.reason, planning_time_s=self.clock() - t0, expansions=result.expansions)
+            return ZonePlan(False, result.reason, planning_time_s=t_first - t0, expansions=result.expansions,
+                            stage_times_s=(("search", t_first - t0),))
+        shortened = self.shorten(result, checker, sgoal)
+        t_short = self.clock()
         # every pose of the search's and the shortcut's path was checked with this checker
-        return self.finish(self.shorten(result, checker, sgoal), checker, start_speed_mps, start_time_s, t0,
-                           checked=True)
+        return self.finish(shortened, checker, start_speed_mps, start_time_s, t0, checked=True,
+                           stages=(("search", t_first - t0), ("shortcut", t_short - t_first)), stages_end=t_short)
 
     def shorten(self, result: SearchResult, checker: FootprintChecker, goal: SearchGoal) -> SearchResult:
         """Shortcut the path with Reeds-Shepp curves (gear rules kept), unless it already has the
@@ -220,17 +234,28 @@ class ZonePlanner:
                             result.planning_time_s, result.analytic)
 
     def finish(self, result: SearchResult, checker: FootprintChecker, start_speed_mps: float = 0.0,
-               start_time_s: float = 0.0, t0: float | None = None, checked: bool = False) -> ZonePlan:
+               start_time_s: float = 0.0, t0: float | None = None, checked: bool = False,
+               stages: tuple[tuple[str, float], ...] | None = None, stages_end: float | None = None) -> ZonePlan:
         """Smooth a found search result and turn it into one trajectory per gear. ``checked``: every
         pose of ``result`` was found free by ``checker`` (the smoothing then checks only the poses it
-        moves)."""
-        t0 = self.clock() - result.planning_time_s if t0 is None else t0
+        moves). ``stages``: the stage times before this one, up to the clock reading ``stages_end``
+        (the first being the search, up to the first solution); without them the search's own time
+        is the first stage."""
+        t_in = self.clock()
+        t0 = t_in - result.planning_time_s if t0 is None else t0
+        if stages is None:
+            stages, stages_end = (("search", result.planning_time_s),), t_in
         segments = split_at_cusps(result.poses, result.directions)
         segments = smooth_path(segments, checker, self.params.smoothing_iterations, self.params.smoothing_weight,
                                self.params.vehicle.max_curvature_1pm, segments_free=checked)
+        t_smooth = self.clock()
         trajectories = segments_to_trajectories(segments, self.params.speed, start_time_s, start_speed_mps)
         poses, directions = _join(segments)
-        return ZonePlan(True, "found", poses, directions, tuple(trajectories), self.clock() - t0, result.expansions)
+        t_end = self.clock()
+        end = t_in if stages_end is None else stages_end
+        stage_times = (*stages, ("smoothing", t_smooth - end), ("trajectories", t_end - t_smooth))
+        return ZonePlan(True, "found", poses, directions, tuple(trajectories), t_end - t0, result.expansions,
+                        time_to_first_solution_s=stages[0][1], stage_times_s=stage_times)
 
     # --- the per-cycle loop ---------------------------------------------------------------
     def set_goal(self, start: Pose2D, goal: ZoneGoal, now_s: float, obstacles: Sequence[ObstacleInput] = (),

@@ -199,3 +199,40 @@ def test_the_wall_clock_budget_still_ends_a_live_search() -> None:
     plan = planner.plan(Pose2D(5, 12, 0.0), ZoneGoal.to_pose(Pose2D(30, 12, math.pi)))
     assert not plan.found and plan.reason == "no path (search budget exhausted)"
     assert plan.expansions <= ZonePlannerParams().search.timeout_s + 1
+
+
+def test_time_to_first_solution_ends_before_the_shortcut(sample_zone: ZoneMap, params: ZonePlannerParams,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """The first solution is timed on the planner's (injected) clock up to the search's answer; the
+    shortcut, smoothing and trajectories are stages after it, and the stages add up to the plan's time."""
+    import fsm_baseline.planning.zone_planner as zp
+
+    now = [0.0]
+
+    def clock() -> float:
+        now[0] += 0.001  # every reading advances the clock a little
+        return now[0]
+
+    def slow(fn, seconds):  # type: ignore[no-untyped-def]
+        def run(*args, **kwargs):  # type: ignore[no-untyped-def]
+            now[0] += seconds
+            return fn(*args, **kwargs)
+        return run
+
+    monkeypatch.setattr(zp, "shortcut_path", slow(zp.shortcut_path, 10.0))
+    monkeypatch.setattr(zp, "smooth_path", slow(zp.smooth_path, 100.0))
+    monkeypatch.setattr(zp, "segments_to_trajectories", slow(zp.segments_to_trajectories, 1000.0))
+    zone = sample_zone.with_parked_cars(sample_zone.neighbour_spots("14.3"), params.vehicle)
+    planner = ZonePlanner.from_zone_map(zone, params, clock=clock)
+    exit_pose = port_pose(zone.exits[0], planner.base_checker, params.vehicle, entering=False)
+    assert exit_pose is not None
+    plan = planner.plan(zone.spot("14.3").parked_pose(params.vehicle), ZoneGoal.leave_spot(exit_pose))
+    assert plan.found
+    stages = dict(plan.stage_times_s)
+    assert [name for name, _t in plan.stage_times_s] == ["search", "shortcut", "smoothing", "trajectories"]
+    assert 0.0 < plan.time_to_first_solution_s == stages["search"] < 1.0  # the shortcut ran (10 s) after it
+    assert 10.0 <= stages["shortcut"] < 11.0
+    assert 100.0 <= stages["smoothing"] < 101.0
+    assert 1000.0 <= stages["trajectories"] < 1001.0
+    assert sum(stages.values()) == pytest.approx(plan.planning_time_s)
+    assert plan.summary()["time_to_first_solution_s"] == round(plan.time_to_first_solution_s, 4)
