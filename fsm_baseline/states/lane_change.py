@@ -234,6 +234,13 @@ class LaneChangePrepare(_InLaneChange):
         if lc.plan is None:
             lc.plan = self._plan(scene)
             if lc.plan is None:
+                if lc.cause == "blocked" and abs(ctx.ego.speed_mps) >= ctx.params.stopped_speed_mps:
+                    # DARPA: stop behind the blockade first, then replan; a reroute while still moving
+                    # leaves the car wherever its brakes stop it (on a curve, between the lanes), where
+                    # no U-turn onto the oncoming lane can be planned
+                    ctx.output = ctx.drive()
+                    ctx.say("no lane to change to: stopping behind the blockade")
+                    return self.forward()
                 if lc.mandatory:
                     self._mark_blocked(scene)
                     ctx.extras["replan_reason"] = "lane blocked, no lane to change to"

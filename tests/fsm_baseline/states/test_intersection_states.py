@@ -164,6 +164,11 @@ def test_a_blockade_that_leaves_no_lane_to_pass_on_is_a_u_turn_onto_the_new_rout
     seq = r.sequence()
     assert "GetBackOnTrack" in seq and seq[-1] == "DriveOnLane", seq
     assert "GlobalRecover" not in seq
+    # DARPA: it stopped behind the blockade before rerouting (a reroute while still braking leaves the
+    # car wherever it stops, e.g. on a curve between the lanes, where no U-turn can be planned)
+    i = r.t_s.index(r.entered_at("Reroute"))
+    assert abs(r.speed_mps[i]) < 0.2
+    assert 5.0 <= math.dist((r.x_m[i], r.y_m[i]), np.mean(block.polygon_m, axis=0)) - 2.5 <= 11.0
     x, y = r.x_m[-1], r.y_m[-1]
     line32 = graph.lane_polyline((3, 2))
     assert project_on_polyline(line32, x, y)[0] < 1.0  # on the oncoming lane 3.2, turned
