@@ -40,12 +40,21 @@ KTURN_SEARCH = SearchParams(xy_resolution_m=0.25, heading_bins=72, step_m=0.5, s
                             max_expansions=20_000)
 KTURN_COLLISION = CollisionParams(grid_resolution_m=0.05, footprint_heading_bins=720, safety_margin_m=0.02)
 MAX_KTURN_MOVES = 16
+KTURN_STEP_BINS = 1.1  # a full-lock search step turns the car by this many heading bins at least
 
 
 def kturn_params(base: ZonePlannerParams | None = None) -> ZonePlannerParams:
-    """Zone planner parameters for a K-turn: Reeds-Shepp heuristic only, fine grid and closed set."""
+    """Zone planner parameters for a K-turn: Reeds-Shepp heuristic only, fine grid and closed set.
+
+    A full-lock step must turn the car by more than one heading bin: otherwise it ends in the same
+    closed-set cell as the straight step (0.5 m at 8 m radius is 3.6 degrees, less than a 5 degree
+    bin, and the lateral difference is 1.6 cm), so the search can hardly turn at all. The step grows
+    with the turning radius (no change below 5.7 m).
+    """
     base = base or ZonePlannerParams()
-    return replace(base, search=KTURN_SEARCH, collision=KTURN_COLLISION)
+    bin_rad = 2.0 * math.pi / KTURN_SEARCH.heading_bins
+    step_m = max(KTURN_SEARCH.step_m, KTURN_STEP_BINS * base.vehicle.turning_radius_m * bin_rad)
+    return replace(base, search=replace(KTURN_SEARCH, step_m=step_m), collision=KTURN_COLLISION)
 
 
 def b_shaped_space(current_lane_xy_m: FloatArray, current_width_m: float, oncoming_lane_xy_m: FloatArray,

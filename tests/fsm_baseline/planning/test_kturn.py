@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 from shapely.geometry import box
@@ -8,6 +9,7 @@ from shapely.geometry import box
 from annieway_gym.types import Gear, Pose2D
 from fsm_baseline.planning.footprint import footprint_polygon
 from fsm_baseline.planning.kturn import b_shaped_space, kturn_params, plan_kturn
+from fsm_baseline.planning.params import VehicleParams, ZonePlannerParams
 from tests.fsm_baseline.planning.budgets import expansion_budget
 
 PARAMS = expansion_budget(kturn_params())  # the search's expansions bound it, not the wall clock
@@ -64,3 +66,24 @@ def test_kturn_blocked_reports_no_path() -> None:
     plan = plan_kturn(Pose2D(0, -lane / 2, 0.0), cur, onc, lane, obstacles=[box(-30, 0.2, 30, 5)], params=PARAMS)
     assert not plan.found
     assert plan.reason
+
+
+def test_kturn_with_a_large_turning_radius_turns_in_few_expansions() -> None:
+    """The simulated car (highway-env's bicycle: 5 m wheelbase, 0.6 rad lock, planned with an 8 m
+    radius) on NQE's 7.3 m two-lane road: the search step grows with the radius, so a full-lock step
+    changes the heading bin and the search turns the car (with 0.5 m steps it needed 25 000
+    expansions and 30 s)."""
+    car = VehicleParams(length_m=5.0, width_m=2.0, wheelbase_m=5.0, rear_overhang_m=0.0, turning_radius_m=8.0)
+    params = expansion_budget(kturn_params(replace(ZonePlannerParams(), vehicle=car)), max_expansions=2_000)
+    assert params.search.step_m * car.max_curvature_1pm > 2 * math.pi / params.search.heading_bins
+    cur, onc, lane = _road(2 * 3.6576)
+    start = Pose2D(0, -lane / 2 + 1.4, -0.21)  # where the car stood in NQE area A: angled, off centre
+    plan = plan_kturn(start, cur, onc, lane, params=params, goal_ahead_m=2.5)
+    assert plan.found, plan.reason
+    assert plan.direction_changes >= 2
+    end = plan.poses[-1]
+    assert abs(math.remainder(end[2] - math.pi, 2 * math.pi)) < math.radians(6)
+    assert abs(end[1] - lane / 2) < 0.5
+    space = b_shaped_space(cur, lane, onc, lane, start)
+    for p in plan.poses:
+        assert space.contains(footprint_polygon(tuple(p), car))
