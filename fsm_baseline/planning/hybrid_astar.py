@@ -16,6 +16,7 @@ Bad input never raises from inside the search; it comes back as ``found=False`` 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import heapq
 import math
 import time
@@ -23,6 +24,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 from shapely.geometry import Point
 
 from annieway_gym.types import FloatArray, Pose2D
@@ -31,6 +33,7 @@ from fsm_baseline.planning.heuristics import HeuristicCache, HolonomicHeuristic,
 from fsm_baseline.planning.params import HeuristicMode, SearchParams, VehicleParams
 from fsm_baseline.planning.reeds_shepp import (
     ReedsSheppPath,
+    WordTable,
     arc_poses,
     first_run_ok,
     reeds_shepp_length,
@@ -388,10 +391,14 @@ class HybridAStar:
         table = reeds_shepp_table(a, b, radius)
         total = (d1 + d2)[:, None] + table.lengths
         allowed = np.isfinite(total) & (table.lengths > 1e-9 * radius)
+        # a gear rule binds the word only where no lead carries it: the rows without a lead-out
+        # (lead-in), whose rule is checked on those rows' words alone
         if first_dir is not None:
-            allowed &= (ii != 0)[:, None] | first_run_ok(table, first_dir, p.step_m)
+            bare = ii == 0
+            allowed[bare] &= first_run_ok(_rows_of(table, bare), first_dir, p.step_m)
         if final_dir is not None:
-            allowed &= (jj != 0)[:, None] | first_run_ok(table, final_dir, p.step_m, from_end=True)
+            bare = jj == 0
+            allowed[bare] &= first_run_ok(_rows_of(table, bare), final_dir, p.step_m, from_end=True)
         rows, words = np.nonzero(allowed)
         if rows.size == 0:
             return None
@@ -411,7 +418,16 @@ class HybridAStar:
             paths[k] = (path, poses, dirs)
             return poses[1:]
 
-        hit = self.checker.first_free_word(table_words(table, rows, words, a[rows], p.sample_spacing_m), dense)
+        # the words' samples are made batch by batch (8, 32, 128, ... words, the batches
+        # first_free_word would check), so the words after the answer's batch are never sampled
+        hit = None
+        lo, size = 0, 8
+        while hit is None and lo < rows.size:
+            hi = min(rows.size, lo + size)
+            batch = table_words(table, rows[lo:hi], words[lo:hi], a[rows[lo:hi]], p.sample_spacing_m)
+            found = self.checker.first_free_word(batch, functools.partial(_offset, dense, lo), first_batch=hi - lo)
+            hit = None if found is None else (lo + found[0], found[1])
+            lo, size = hi, 4 * size
         if hit is None:
             return None
         c = int(rows[hit[0]])
@@ -551,6 +567,15 @@ class _Store:
         self.samples.append(samples)
         self.evaluated.append(False)
         return len(self.xs) - 1
+
+
+def _offset(fn: Callable[[int], FloatArray], lo: int, k: int) -> FloatArray:
+    return fn(lo + k)
+
+
+def _rows_of(table: WordTable, rows: npt.NDArray[np.bool_]) -> WordTable:
+    """The pairs ``rows`` of ``table`` as a table of their own."""
+    return WordTable(table.segments[rows], table.lengths[rows], table.radius_m)
 
 
 def _unit_clip(values: FloatArray) -> FloatArray:
