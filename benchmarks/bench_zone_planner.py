@@ -80,6 +80,7 @@ class Outcome:
     obeys: bool = True
     callback_s: float = 0.0
     first_s: float = math.nan  # time to the first solution (ours: before shortcut and smoothing)
+    stages: tuple[tuple[str, float], ...] = ()  # ours: ZonePlan.stage_times_s
 
 
 def problems(params: ZonePlannerParams, clock: Callable[[], float] = time.perf_counter) -> list[Problem]:
@@ -101,7 +102,8 @@ def problems(params: ZonePlannerParams, clock: Callable[[], float] = time.perf_c
 
 def run_ours(p: Problem) -> Outcome:
     plan = p.planner.plan(p.start, p.goal)
-    return Outcome(plan.found, plan.planning_time_s, plan.length_m, first_s=plan.time_to_first_solution_s)
+    return Outcome(plan.found, plan.planning_time_s, plan.length_m, first_s=plan.time_to_first_solution_s,
+                   stages=plan.stage_times_s)
 
 
 def run_ompl(p: Problem, planner_name: str, budget_s: float, seed: int,
@@ -244,6 +246,11 @@ def main(argv: list[str] | None = None) -> int:
           f"whole plan median {statistics.median(times):.4f} s, p95 {_pct(times, 95):.4f} s, total {sum(times):.3f} s; "
           f"first solution median {statistics.median(firsts):.4f} s, p95 {_pct(firsts, 95):.4f} s, "
           f"total {sum(firsts):.3f} s; median length {statistics.median([r[1].length_m for r in ours_ok]):.1f} m")
+    stages: dict[str, float] = {}
+    for r in ours_ok:
+        for name, t in r[1].stages:
+            stages[name] = stages.get(name, 0.0) + t
+    print("ours by stage, total over the problems: " + ", ".join(f"{n} {t:.3f} s" for n, t in stages.items()))
     ompl_solved = [r for r in rows if r[2].found or r[3].found]
     missed = [r[0].name for r in ompl_solved if not r[1].found]
     print(f"OMPL solved {len(ompl_solved)}/{len(rows)}; ours missed {len(missed)} of those {missed if missed else ''}")

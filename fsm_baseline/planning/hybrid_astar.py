@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-from shapely.geometry import Point
+import shapely
 
 from annieway_gym.types import FloatArray, Pose2D
 from fsm_baseline.planning.footprint import FootprintChecker
@@ -184,12 +184,15 @@ class HybridAStar:
             return "start pose is not finite"
         if not goal.pose.is_finite():
             return "goal pose is not finite"
-        grid = self.checker.grid
-        if not grid.drivable.contains(_point(goal.pose)):
+        drivable = self.checker.grid.drivable
+        gp = goal.pose
+        # shapely.contains_xy: what drivable.contains(Point(x, y)) answers, without building the points
+        if not shapely.contains_xy(drivable, gp.x_m, gp.y_m):
             return "goal outside zone"
-        if not grid.drivable.contains(_point(start)):
+        if not shapely.contains_xy(drivable, start.x_m, start.y_m):
             return "start outside zone"
-        goal_free, start_free = self.checker.free(np.stack([_xyyaw(goal.pose), _xyyaw(start)]))
+        goal_free, start_free = self.checker.free(np.array([[gp.x_m, gp.y_m, gp.yaw_rad],
+                                                            [start.x_m, start.y_m, start.yaw_rad]]))
         if not goal_free:
             return "goal in collision"
         if not start_free:
@@ -586,11 +589,3 @@ def _unit_clip(values: FloatArray) -> FloatArray:
 
 def _signed_lengths(path: ReedsSheppPath) -> list[float]:
     return [length for _kind, length in path.segments]
-
-
-def _xyyaw(pose: Pose2D) -> FloatArray:
-    return np.array([pose.x_m, pose.y_m, pose.yaw_rad])
-
-
-def _point(pose: Pose2D) -> Point:
-    return Point(pose.x_m, pose.y_m)
