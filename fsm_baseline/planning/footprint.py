@@ -225,6 +225,17 @@ class FootprintChecker:
             lo, size = hi, 4 * size
         return None
 
+    @staticmethod
+    def coarse_poses(words: WordSamples, k: int, coarse_stride: int = 8) -> FloatArray:
+        """All the coarse poses :meth:`first_free_word` checks of word ``k`` (over all its stages),
+        (n, 3): a word is rejected there iff one of them is blocked, so a caller may check them in
+        a call of its own and then only the dense poses (none when the word is that short)."""
+        size = int(words.sizes[k])
+        half = coarse_stride // 2
+        n_coarse = (size - half - 1) // coarse_stride + 1 if size > 2 * coarse_stride else 0
+        q = half + 1 + coarse_stride * np.arange(n_coarse)
+        return words.poses(np.full(n_coarse, k, dtype=np.intp), q) if n_coarse else np.zeros((0, 3))
+
     def _reject_coarse(self, words: WordSamples, rows: npt.NDArray[np.intp], q: npt.NDArray[np.intp],
                        stage: BoolArray, bad: BoolArray, lo: int) -> None:
         """Mark ``bad`` (words ``lo`` ...) the words with a blocked pose among their ``stage``

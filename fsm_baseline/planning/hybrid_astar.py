@@ -28,6 +28,7 @@ import numpy.typing as npt
 import shapely
 
 from annieway_gym.types import FloatArray, Pose2D
+from fsm_baseline.planning.costmap import BoolArray
 from fsm_baseline.planning.footprint import FootprintChecker
 from fsm_baseline.planning.heuristics import HeuristicCache, HolonomicHeuristic, NonholonomicHeuristic
 from fsm_baseline.planning.params import HeuristicMode, SearchParams, VehicleParams
@@ -36,6 +37,7 @@ from fsm_baseline.planning.reeds_shepp import (
     WordTable,
     arc_poses,
     first_run_ok,
+    path_words,
     reeds_shepp_length,
     reeds_shepp_paths,
     reeds_shepp_table,
@@ -153,6 +155,8 @@ class HybridAStar:
         self.clock = clock
         self.heuristic_cache = heuristic_cache
         self._primitives: _Primitives | None = None
+        # the start / goal poses whose collision check joins the next call of the checker (search)
+        self._pending: FloatArray | None = None
 
     @property
     def primitives(self) -> _Primitives:
@@ -167,11 +171,21 @@ class HybridAStar:
         """Plan from ``start`` to ``goal``; never raises on a bad problem (see ``reason``)."""
         t0 = self.clock()
         budget = self.params.timeout_s if timeout_s is None else timeout_s
-        problem = self.check_problem(start, goal)
+        # with a gear rule (parking, leaving a spot) the collision check of the start and goal poses
+        # joins the candidate stage's first call of the checker (same verdicts, in the same order,
+        # one call fewer)
+        joined = goal.along_tolerance_m <= 0.0 and (goal.start_direction is not None
+                                                    or goal.final_direction is not None)
+        problem = self._problem(start, goal, check_poses=not joined)
         if problem is not None:
             return SearchResult(False, problem, planning_time_s=self.clock() - t0)
+        self._pending = _pose_rows(goal.pose, start) if joined else None
         try:
             result = self._search(start, goal, start_direction, t0, budget)
+            if self._pending is not None:  # not checked on the way (a leave problem always is): now
+                self._check_pending(np.zeros((0, 3)))
+        except _PosesInCollision as exc:
+            return SearchResult(False, str(exc), planning_time_s=self.clock() - t0)
         except (ValueError, FloatingPointError, IndexError) as exc:  # defensive: report, never raise
             result = SearchResult(False, f"search error: {exc}")
         return SearchResult(result.found, result.reason, result.poses, result.directions, result.cost,
@@ -180,6 +194,11 @@ class HybridAStar:
 
     def check_problem(self, start: Pose2D, goal: SearchGoal) -> str | None:
         """The reason the problem cannot be searched (bad pose, in collision, outside), or None."""
+        return self._problem(start, goal)
+
+    def _problem(self, start: Pose2D, goal: SearchGoal, check_poses: bool = True) -> str | None:
+        """:meth:`check_problem`; without ``check_poses`` the collision check of the two poses is
+        left to the caller (see :meth:`_check_pending`)."""
         if not start.is_finite():
             return "start pose is not finite"
         if not goal.pose.is_finite():
@@ -191,13 +210,22 @@ class HybridAStar:
             return "goal outside zone"
         if not shapely.contains_xy(drivable, start.x_m, start.y_m):
             return "start outside zone"
-        goal_free, start_free = self.checker.free(np.array([[gp.x_m, gp.y_m, gp.yaw_rad],
-                                                            [start.x_m, start.y_m, start.yaw_rad]]))
-        if not goal_free:
-            return "goal in collision"
-        if not start_free:
-            return "start in collision"
-        return None
+        if not check_poses:
+            return None
+        goal_free, start_free = self.checker.free(_pose_rows(gp, start))
+        return _pose_verdict(bool(goal_free), bool(start_free))
+
+    def _check_pending(self, poses: FloatArray) -> BoolArray:
+        """``self.checker.free(poses)``, with the pending start / goal check of :meth:`search` in the
+        same call: raises :class:`_PosesInCollision` with :meth:`check_problem`'s reason."""
+        pending, self._pending = self._pending, None
+        if pending is None:
+            return self.checker.free(poses)
+        free = self.checker.free(np.concatenate([pending, poses]))
+        reason = _pose_verdict(bool(free[0]), bool(free[1]))
+        if reason is not None:
+            raise _PosesInCollision(reason)
+        return free[2:]
 
     def _search(self, start: Pose2D, goal: SearchGoal, start_direction: int | None, t0: float,
                 budget: float) -> SearchResult:
@@ -376,12 +404,25 @@ class HybridAStar:
         goal_xyyaw = np.array([gx, gy, gyaw])
         a0, b0 = tuple(start_xyyaw.tolist()), tuple(goal_xyyaw.tolist())
         direct_words = reeds_shepp_paths(a0, b0, radius)
-        if direct_words and direct_words[0].obeys(first_dir, final_dir, p.step_m):
-            # the obstacle-free shortest curve obeys the rules: if it is free nothing can beat it
-            direct = self._first_free(a0, direct_words[:1])
-            if direct is not None:
-                return self._candidate_tail(start_xyyaw, goal_xyyaw, direct, None, None, first_dir, final_dir, d0)
-        heads = self._lead(start.x_m, start.y_m, start.yaw_rad, first_dir, reach, step) if first_dir else []
+        direct_obeys = bool(direct_words) and direct_words[0].obeys(first_dir, final_dir, p.step_m)
+        # the direct curve's coarse poses, the lead-out arcs when leaving a spot (needed unless the
+        # direct curve is the answer) and the pending start / goal check in one call of the
+        # checker: the verdicts of checking each in turn, in fewer calls
+        lines = self._lead_lines(start.x_m, start.y_m, start.yaw_rad, first_dir, reach) if first_dir else []
+        heads: list[tuple[float, FloatArray]] = []
+        if lines or direct_obeys:
+            coarse = (self.checker.coarse_poses(path_words(a0, direct_words[:1], p.sample_spacing_m), 0)
+                      if direct_obeys else np.zeros((0, 3)))
+            n_lines = sum(line.shape[0] for line in lines)
+            free = self._check_pending(np.concatenate([*lines, coarse]))
+            if direct_obeys and bool(np.all(free[n_lines:])):
+                # the obstacle-free shortest curve obeys the rules: if it is free nothing can beat it
+                poses, dirs = sample_path(a0, direct_words[0], p.sample_spacing_m)
+                if self.checker.all_free(poses[1:]):
+                    return self._candidate_tail(start_xyyaw, goal_xyyaw, (direct_words[0], poses, dirs), None, None,
+                                                first_dir, final_dir, d0)
+            if lines:
+                heads = self._lead_steps(lines, free[:n_lines].reshape(len(lines), -1), step)
         tails = self._lead(gx, gy, gyaw, -final_dir, reach, step) if final_dir else []
         heads = [(0.0, start_xyyaw[None, :]), *heads]
         tails = [(0.0, goal_xyyaw[None, :]), *tails]
@@ -478,13 +519,23 @@ class HybridAStar:
         """Lead-in / lead-out moves from (x, y, yaw) in ``direction``: straight and at full lock
         either way, cut where they collide; one (length, samples) per multiple of ``step_m``.
         The arcs let the car swing its nose away from a parked neighbour while backing out."""
+        lines = self._lead_lines(x, y, yaw, direction, reach_m)
+        free_all = self._check_pending(np.concatenate(lines)).reshape(len(lines), -1)  # one batch for the three
+        return self._lead_steps(lines, free_all, step_m)
+
+    def _lead_lines(self, x: float, y: float, yaw: float, direction: int, reach_m: float) -> list[FloatArray]:
+        """The samples of the three lead moves of :meth:`_lead` (straight, full lock either way)."""
         spacing = self.params.sample_spacing_m
         s = direction * np.arange(spacing, reach_m + 1e-9, spacing)
+        kmax = self.vehicle.max_curvature_1pm
+        return [arc_poses(x, y, yaw, kappa, s) for kappa in (0.0, kmax, -kmax)]
+
+    def _lead_steps(self, lines: list[FloatArray], free_all: BoolArray,
+                    step_m: float) -> list[tuple[float, FloatArray]]:
+        """:meth:`_lead`'s moves from the lines' samples and their verdicts (lines, samples)."""
+        spacing = self.params.sample_spacing_m
         per_step = max(1, round(step_m / spacing))
         out: list[tuple[float, FloatArray]] = []
-        kmax = self.vehicle.max_curvature_1pm
-        lines = [arc_poses(x, y, yaw, kappa, s) for kappa in (0.0, kmax, -kmax)]
-        free_all = self.checker.free(np.concatenate(lines)).reshape(len(lines), -1)  # one batch for the three
         for line, free in zip(lines, free_all, strict=True):
             n = int(np.argmin(free)) if not np.all(free) else line.shape[0]
             out.extend((k * spacing, line[:k]) for k in range(per_step, n + 1, per_step))
@@ -570,6 +621,22 @@ class _Store:
         self.samples.append(samples)
         self.evaluated.append(False)
         return len(self.xs) - 1
+
+
+class _PosesInCollision(Exception):
+    """The start or goal pose is blocked (found in the candidate stage's first call of the checker)."""
+
+
+def _pose_rows(goal: Pose2D, start: Pose2D) -> FloatArray:
+    return np.array([[goal.x_m, goal.y_m, goal.yaw_rad], [start.x_m, start.y_m, start.yaw_rad]])
+
+
+def _pose_verdict(goal_free: bool, start_free: bool) -> str | None:
+    if not goal_free:
+        return "goal in collision"
+    if not start_free:
+        return "start in collision"
+    return None
 
 
 def _offset(fn: Callable[[int], FloatArray], lo: int, k: int) -> FloatArray:

@@ -96,6 +96,30 @@ def test_first_free_word_agrees_with_path_free_on_each_word(monkeypatch: pytest.
     assert checker.first_free_rs_path((5.0, 5.0, 0.0), [], 0.1) is None
 
 
+def test_coarse_poses_then_dense_is_first_free_words_verdict() -> None:
+    """Checking a word's coarse poses (FootprintChecker.coarse_poses) in a call of one's own and
+    then its dense samples gives first_free_word's verdict on that word alone."""
+    from fsm_baseline.planning.reeds_shepp import path_words, reeds_shepp_paths, sample_path
+
+    grid = build_grid(box(0, 0, 40, 20), [box(18, 0, 22, 9), box(8, 14, 12, 20)], 0.1)
+    checker = FootprintChecker(grid, VehicleParams())
+    rng = np.random.default_rng(5)
+    verdicts = set()
+    for _ in range(25):
+        start = (float(rng.uniform(4, 10)), float(rng.uniform(4, 12)), float(rng.uniform(-math.pi, math.pi)))
+        goal = (float(rng.uniform(5, 35)), float(rng.uniform(4, 16)), float(rng.uniform(-math.pi, math.pi)))
+        for path in reeds_shepp_paths(start, goal, 5.0)[:6]:
+            words = path_words(start, [path], 0.1)
+            dense = sample_path(start, path, 0.1)[0][1:]
+            want = checker.first_free_word(words, lambda _k, d=dense: d) is not None
+            coarse = checker.coarse_poses(words, 0)
+            assert coarse.shape[0] == (0 if dense.shape[0] <= 16 else (dense.shape[0] - 5) // 8 + 1)
+            got = bool(np.all(checker.free(coarse))) and checker.all_free(dense)
+            assert got == want
+            verdicts.add(want)
+    assert verdicts == {True, False}
+
+
 def test_quick_reject_never_changes_a_verdict() -> None:
     """A point of the car's axis in an occupied cell: blocked without the cell check. The verdict
     is the one of quick accept (covering circles clear) or else the cell check."""

@@ -153,11 +153,16 @@ def test_reports_reached_stuck_and_no_path(open_lot: Polygon, params: ZonePlanne
     (Pose2D(20, 12, 0), Pose2D(35, 12, 0), [box(18, 10, 22, 14)], "start in collision"),
     (Pose2D(0.5, 12, 0), Pose2D(35, 12, 0), [], "start in collision"),
     (Pose2D(math.nan, 12, 0), Pose2D(35, 12, 0), [], "start pose is not finite"),
+    (Pose2D(20, 12, 0), Pose2D(20, 13, 0), [box(18, 10, 22, 14)], "goal in collision"),  # both: the goal's
 ])
+@pytest.mark.parametrize("kind", ["pose", "leave", "exit"])
 def test_bad_input_gives_reason(open_lot: Polygon, params: ZonePlannerParams, start: Pose2D, goal: Pose2D,
-                                obstacles: list, reason: str) -> None:
+                                obstacles: list, reason: str, kind: str) -> None:
+    """Every goal kind gives the same reasons (leaving a spot checks the two poses in the
+    candidate stage's first call of the checker)."""
     planner = ZonePlanner(open_lot, obstacles, params)
-    plan = planner.plan(start, ZoneGoal.to_pose(goal))
+    zone_goal = {"pose": ZoneGoal.to_pose, "leave": ZoneGoal.leave_spot, "exit": ZoneGoal.exit}[kind](goal)
+    plan = planner.plan(start, zone_goal)
     assert not plan.found
     assert plan.reason == reason
     assert plan.poses.shape[0] == 0
