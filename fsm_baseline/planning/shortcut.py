@@ -53,12 +53,14 @@ def shortcut_path(poses: FloatArray, directions: FloatArray, checker: FootprintC
     n = poses.shape[0]
     if n < 3:
         return poses, directions
-    step = np.hypot(np.diff(poses[:, 0]), np.diff(poses[:, 1]))
+    x, y = poses[:, 0], poses[:, 1]
+    step = np.hypot(x[1:] - x[:-1], y[1:] - y[:-1])  # np.diff without its Python wrapper
     along = np.concatenate([[0.0], np.cumsum(step)])
     # changes[b] - changes[a]: gear changes between poses a and b
-    changes = np.concatenate([[0], np.cumsum(np.diff(directions) != 0)])
+    turn = directions[1:] != directions[:-1]
+    changes = np.concatenate([[0], np.cumsum(turn)])
     every = max(1, round(ANCHOR_SPACING_M / spacing_m))
-    cusp_idx = np.flatnonzero(np.diff(directions[1:]) != 0) + 1
+    cusp_idx = np.flatnonzero(turn[1:]) + 1
     anchors = np.unique(np.concatenate([np.arange(0, n, every), cusp_idx, [n - 1]]))
     out_poses: list[FloatArray] = [poses[:1]]
     out_dirs: list[FloatArray] = [directions[:1]]

@@ -42,7 +42,8 @@ class PathSegment:
 
     @property
     def length_m(self) -> float:
-        return float(np.sum(np.hypot(np.diff(self.poses[:, 0]), np.diff(self.poses[:, 1]))))
+        x, y = self.poses[:, 0], self.poses[:, 1]
+        return float(np.sum(np.hypot(x[1:] - x[:-1], y[1:] - y[:-1])))
 
 
 def split_at_cusps(poses: FloatArray, directions: FloatArray) -> list[PathSegment]:
@@ -225,7 +226,7 @@ def _headings_and_curvature(z: npt.NDArray[np.complex128], direction: int, yaw0:
     each row (ends held at ``yaw0``, ``yaw1``) before unwrapping (``np.unwrap`` of a row gives
     them), and each row's largest curvature |dyaw| / ds. The heading steps are wrapped into
     [-pi, pi] as ``np.unwrap`` would, so no row is unwrapped here."""
-    dz = np.diff(z, axis=1)
+    dz = z[:, 1:] - z[:, :-1]  # np.diff(z, axis=1) without its Python wrapper
     chord = np.arctan2(dz.imag, dz.real) + (0.0 if direction > 0 else math.pi)
     mid = np.empty(z.shape)
     mid[:, 0] = yaw0
@@ -247,7 +248,8 @@ def _wrapped_step(step: FloatArray) -> FloatArray:
 
 
 def _seg_curvature(seg: PathSegment) -> FloatArray:
-    ds = np.hypot(np.diff(seg.poses[:, 0]), np.diff(seg.poses[:, 1]))
+    x, y = seg.poses[:, 0], seg.poses[:, 1]
+    ds = np.hypot(x[1:] - x[:-1], y[1:] - y[:-1])
     yaw = seg.poses[:, 2]
     return np.asarray(_wrapped_step(yaw[1:] - yaw[:-1]) / np.maximum(ds, 1e-9))
 
@@ -283,8 +285,10 @@ def segment_trajectory(seg: PathSegment, speed: SpeedParams, start_time_s: float
     speed), so a left-steered reverse arc has positive curvature, as in forward.
     """
     poses = seg.poses
-    ds = np.hypot(np.diff(poses[:, 0]), np.diff(poses[:, 1]))
-    dyaw = np.diff(np.unwrap(poses[:, 2]))
+    x, y = poses[:, 0], poses[:, 1]
+    ds = np.hypot(x[1:] - x[:-1], y[1:] - y[:-1])
+    yaw = np.unwrap(poses[:, 2])
+    dyaw = yaw[1:] - yaw[:-1]
     kappa_steps = np.where(ds > 1e-9, dyaw / np.maximum(ds, 1e-9), 0.0) * seg.direction
     curvature = np.empty(poses.shape[0])
     curvature[:-1] = kappa_steps
@@ -296,7 +300,7 @@ def segment_trajectory(seg: PathSegment, speed: SpeedParams, start_time_s: float
     dt = np.maximum(dt, 1e-4)
     t = np.concatenate([[0.0], np.cumsum(dt)])
     a = np.empty_like(v)
-    a[:-1] = np.diff(v) / dt
+    a[:-1] = (v[1:] - v[:-1]) / dt
     a[-1] = a[-2] if a.size > 1 else 0.0
     return Trajectory(t, poses[:, 0].copy(), poses[:, 1].copy(), poses[:, 2].copy(), v, a, curvature,
                       gear=seg.gear, start_time_s=start_time_s)
