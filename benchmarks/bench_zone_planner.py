@@ -30,7 +30,13 @@ search step, 0.8 m); OMPL's Reeds-Shepp planners have no such rule. Each OMPL pa
 into its Reeds-Shepp words (ours, which match OMPL's lengths) and checked against the problem's
 rule; the length target is judged against RRT* paths that obey it, and the others are listed.
 
-Run: ``.venv/bin/python benchmarks/bench_zone_planner.py [--budget-s 2.0] [--quick] [--clock cpu]``
+Repeats: ours and RRT-Connect run ``--repeat`` times each per problem (default 5), alternately, and
+their median times are compared (one run of a few milliseconds is at the mercy of a loaded
+machine's scheduler); the ratios of the first run alone are printed too. Both planners are
+deterministic (RRT-Connect's paths are the same in every run of the bench), so the repeats differ
+only by the machine's noise. Every measured plan of ours starts with the planner's caches cleared.
+
+Run: ``.venv/bin/python benchmarks/bench_zone_planner.py [--budget-s 2.0] [--quick] [--clock cpu] [--repeat 5]``
 """
 
 from __future__ import annotations
@@ -101,6 +107,7 @@ def problems(params: ZonePlannerParams, clock: Callable[[], float] = time.perf_c
 
 
 def run_ours(p: Problem) -> Outcome:
+    p.planner.clear_caches()  # every measured plan starts as on a fresh planner
     plan = p.planner.plan(p.start, p.goal)
     return Outcome(plan.found, plan.planning_time_s, plan.length_m, first_s=plan.time_to_first_solution_s,
                    stages=plan.stage_times_s)
@@ -211,6 +218,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                     help="time both sides with the wall clock (perf_counter) or this thread's CPU time")
+    ap.add_argument("--repeat", type=int, default=5,
+                    help="runs of ours and of RRT-Connect per problem (alternately); their median times are compared")
     args = ap.parse_args(argv)
     clock = time.perf_counter if args.clock == "wall" else time.thread_time
     params = ZonePlannerParams()
@@ -222,13 +231,27 @@ def main(argv: list[str] | None = None) -> int:
     warm = probs[0]
     run_ours(Problem(warm.name, ZonePlanner(warm.planner.base_grid.drivable, [], params, clock), warm.start,
                      warm.goal))
-    print(f"times: {args.clock} clock ({'time.perf_counter' if args.clock == 'wall' else 'time.thread_time'})")
+    print(f"times: {args.clock} clock ({'time.perf_counter' if args.clock == 'wall' else 'time.thread_time'}), "
+          f"median of {args.repeat} runs of ours and of RRT-Connect per problem")
     print(f"{'problem':<12} {'ours 1st':>8} {'ours s':>8} {'ours m':>8} {'RRTC s':>8} {'RRTC m':>8} {'RRT* m':>8} "
           f"{'RS lb m':>8} {'RRTC/1st':>8} {'RRTC/all':>8} {'ours/RRT*':>9}  gear rule kept by RRTC / RRT*")
     rows = []
+    single: list[tuple[str, float, float]] = []  # (problem, RRTC / ours first, RRTC / ours whole) of run 1
     for k, p in enumerate(probs):
-        ours = run_ours(p)
-        rrtc = run_ompl(p, "rrtconnect", args.budget_s, args.seed + k, clock)
+        # ours and RRT-Connect alternately, --repeat times each; the times are the medians of the
+        # runs (both planners are deterministic: the runs differ only by the machine's noise)
+        ours_runs, rrtc_runs = [], []
+        for r in range(args.repeat):
+            ours_runs.append(run_ours(p))
+            rrtc_runs.append(run_ompl(p, "rrtconnect", args.budget_s, args.seed + k + 1000 * r, clock))
+        ours, rrtc = ours_runs[0], rrtc_runs[0]
+        single.append((p.name, rrtc.time_s / ours.first_s, rrtc.time_s / ours.time_s))
+        ours = Outcome(ours.found, statistics.median(o.time_s for o in ours_runs), ours.length_m,
+                       first_s=statistics.median(o.first_s for o in ours_runs),
+                       stages=tuple((name, statistics.median(dict(o.stages).get(name, 0.0) for o in ours_runs))
+                                    for name, _t in ours.stages))
+        rrtc = Outcome(rrtc.found, statistics.median(o.time_s for o in rrtc_runs), rrtc.length_m, rrtc.obeys,
+                       statistics.median(o.callback_s for o in rrtc_runs), first_s=rrtc.first_s)
         rrts = run_ompl(p, "rrtstar", args.budget_s, args.seed + k, clock)
         g = p.goal.pose
         lb = reeds_shepp_length((p.start.x_m, p.start.y_m, p.start.yaw_rad), (g.x_m, g.y_m, g.yaw_rad),
@@ -262,6 +285,11 @@ def main(argv: list[str] | None = None) -> int:
         print(_ratio_line("RRT-Connect first solution / ours whole plan",
                           [(r[0].name, r[2].time_s / r[1].time_s) for r in both_c])
               + f"; aggregate {sum(r[2].time_s for r in both_c) / sum(r[1].time_s for r in both_c):.1f}x")
+        if args.repeat > 1:
+            names = {r[0].name for r in both_c}
+            print("  the same from the first run of each alone (one sample per side): "
+                  + _ratio_line("first solution", [(n, a) for n, a, _b in single if n in names]) + "; "
+                  + _ratio_line("whole plan", [(n, b) for n, _a, b in single if n in names]))
         share = sum(r[2].callback_s for r in both_c) / sum(r[2].time_s for r in both_c)
         kept = [r for r in both_c if r[2].obeys]
         print(f"RRT-Connect spent {100 * share:.0f}% of its time in the Python validity callback; its first path "

@@ -53,6 +53,8 @@ Tail = tuple[FloatArray, FloatArray, float]
 # the car length plus STRAIGHT_REACH_EXTRA_M (metres).
 STRAIGHT_STEP_M = 1.0
 STRAIGHT_REACH_EXTRA_M = 1.2
+# the candidate words are checked in batches of this many, then four times as many, ...
+CANDIDATE_FIRST_BATCH = 8
 
 
 @dataclass(frozen=True, slots=True)
@@ -465,7 +467,7 @@ class HybridAStar:
         # the words' samples are made batch by batch (8, 32, 128, ... words, the batches
         # first_free_word would check), so the words after the answer's batch are never sampled
         hit = None
-        lo, size = 0, 8
+        lo, size = 0, CANDIDATE_FIRST_BATCH
         while hit is None and lo < rows.size:
             hi = min(rows.size, lo + size)
             batch = table_words(table, rows[lo:hi], words[lo:hi], a[rows[lo:hi]], p.sample_spacing_m)

@@ -184,6 +184,12 @@ class ZonePlanner:
                       clock: Clock = time.perf_counter) -> ZonePlanner:
         return cls(zone_map.perimeter, zone_map.obstacles, params, clock)
 
+    def clear_caches(self) -> None:
+        """Forget what earlier plans left for later ones (the holonomic heuristics, the grid with
+        the last per-call obstacles), so the next plan starts as on a fresh planner."""
+        self._heuristics = HeuristicCache()
+        self._grid_cache = None
+
     # --- one-shot planning ---------------------------------------------------------------
     def checker_for(self, obstacles: Sequence[ObstacleInput] = ()) -> FootprintChecker:
         """The footprint checker on the static map plus ``obstacles`` (cached for equal inputs)."""
