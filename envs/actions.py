@@ -309,6 +309,37 @@ class MetaAction(AnnieActionType):
         return self.trajectory
 
 
+_SMOOTHING_KERNEL = np.ones(5) / 5.0
+
+
+def _linspace(start: float, stop: float, num: int) -> np.ndarray:
+    """``np.linspace(start, stop, num)`` for ``num >= 2`` float endpoints: numpy's own steps (an ``arange``
+    times the step, plus the start, the end point set to ``stop``) without its Python-level set-up."""
+    div = num - 1
+    delta = stop - start
+    step = delta / div
+    y = np.arange(0, num, dtype=np.float64)
+    if step == 0:
+        y /= div
+        y *= delta
+    else:
+        y *= step
+    y += start
+    y[-1] = stop
+    return y
+
+
+def _unwrap(h: np.ndarray) -> np.ndarray:
+    """``np.unwrap(h)``: where no step reaches pi numpy's correction is all zeros, and its result is
+    ``h[0]`` followed by ``h[1:] + 0.0`` (the cumulative sum of zeros added); otherwise numpy's own."""
+    dd = np.diff(h)
+    if not (np.abs(dd) < math.pi).all():
+        return np.unwrap(h)
+    up = h + 0.0
+    up[0] = h[0]
+    return up
+
+
 def path_trajectory(path: RoutePath, ego: EgoVehicle, target_speed_mps: float, start_time_s: float,
                     horizon_s: float = 6.0, accel_mps2: float = 1.5, decel_mps2: float = 2.5,
                     step_m: float = 1.0) -> Trajectory:
@@ -319,14 +350,15 @@ def path_trajectory(path: RoutePath, ego: EgoVehicle, target_speed_mps: float, s
     length = max(v0, target_speed_mps) * horizon_s + 10.0
     end = min(s0 + length, path.length_m)
     n = max(math.ceil((end - s0) / step_m), 1) + 1
-    st = np.linspace(s0, max(end, s0 + 1e-3), n)
+    st = _linspace(s0, max(end, s0 + 1e-3), n)
     cum, pts, hd = path.cum, path.points, path.seg_heading
-    idx = np.clip(np.searchsorted(cum, st, side="right") - 1, 0, len(hd) - 1)
+    # ``np.clip`` of integers is ``minimum(maximum(...))``, without ``clip``'s Python-level wrapper
+    idx = np.minimum(np.maximum(np.searchsorted(cum, st, side="right") - 1, 0), len(hd) - 1)
     h = hd[idx]
     d = st - cum[idx]
     x = pts[idx, 0] + np.cos(h) * d
     y = pts[idx, 1] + np.sin(h) * d
-    yaw = np.unwrap(h)
+    yaw = _unwrap(h)
     ds = np.maximum(np.diff(st), 1e-6)
     kappa = np.zeros(n)
     if n > 2:
@@ -334,26 +366,40 @@ def path_trajectory(path: RoutePath, ego: EgoVehicle, target_speed_mps: float, s
         kappa[0], kappa[-1] = kappa[1], kappa[-2]
     # smooth the piecewise-constant polyline headings a little (vertices give curvature spikes)
     if n > 4:
-        kernel = np.ones(5) / 5.0
-        kappa = np.convolve(np.pad(kappa, 2, mode="edge"), kernel, mode="valid")
-    kappa = np.clip(kappa, -MAX_TRAJECTORY_CURVATURE_1PM, MAX_TRAJECTORY_CURVATURE_1PM)
+        # ``np.pad(kappa, 2, mode="edge")``: the end values repeated twice
+        padded = np.concatenate((kappa[:1], kappa[:1], kappa, kappa[-1:], kappa[-1:]))
+        kappa = np.convolve(padded, _SMOOTHING_KERNEL, mode="valid")
+    # ``np.clip`` (finite values): ``minimum(maximum(...))``
+    kappa = np.minimum(np.maximum(kappa, -MAX_TRAJECTORY_CURVATURE_1PM), MAX_TRAJECTORY_CURVATURE_1PM)
     v_curve = np.sqrt(MAX_LATERAL_ACCEL_MPS2 / np.maximum(np.abs(kappa), 1e-4))
     v = np.minimum(np.full(n, target_speed_mps), v_curve)
     if end >= path.length_m - 1e-6:
         v[-1] = 0.0  # the route ends: stop at its end
     # forward pass (acceleration from the current speed) and backward pass (braking ahead)
     # the passes run on Python floats: the same IEEE arithmetic as on array elements, without the
-    # per-element numpy overhead
+    # per-element numpy overhead (``2.0 * decel * ds`` is ``(2.0 * decel) * ds``: the product is hoisted;
+    # ``b if b > a else a`` is ``max(a, b)`` and ``b if b < a else a`` is ``min(a, b)``, without a call)
     vl, dsl = v.tolist(), ds.tolist()
+    sqrt = math.sqrt
+    two_decel, two_accel = 2.0 * decel_mps2, 2.0 * accel_mps2
     ol = [0.0] * n
     ol[0] = min(v0, max(vl[0], 0.0)) if target_speed_mps < v0 else v0
+    prev = ol[0]
     for i in range(1, n):
-        if ol[i - 1] > vl[i]:
-            ol[i] = max(vl[i], math.sqrt(max(ol[i - 1] ** 2 - 2.0 * decel_mps2 * dsl[i - 1], 0.0)))
+        vi = vl[i]
+        if prev > vi:
+            q = prev ** 2 - two_decel * dsl[i - 1]
+            r = sqrt(0.0 if 0.0 > q else q)
+            prev = r if r > vi else vi
         else:
-            ol[i] = min(vl[i], math.sqrt(ol[i - 1] ** 2 + 2.0 * accel_mps2 * dsl[i - 1]))
+            r = sqrt(prev ** 2 + two_accel * dsl[i - 1])
+            prev = r if r < vi else vi
+        ol[i] = prev
+    nxt = ol[n - 1]
     for i in range(n - 2, -1, -1):
-        ol[i] = min(ol[i], math.sqrt(ol[i + 1] ** 2 + 2.0 * decel_mps2 * dsl[i]))
+        r = sqrt(nxt ** 2 + two_decel * dsl[i])
+        oi = ol[i]
+        nxt = ol[i] = r if r < oi else oi
     out = np.array(ol)
     out[0] = v0 if out[0] > v0 and target_speed_mps >= v0 else out[0]
     stop = np.nonzero(out[1:] <= 1e-3)[0]

@@ -512,7 +512,7 @@ class AnnieAbstractEnv(AbstractEnv):
         if self._object_cache is not None and self._object_cache[0] == self.steps:
             return self._object_cache[1]
         tm = self.traffic
-        tm._positions()
+        tm._ensure_positions()
         rows = [np.column_stack([tm.xy, tm.heading, tm.v, tm._length, tm._width])] if tm.vehicles else []
         if self.parked:
             rows.append(np.array([[c.pose.x_m, c.pose.y_m, c.pose.yaw_rad, 0.0, c.length_m, c.width_m]

@@ -244,6 +244,7 @@ class TrafficManager:
         self._s_l: list[float] = []
         self._v_l: list[float] = []
         self._caps: list[list[float]] = []
+        self._pose_of: np.ndarray | None = None  # the station array the pose lists were computed from
 
     @property
     def xy(self) -> np.ndarray:
@@ -396,6 +397,11 @@ class TrafficManager:
         self._s0_l = [q.min_gap_m for q in idms]
         self._delta_l = [q.delta for q in idms]
         self._root_l = [2.0 * math.sqrt(a * b) for a, b in zip(self._a_l, self._b_l, strict=True)]
+        # the constants the IDM pass reads per NPC, one row each (one zip and one unpack per NPC)
+        self._idm_rows = [(dl, a, b, t_h, s0, root, off, cum_b, hi, length, *table)
+                          for dl, a, b, t_h, s0, root, (off, cum_b, hi, length, table) in zip(
+                              self._delta_l, self._a_l, self._b_l, self._T_l, self._s0_l, self._root_l, self._bank,
+                              strict=True)]
         # per NPC: its route's edge starts and edges, and the desired speed on every route edge
         # (``min(desired, cap)``, 0 when stalled: the caps are fixed at spawn, a stall rebuilds this)
         self._starts_l: list[list[float]] = [veh.path.edge_starts for veh in self.vehicles]
@@ -424,6 +430,13 @@ class TrafficManager:
             sns.append(ps[k])
         self._x, self._y, self._h, self._cos, self._sin = xs, ys, hs, cs, sns
         self._xy_arr = self._heading_arr = None
+        self._pose_of = self.s
+
+    def _ensure_positions(self) -> None:
+        """:meth:`_positions` unless the poses are those of the current stations already (the frame's IDM
+        pass sets them with the new stations; the pose is a function of the station and the bank)."""
+        if self._dirty or self._pose_of is not self.s or len(self._x) != len(self.vehicles):
+            self._positions()
 
     # --- one frame ----------------------------------------------------------------------------
     def step(self, dt_s: float, ego: EgoView | None) -> list[int]:
@@ -470,6 +483,7 @@ class TrafficManager:
         self._corridor(gap, lead_v, ego)
         s_new, v_new = self._integrate(s_l, v_l, gap, lead_v, v0, stop_gap, speed_cap_accel, dt_s)
         self.s, self.v = np.array(s_new), np.array(v_new)
+        self._pose_of = self.s  # ``_integrate`` set the poses at these stations
         done = [i for i, (si, li) in enumerate(zip(s_new, self._len_l, strict=True)) if si >= li - 0.5]
         ego_hits = self._collisions(ego)
         if done:
@@ -487,9 +501,10 @@ class TrafficManager:
         """
         s_new, v_out = [], []
         xs, ys, hs, cs, sns = [], [], [], [], []
-        for vi, v0i, dl, gi, lvi, sgi, cap, si, a, b, t_h, s0, root, bank in zip(
-                v, v0, self._delta_l, gap, lead_v, stop_gap, speed_cap_accel, s, self._a_l, self._b_l, self._T_l,
-                self._s0_l, self._root_l, self._bank, strict=True):
+        bisect_right = bisect.bisect_right
+        for vi, v0i, gi, lvi, sgi, cap, si, row in zip(v, v0, gap, lead_v, stop_gap, speed_cap_accel, s,
+                                                        self._idm_rows, strict=True):
+            dl, a, b, t_h, s0, root, off, cum_b, hi, length, px, py, ph, pc, ps = row
             # ``y if y > x else x`` is ``max(x, y)`` and ``y if y < x else x`` is ``min(x, y)`` exactly (the
             # first argument on ties and NaN), without a call each: this loop runs per NPC per frame
             if v0i <= 0.01:
@@ -522,10 +537,9 @@ class TrafficManager:
             sn = si + (0.0 if 0.0 > ds else ds)
             s_new.append(sn)
             v_out.append(0.0 if 0.0 > vn else vn)
-            off, cum_b, hi, length, (px, py, ph, pc, ps) = bank
             clamped = 0.0 if 0.0 > sn else sn
             g = off + (length if length < clamped else clamped)
-            k = bisect.bisect_right(cum_b, g) - 1
+            k = bisect_right(cum_b, g) - 1
             k = 0 if 0 > k else k
             k = hi if hi < k else k
             d = g - cum_b[k]
@@ -574,20 +588,23 @@ class TrafficManager:
         self._edge_k_list = edge_k
         gap = [1e6] * n
         lead_v = [0.0] * n
-        lead_s = [math.inf] * n
+        inf = math.inf
+        lead_s = [inf] * n
+        lookahead = LOOKAHEAD_M
+        occ_get = occ.get
         i = 0
         for starts, edges, si, hi, k0 in zip(all_starts, all_edges, s, halves, edge_k, strict=True):
-            g, lv, ls = 1e6, 0.0, math.inf
+            g, lv, ls = 1e6, 0.0, inf
             for k in range(k0, len(edges)):
                 start = starts[k]
-                if start - si > LOOKAHEAD_M:
+                if start - si > lookahead:
                     break
                 # every candidate on this edge or a later one has a gap of at least this (floating-point
                 # operations are monotonic), so none can be strictly nearer than the one found
                 if start + low - si - hi - half_longest >= g:
                     break
                 e = edges[k]
-                cands = occ.get(e)
+                cands = occ_get(e)
                 if cands is not None:
                     for j, sj, vj, lj in cands:
                         if j == i:
@@ -634,8 +651,9 @@ class TrafficManager:
 
     def _ego_leads(self, gap: list[float], lead_v: list[float], ego: EgoView) -> None:
         """The ego in the box 40 m ahead of an NPC (and beside its path) leads it, if nearer than its leader."""
-        ex, ey, elen, ewid = ego.x_m, ego.y_m, ego.length_m, ego.width_m
+        ex, ey, elen, ewid, eyaw = ego.x_m, ego.y_m, ego.length_m, ego.width_m, ego.yaw_rad
         s_l = self._s_l
+        hs, widths, lengths = self._h, self._width_l, self._length_l
         i = -1
         for x, y, ci, si in zip(self._x, self._y, self._cos, self._sin, strict=True):
             i += 1
@@ -643,9 +661,9 @@ class TrafficManager:
             lon = dx * ci + dy * si
             if not 0 < lon < 40.0:
                 continue
-            hi, wi, li = self._h[i], self._width_l[i], self._length_l[i]
+            hi, wi, li = hs[i], widths[i], lengths[i]
             lat = -dx * si + dy * ci
-            rel = ego.yaw_rad - hi  # the ego's half extent across this NPC's heading
+            rel = eyaw - hi  # the ego's half extent across this NPC's heading
             across_e = 0.5 * (abs(math.sin(rel)) * elen + abs(math.cos(rel)) * ewid)
             if not abs(lat) < wi / 2 + across_e + 0.3:
                 continue
@@ -658,7 +676,7 @@ class TrafficManager:
             if s_e > s_l[i] and abs(lat_path) >= wi / 2 + across_e + 0.3:
                 continue
             gap[i] = g
-            lead_v[i] = max(ego.speed_mps * math.cos(ego.yaw_rad - hi), 0.0)
+            lead_v[i] = max(ego.speed_mps * math.cos(eyaw - hi), 0.0)
 
     def _pair_leaders(self, gap: list[float], lead_v: list[float]) -> None:
         """The nearest NPC in the box 40 m ahead of each NPC heading within 40 degrees of it (the first
@@ -672,15 +690,16 @@ class TrafficManager:
         cut2 = cut * cut
         order = sorted(range(n), key=xs.__getitem__)
         rows = [(j, xs[j], ys[j], cs[j], sns[j], diag[j], widths[j], lengths[j]) for j in order]
+        xs_sorted = [xs[j] for j in order]
         best_g = [1e6] * n
         best_j = [-1] * n
         contacts: list[tuple[int, int]] = []
         for a in range(n - 1):
             i, xi, yi, ci, si, diag_i, width_i, length_i = rows[a]
             for b in range(a + 1, n):
-                j, xj, yj, cj, sj, diag_j, width_j, length_j = rows[b]
-                if xj - xi > cut:
+                if xs_sorted[b] - xi > cut:
                     break
+                j, xj, yj, cj, sj, diag_j, width_j, length_j = rows[b]
                 dx, dy = xj - xi, yj - yi
                 if not -cut < dy < cut:
                     continue
@@ -909,7 +928,7 @@ class TrafficManager:
     # --- views --------------------------------------------------------------------------------
     def sync(self) -> None:
         """Copy the array state into the highway-env vehicle objects (for rendering and snapshots)."""
-        self._positions()
+        self._ensure_positions()
         for i, (veh, x, y, h, v) in enumerate(zip(self.vehicles, self._x, self._y, self._h, self.v.tolist(),
                                                   strict=True)):
             veh.position = np.array([x, y])

@@ -71,13 +71,12 @@ def snapshot(time_s: float, ego: EgoVehicle, traffic: TrafficManager, parked: Se
     eg = ego.state()
     eye = (eg.pose.x_m, eg.pose.y_m)
     objects: list[TrackedObject] = []
-    for i, veh in enumerate(traffic.vehicles):
-        x, y = float(traffic.xy[i, 0]), float(traffic.xy[i, 1])
+    # the pose lists behind ``traffic.xy`` and ``traffic.heading`` (the same floats), read directly
+    for veh, x, y, h, v in zip(traffic.vehicles, traffic._x, traffic._y, traffic._h, traffic.v.tolist(), strict=True):
         if occluders and any(_segment_hits_polygon(eye, (x, y), poly) for poly in occluders):
             continue
-        objects.append(TrackedObject(object_id=veh.vehicle_id, pose=Pose2D(x, y, float(traffic.heading[i])),
-                                     speed_mps=float(traffic.v[i]), length_m=float(veh.LENGTH),
-                                     width_m=float(veh.WIDTH), kind=ObjectKind.VEHICLE))
+        objects.append(TrackedObject(object_id=veh.vehicle_id, pose=Pose2D(x, y, h), speed_mps=v,
+                                     length_m=float(veh.LENGTH), width_m=float(veh.WIDTH), kind=ObjectKind.VEHICLE))
     for car in parked:
         objects.append(TrackedObject(object_id=car.object_id, pose=car.pose, speed_mps=0.0, length_m=car.length_m,
                                      width_m=car.width_m, kind=ObjectKind.VEHICLE))

@@ -50,7 +50,7 @@ def ego_frame(x_m: float, y_m: float, yaw_rad: float, px: FloatArray, py: FloatA
 class Polyline:
     """A polyline with its arc lengths, projecting many points at once."""
 
-    __slots__ = ("a", "ax", "ay", "cum", "length_m", "points", "seg", "seg_len", "seg_len2", "sx", "sy")
+    __slots__ = ("_rows", "a", "ax", "ay", "cum", "length_m", "points", "seg", "seg_len", "seg_len2", "sx", "sy")
 
     def __init__(self, points: FloatArray) -> None:
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
@@ -65,6 +65,47 @@ class Polyline:
         self.length_m = float(self.cum[-1])
         self.ax, self.ay = self.a[:, 0].copy(), self.a[:, 1].copy()
         self.sx, self.sy = self.seg[:, 0].copy(), self.seg[:, 1].copy()
+        self._rows: list[tuple[float, float, float, float, float]] | None = None
+
+    def project_points(self, px: list[float], py: list[float]) -> tuple[list[float], list[float]]:
+        """(stations, offsets) of :meth:`project` for a few points, on Python floats.
+
+        The same element-wise operations in the same order (so the same IEEE results) and the first
+        nearest segment as ``argmin`` picks it; meant for a handful of points on a short line (the
+        ego's corners on its lane, every frame), where numpy's per-call cost is all the work.
+        Finite inputs only (numpy's NaN propagation through ``argmin`` is not reproduced).
+        """
+        rows = self._rows
+        if rows is None:
+            rows = self._rows = list(zip(self.ax.tolist(), self.ay.tolist(), self.sx.tolist(), self.sy.tolist(),
+                                         self.seg_len2.tolist(), strict=True))
+        last = len(rows) - 1
+        stations, offsets = [], []
+        cum, seg_len_l = self.cum, self.seg_len
+        for qx, qy in zip(px, py, strict=True):
+            best = math.inf
+            bi, btr, bt, brx, bry = 0, 0.0, 0.0, 0.0, 0.0
+            j = 0
+            for ax, ay, sx, sy, l2 in rows:
+                rx, ry = qx - ax, qy - ay
+                tr = (rx * sx + ry * sy) / l2
+                t = 0.0 if tr < 0.0 else tr  # np.maximum(tr, 0.0)
+                t = 1.0 if t > 1.0 else t  # np.minimum(t, 1.0)
+                ex, ey = qx - (ax + sx * t), qy - (ay + sy * t)
+                d2 = ex * ex + ey * ey
+                if d2 < best:
+                    best, bi, btr, bt, brx, bry = d2, j, tr, t, rx, ry
+                j += 1
+            ti = bt
+            if bi == 0 and btr < 0.0:
+                ti = btr
+            if bi == last and btr > 1.0:
+                ti = btr
+            seg_len = float(seg_len_l[bi])
+            _, _, sx, sy, _ = rows[bi]
+            stations.append(float(cum[bi]) + ti * seg_len)
+            offsets.append((sx * bry - sy * brx) / seg_len)
+        return stations, offsets
 
     def project(self, px: FloatArray, py: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """For points (M,): station along (m), signed lateral offset (left positive, m), segment heading (rad).

@@ -172,7 +172,8 @@ class MapIndex:
             return None
         bundle, half_widths = self.bundle(edges)
         s, o, h = bundle.project_point(x_m, y_m)
-        errs = np.abs(wrap(yaw_rad - np.array(h))).tolist()
+        # ``wrap`` on Python floats: ``%`` on floats is numpy's ``remainder`` (``fmod``, the same sign fix)
+        errs = [abs((yaw_rad - hd + math.pi) % (2.0 * math.pi) - math.pi) for hd in h]
         for e, station, offset, heading, length, hw, err in zip(edges, s, o, h, bundle.length_m.tolist(),
                                                                half_widths.tolist(), errs, strict=True):
             if station < -0.5 or station > length + 0.5:
@@ -268,6 +269,14 @@ class MapIndex:
         self.precedence_intersections = {it.index for it in g.intersections if len(it.stop_entries) >= 2}
         self.stop_precedence = np.array([inter.get(n, -1) in self.precedence_intersections for n in stops],
                                         dtype=bool)
+        # the same table as Python floats for :meth:`stop_gate_point` (the cosines are numpy's, as in
+        # :meth:`stop_gate`; the gate's lateral bound is the same sum)
+        self._stop_rows: list[tuple[float, float, float, float, float, float]] = list(zip(
+            self.stop_xy[:, 0].tolist(), self.stop_xy[:, 1].tolist(), self.stop_heading.tolist(),
+            np.cos(self.stop_heading).tolist(), np.sin(self.stop_heading).tolist(),
+            (self.stop_hw + self.p.stop_gate_lateral_margin_m).tolist(), strict=True))
+        self.stop_intersection_l: list[int] = self.stop_intersection.tolist()
+        self.stop_nodes_l: list[int] = self.stop_nodes.tolist()
 
     def stop_gate(self, fx: FloatArray, fy: FloatArray, yaw: FloatArray,
                   rows: np.ndarray | None = None) -> tuple[FloatArray, FloatArray, np.ndarray]:
@@ -287,6 +296,21 @@ class MapIndex:
         ok = (np.abs(lateral) <= hw[None] + self.p.stop_gate_lateral_margin_m) & \
              (np.abs(wrap(yaw[:, None] - hd[None])) <= self.p.checkpoint_heading_tol_rad)
         return along, lateral, ok
+
+    def stop_gate_point(self, fx: float, fy: float, yaw: float, row: int) -> tuple[float, bool]:
+        """:meth:`stop_gate` of one front point against one stop line: (along, gate ok).
+
+        The same IEEE operations as the array form, on Python floats (``%`` on floats is numpy's
+        ``remainder``: both are ``fmod`` with the same sign correction), for the judge's per-frame
+        checks of one point against a few stop lines, where numpy's per-call cost is all the work.
+        """
+        x, y, hd, c, s, bound = self._stop_rows[row]
+        dx, dy = fx - x, fy - y
+        along = dx * c + dy * s
+        lateral = -dx * s + dy * c
+        ok = abs(lateral) <= bound and \
+            abs((yaw - hd + math.pi) % (2.0 * math.pi) - math.pi) <= self.p.checkpoint_heading_tol_rad
+        return along, ok
 
     # --- drivable area --------------------------------------------------------------------------
     def _build_areas(self) -> None:

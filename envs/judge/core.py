@@ -108,7 +108,7 @@ class EpisodeJudge:
         self._cp_next = 0
         self._cp_times: list[float] = []
         self._cp_out_of_order = 0
-        self._cp_prev_along: FloatArray | None = None
+        self._cp_prev_along: list[float] | None = None
 
     # --- setup at the first frame -------------------------------------------------------------
     def _setup(self, snap: WorldSnapshot) -> MapIndex:
@@ -131,6 +131,11 @@ class EpisodeJudge:
         self._cp_hw = np.array([m._node_half_width(n) for n in valid], dtype=float)
         self._cp_reach = np.array([self.p.spot_checkpoint_reach_m if g.nodes[n].kind is NodeKind.SPOT else 0.0
                                    for n in valid], dtype=float)
+        self._cp_cos, self._cp_sin = np.cos(self._cp_heading), np.sin(self._cp_heading)
+        # per checkpoint (x, y, cos, sin, reach, valid) as Python values for :meth:`_checkpoints`
+        self._cp_rows: list[tuple[float, float, float, float, float, bool]] = list(zip(
+            self._cp_xy[:, 0].tolist(), self._cp_xy[:, 1].tolist(), self._cp_cos.tolist(), self._cp_sin.tolist(),
+            self._cp_reach.tolist(), (self._cp_nodes >= 0).tolist(), strict=True))
         self._inter = darpa.IntersectionJudge(m, self.p)
         self._follow = darpa.FollowingJudge(self.p)
         self._passing = darpa.PassingJudge(self.p)
@@ -196,15 +201,19 @@ class EpisodeJudge:
         """Front bumper crossing a checkpoint's perpendicular line within half a lane width, heading within 45°."""
         if not len(self._cp_nodes):
             return
-        c, s = np.cos(self._cp_heading), np.sin(self._cp_heading)
-        along = (fx - self._cp_xy[:, 0]) * c + (fy - self._cp_xy[:, 1]) * s + self._cp_reach
-        prev = self._cp_prev_along
-        if prev is None:  # the first frame: a checkpoint under the ego's footprint counts as crossed
-            prev = (rx - self._cp_xy[:, 0]) * c + (ry - self._cp_xy[:, 1]) * s + self._cp_reach
-        self._cp_prev_along = along
-        crossed = (prev < 0.0) & (along >= 0.0) & (self._cp_nodes >= 0)
-        if not crossed.any():
+        # the signed distances past each checkpoint's line on Python floats (the element-wise operations
+        # of the array form, with numpy's cosines, tabulated once): most frames cross none
+        rows = self._cp_rows
+        along_l = [(fx - x) * c + (fy - y) * s + reach for x, y, c, s, reach, _ in rows]
+        prev_l = self._cp_prev_along
+        if prev_l is None:  # the first frame: a checkpoint under the ego's footprint counts as crossed
+            prev_l = [(rx - x) * c + (ry - y) * s + reach for x, y, c, s, reach, _ in rows]
+        self._cp_prev_along = along_l
+        if not any(p < 0.0 and a >= 0.0 and row[5] for p, a, row in zip(prev_l, along_l, rows, strict=True)):
             return
+        c, s = self._cp_cos, self._cp_sin
+        along, prev = np.array(along_l), np.array(prev_l)
+        crossed = (prev < 0.0) & (along >= 0.0) & (self._cp_nodes >= 0)
         lateral = -(fx - self._cp_xy[:, 0]) * s + (fy - self._cp_xy[:, 1]) * c
         ok = crossed & (np.abs(lateral) <= self._cp_hw) & \
             (np.abs(wrap(yaw - self._cp_heading)) <= self.p.checkpoint_heading_tol_rad)
@@ -247,18 +256,18 @@ class EpisodeJudge:
         return not in_lane
 
     def _collisions(self, f: darpa.FrameView, snap: WorldSnapshot, reported: Sequence[CollisionEvent]) -> None:
-        ego_box = box_corners(f.x_m, f.y_m, f.yaw_rad, f.length_m, f.width_m)
         now: dict[tuple[str, int], tuple[bool, str]] = {}
         if len(f.ids):
             near = np.hypot(f.ox - f.x_m, f.oy - f.y_m) < (f.length_m + f.olen) / 2.0 + (f.width_m + f.owid) / 2.0
-            if near.any():
+            if near.any():  # the ego's box only where something is near (most frames nothing is)
+                ego_box = box_corners(f.x_m, f.y_m, f.yaw_rad, f.length_m, f.width_m)
                 k = np.flatnonzero(near)
                 hit = boxes_overlap(ego_box[None], box_corners(f.ox[k], f.oy[k], f.oyaw[k], f.olen[k], f.owid[k]))
                 for j in k[hit].tolist():
                     kind = "vehicle" if f.ovehicle[j] else self._kind(snap, j)
                     now[("obj", int(f.ids[j]))] = (self._fault(f, j), kind)
         if snap.static_obstacles:
-            ego_poly = Polygon(ego_box)
+            ego_poly = Polygon(box_corners(f.x_m, f.y_m, f.yaw_rad, f.length_m, f.width_m))
             for ob in snap.static_obstacles:
                 if self._static_poly(ob.obstacle_id, ob.polygon_m).intersects(ego_poly):
                     now[("static", ob.obstacle_id)] = (self._fault(f, None), "object")
@@ -308,8 +317,9 @@ class EpisodeJudge:
         ahead = lon * direction > 0.0
         lateral = changing & (np.abs(lon) < (f.length_m + f.olen) / 2.0)
         sel = (np.hypot(lon, lat) < reach) & (ahead | lateral)
-        in_contact = np.array([("obj", int(i)) in self._contact for i in f.ids], dtype=bool)
-        sel &= ~in_contact
+        if self._contact:  # no contact under way: nothing to leave out
+            in_contact = np.array([("obj", int(i)) in self._contact for i in f.ids], dtype=bool)
+            sel &= ~in_contact
         if not sel.any():
             return
         k = np.flatnonzero(sel)
@@ -416,14 +426,17 @@ class EpisodeJudge:
         c, s = math.cos(yaw), math.sin(yaw)
         hl, hw = length / 2.0, width / 2.0
         lons, lats = (hl, -hl, -hl, hl), (hw, hw, -hw, -hw)
-        cx = np.array([x + lon * c - lat * s for lon, lat in zip(lons, lats, strict=True)])
-        cy = np.array([y + lon * s + lat * c for lon, lat in zip(lons, lats, strict=True)])
+        cx_l = [x + lon * c - lat * s for lon, lat in zip(lons, lats, strict=True)]
+        cy_l = [y + lon * s + lat * c for lon, lat in zip(lons, lats, strict=True)]
+        cx, cy = np.array(cx_l), np.array(cy_l)
         inside = m.in_areas(cx, cy)
-        if inside.all():
+        inside_l = inside.tolist()
+        if all(inside_l):
             return
         edges = m.candidates(fix.edge) if fix is not None else ()
-        if fix is not None and fix.edge in edges and _within_lane(m, fix.edge, cx[~inside], cy[~inside],
-                                                                  self.p.drivable_tolerance_m):
+        if fix is not None and fix.edge in edges and _within_lane(
+                m, fix.edge, [v for v, ok in zip(cx_l, inside_l, strict=True) if not ok],
+                [v for v, ok in zip(cy_l, inside_l, strict=True) if not ok], self.p.drivable_tolerance_m):
             return  # the lane the ego is on alone holds every corner: the nearest candidate can only do better
         excess = m.lane_excess(edges, cx, cy) if edges else np.full(4, np.inf)
         outside = ~inside & (excess > self.p.drivable_tolerance_m)
@@ -580,13 +593,22 @@ class EpisodeJudge:
         return result
 
 
-def _within_lane(m: MapIndex, edge: int, xs: FloatArray, ys: FloatArray, tolerance_m: float) -> bool:
+_SCALAR_PROJECTION_MAX = 256  # points x segments up to which a projection runs on Python floats
+
+
+def _within_lane(m: MapIndex, edge: int, xs: list[float], ys: list[float], tolerance_m: float) -> bool:
     """Whether every point is within ``tolerance_m`` outside ``edge``'s lane, by :meth:`MapIndex.lane_excess`'s
     measure for that one edge (a lane excess over several edges is the smallest, so it is as small or smaller)."""
     line = m.line(edge)
-    s, o, _ = line.project(xs, ys)
+    hw = m.half_width(edge)
+    if len(xs) * len(line.sx) <= _SCALAR_PROJECTION_MAX:  # the same values as the array form, see project_points
+        stations, offsets = line.project_points(xs, ys)
+        end = line.length_m + 0.5
+        return all(st >= -0.5 and st <= end and abs(o) - hw <= tolerance_m
+                   for st, o in zip(stations, offsets, strict=True))
+    s, o, _ = line.project(np.array(xs), np.array(ys))
     in_span = (s >= -0.5) & (s <= line.length_m + 0.5)
-    return bool(np.all(in_span & (np.abs(o) - m.half_width(edge) <= tolerance_m)))
+    return bool(np.all(in_span & (np.abs(o) - hw <= tolerance_m)))
 
 
 def _objects(snap: WorldSnapshot) -> tuple[np.ndarray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,

@@ -147,11 +147,10 @@ class IntersectionJudge:
                 reg.departed_s = f.t_s
                 del self.active[oid]
                 continue
-            fx = np.array([f.ox[k] + 0.5 * f.olen[k] * math.cos(f.oyaw[k])])
-            fy = np.array([f.oy[k] + 0.5 * f.olen[k] * math.sin(f.oyaw[k])])
-            along, _, ok = m.stop_gate(fx, fy, np.array([f.oyaw[k]]), np.array([reg.row]))
-            a = float(along[0, 0])
-            if not ok[0, 0] or a >= max(reg.stop_along_m + p.depart_m, p.depart_line_m) or a < -p.stop_window_back_m:
+            yaw_k, half_k = float(f.oyaw[k]), 0.5 * float(f.olen[k])
+            a, ok_k = m.stop_gate_point(float(f.ox[k]) + half_k * math.cos(yaw_k),
+                                        float(f.oy[k]) + half_k * math.sin(yaw_k), yaw_k, reg.row)
+            if not ok_k or a >= max(reg.stop_along_m + p.depart_m, p.depart_line_m) or a < -p.stop_window_back_m:
                 reg.departed_s = f.t_s
                 del self.active[oid]
         if not len(f.ids) or not m.stop_precedence.any():
@@ -161,18 +160,26 @@ class IntersectionJudge:
         waiting = np.flatnonzero((f.ov < p.stop_speed_mps) & f.ovehicle)
         if not len(rows) or not len(waiting):
             return
-        fx = f.ox[waiting] + 0.5 * f.olen[waiting] * np.cos(f.oyaw[waiting])
-        fy = f.oy[waiting] + 0.5 * f.olen[waiting] * np.sin(f.oyaw[waiting])
-        along, _, ok = m.stop_gate(fx, fy, f.oyaw[waiting], rows)
-        at_line = ok & (along >= -p.register_back_m) & (along <= p.register_front_m)
-        for j, k in enumerate(waiting.tolist()):
+        # the gates on Python floats (:meth:`MapIndex.stop_gate_point`, the cosines are numpy's as before):
+        # a few waiting vehicles against a few stop lines
+        yaws = f.oyaw[waiting]
+        halves = (0.5 * f.olen[waiting]).tolist()
+        cos_l, sin_l = np.cos(yaws).tolist(), np.sin(yaws).tolist()
+        row_l = rows.tolist()
+        back, front = -p.register_back_m, p.register_front_m
+        for k, yaw_k, half_k, c_k, s_k in zip(waiting.tolist(), yaws.tolist(), halves, cos_l, sin_l, strict=True):
             oid = int(f.ids[k])
-            if oid in self.active or not at_line[j].any():
+            if oid in self.active:
                 continue
-            cols = np.flatnonzero(at_line[j])
-            c = int(cols[np.argmin(np.abs(along[j, cols]))])
-            row = int(rows[c])
-            reg = _Registration(oid, row, int(m.stop_intersection[row]), f.t_s, float(along[j, c]))
+            fx, fy = float(f.ox[k]) + half_k * c_k, float(f.oy[k]) + half_k * s_k
+            best_row, best_a = -1, 0.0
+            for row in row_l:  # the at-line gate nearest to its line, the first on a tie (argmin)
+                a, ok = m.stop_gate_point(fx, fy, yaw_k, row)
+                if ok and a >= back and a <= front and (best_row < 0 or abs(a) < abs(best_a)):
+                    best_row, best_a = row, a
+            if best_row < 0:
+                continue
+            reg = _Registration(oid, best_row, m.stop_intersection_l[best_row], f.t_s, best_a)
             self.active[oid] = reg
             self.history.append(reg)
 
@@ -182,24 +189,45 @@ class IntersectionJudge:
         m, p = self.m, self.p
         if not len(m.stop_nodes):
             return
-        along, _, ok = m.stop_gate(np.array([f.front_x_m]), np.array([f.front_y_m]), np.array([f.yaw_rad]))
-        a_row, ok_row = along[0], ok[0] & (along[0] >= -p.stop_window_back_m) & (along[0] <= p.stop_window_front_m)
+        back, front = -p.stop_window_back_m, p.stop_window_front_m
+        fx, fy, yaw = float(f.front_x_m), float(f.front_y_m), float(f.yaw_rad)
         ap = self.approach
         if ap is not None:
-            a = float(a_row[ap.row])
-            if ok_row[ap.row]:
+            a, ok = m.stop_gate_point(fx, fy, yaw, ap.row)
+            if ok and a >= back and a <= front:
                 self._in_approach(ap, a, f)
             else:
-                passed = bool(ok[0, ap.row]) and a > p.stop_window_front_m
+                passed = ok and a > front
                 if passed and ap.registered_s is not None and ap.departed_s is None:
                     self._depart(ap, f)
                 self._close(ap, passed, f.t_s)
                 self.approach = None
-        if self.approach is None and ok_row.any():
-            cols = np.flatnonzero(ok_row)
-            row = int(cols[np.argmin(np.abs(a_row[cols]))])
-            self.approach = _Approach(row, int(m.stop_nodes[row]), int(m.stop_intersection[row]))
-            self._in_approach(self.approach, float(a_row[row]), f)
+        if self.approach is None:
+            row, a = self._nearest_gate(fx, fy, yaw, back, front)
+            if row >= 0:
+                self.approach = _Approach(row, m.stop_nodes_l[row], m.stop_intersection_l[row])
+                self._in_approach(self.approach, a, f)
+
+    def _nearest_gate(self, fx: float, fy: float, yaw: float, back: float, front: float) -> tuple[int, float]:
+        """(row, along) of the open stop-line gate (within ``back``..``front`` of its line) nearest to its
+        line, the first on a tie as ``argmin`` picks it; row -1 where none is open. A few stop lines
+        (a synthetic intersection) are tested on Python floats, a map's many as one array step."""
+        m = self.m
+        best_row, best_a = -1, 0.0
+        if len(m.stop_nodes_l) <= 32:
+            for row in range(len(m.stop_nodes_l)):
+                a, ok = m.stop_gate_point(fx, fy, yaw, row)
+                if ok and a >= back and a <= front and (best_row < 0 or abs(a) < abs(best_a)):
+                    best_row, best_a = row, a
+            return best_row, best_a
+        along, _, gate = m.stop_gate(np.array([fx]), np.array([fy]), np.array([yaw]))
+        a_row = along[0]
+        ok_row = gate[0] & (a_row >= back) & (a_row <= front)
+        if not ok_row.any():
+            return -1, 0.0
+        cols = np.flatnonzero(ok_row)
+        row = int(cols[np.argmin(np.abs(a_row[cols]))])
+        return row, float(a_row[row])
 
     def _in_approach(self, ap: _Approach, a: float, f: FrameView) -> None:
         p = self.p

@@ -88,3 +88,20 @@ def test_controller_projection_matches_the_array_form() -> None:
         window = (w0, w0 + 20.0)
         got = control._project(line, heading, s.tolist(), qx, qy, window, 1)
         assert tuple(got) == _project_array(line, heading, s.tolist(), qx, qy, window)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_linspace_and_unwrap_are_numpys(seed: int) -> None:
+    from envs.actions import _linspace, _unwrap
+
+    rng = np.random.default_rng(seed)
+    for _ in range(500):
+        a = float(rng.uniform(-100, 300))
+        b = a + float(rng.choice([0.0, 1e-3, rng.uniform(0, 200)]))
+        n = int(rng.integers(2, 120))
+        assert _linspace(a, b, n).tobytes() == np.linspace(a, b, n).tobytes()
+        h = np.cumsum(rng.normal(0, 0.3, n)) * rng.choice([1.0, 10.0])  # with and without jumps of pi
+        h[rng.integers(n)] = -0.0
+        if rng.random() < 0.3:
+            h = (h + math.pi) % (2 * math.pi) - math.pi
+        assert _unwrap(h).tobytes() == np.unwrap(h).tobytes()

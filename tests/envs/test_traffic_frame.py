@@ -116,3 +116,21 @@ def test_path_projection_matches_a_global_search() -> None:
             assert s_hint == pytest.approx(s_all, abs=1e-9)
             assert lat_hint == pytest.approx(lat_all, abs=1e-9)
             assert abs(lat_all) == pytest.approx(abs(off), abs=0.05)
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_frame_poses_are_the_positions_of_the_new_stations(seed: int) -> None:
+    """``sync`` and ``object_arrays`` reuse the poses the frame's IDM pass set: they are ``_positions``'s."""
+    env = IntersectionEnv(config={"vehicles_count": 6, "traffic_density": 12.0, "judge": False})
+    env.reset(seed=seed)
+    tm = env.traffic
+    reused = 0
+    for _ in range(10):
+        env.step(0)
+        if not (tm._dirty or tm._pose_of is not tm.s or len(tm._x) != len(tm.vehicles)):
+            reused += 1
+        kept = (list(tm._x), list(tm._y), list(tm._h), list(tm._cos), list(tm._sin))
+        tm._ensure_positions()
+        tm._positions()
+        assert (tm._x, tm._y, tm._h, tm._cos, tm._sin) == kept
+    assert reused > 0
