@@ -1,0 +1,80 @@
+"""The judge's Python-float paths against the array forms they stand for (the same values, the same picks)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from envs.judge._geometry import Polyline, wrap
+from envs.judge._map import MapIndex
+from envs.judge.darpa import IntersectionJudge
+from envs.judge.params import JudgeParams
+from tests.envs.test_judge_support import sample_graph, sample_mission
+
+
+def _index() -> MapIndex:
+    return MapIndex(sample_graph(), sample_mission((1,)), None, JudgeParams())
+
+
+def test_float_remainder_is_numpys() -> None:
+    """``wrap`` on Python floats (``%``) gives numpy's ``remainder`` results, signed zeros and ties included."""
+    rng = np.random.default_rng(0)
+    a = np.concatenate([rng.uniform(-50, 50, 20000), [-math.pi, math.pi, 0.0, -0.0, 3 * math.pi, -3 * math.pi,
+                                                      2 * math.pi, -2 * math.pi, 1e-300, -1e-300]])
+    ref = wrap(a)
+    got = np.array([(v + math.pi) % (2.0 * math.pi) - math.pi for v in a.tolist()])
+    assert np.array_equal(np.signbit(ref), np.signbit(got)) and ref.tobytes() == got.tobytes()
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_stop_gate_point_is_the_array_gate(seed: int) -> None:
+    m = _index()
+    rng = np.random.default_rng(seed)
+    assert len(m.stop_nodes)
+    for _ in range(300):
+        row = int(rng.integers(len(m.stop_nodes)))
+        x0, y0 = m.stop_xy[row]
+        fx, fy = float(x0 + rng.normal(0, 4)), float(y0 + rng.normal(0, 4))
+        yaw = float(m.stop_heading[row] + rng.normal(0, 1.0))
+        along, _, ok = m.stop_gate(np.array([fx]), np.array([fy]), np.array([yaw]))
+        a, ok_1 = m.stop_gate_point(fx, fy, yaw, row)
+        assert a == float(along[0, row]) and ok_1 == bool(ok[0, row])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_nearest_gate_scalar_and_array_paths_agree(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    m = _index()
+    judge = IntersectionJudge(m, JudgeParams())
+    rng = np.random.default_rng(seed)
+    n_rows = len(m.stop_nodes_l)
+    assert n_rows <= 32  # the scalar path
+    found = 0
+    for _ in range(300):
+        row = int(rng.integers(n_rows))
+        x0, y0 = m.stop_xy[row]
+        fx, fy = float(x0 + rng.normal(0, 3)), float(y0 + rng.normal(0, 3))
+        yaw = float(m.stop_heading[row] + rng.normal(0, 0.5))
+        scalar = judge._nearest_gate(fx, fy, yaw, -5.0, 3.0)
+        monkeypatch.setattr(m, "stop_nodes_l", m.stop_nodes_l * 40)  # the array path (many stop lines)
+        array = judge._nearest_gate(fx, fy, yaw, -5.0, 3.0)
+        monkeypatch.undo()
+        assert scalar == array
+        found += scalar[0] >= 0
+    assert found > 50
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_project_points_is_project(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    for _ in range(200):
+        n = int(rng.integers(2, 12))
+        pts = np.cumsum(rng.uniform(-3, 5, (n, 2)), axis=0)
+        if rng.random() < 0.2:
+            pts[1] = pts[0]  # a zero-length segment
+        line = Polyline(pts)
+        xs = (pts[rng.integers(n, size=4)] + rng.normal(0, 6, (4, 2)))
+        s, o, _ = line.project(xs[:, 0], xs[:, 1])
+        s2, o2 = line.project_points(xs[:, 0].tolist(), xs[:, 1].tolist())
+        assert s.tolist() == s2 and o.tolist() == o2
