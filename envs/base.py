@@ -366,8 +366,9 @@ class AnnieAbstractEnv(AbstractEnv):
         p = self.vehicle.plant.pose
         half = 0.5 * float(self.vehicle.LENGTH)
         fx, fy = p.x_m + half * math.cos(p.yaw_rad), p.y_m + half * math.sin(p.yaw_rad)
-        along = (fx - x) * math.cos(heading) + (fy - y) * math.sin(heading)
-        across = -(fx - x) * math.sin(heading) + (fy - y) * math.cos(heading)
+        c, s = math.cos(heading), math.sin(heading)  # the same values as computed at each use
+        along = (fx - x) * c + (fy - y) * s
+        across = -(fx - x) * s + (fy - y) * c
         if 0.0 <= along <= 3.0 and abs(across) <= float(self.config["checkpoint_radius_m"]):
             self.checkpoint_index += 1
             self._reached_this_step += 1

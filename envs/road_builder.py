@@ -24,6 +24,8 @@ from annieway_gym.world.geometry import cumulative_length, wrap_angle
 from annieway_gym.world.road_graph import Annotation, EdgeKind, RoadGraph
 
 LaneIndex = tuple[str, str, int]
+_LANE_CHUNK = 8  # segments per run of ``GraphLane._nearest_pruned``
+_LANE_CHUNK_MARGIN_M = 1e-9  # far above the rounding of distances on map coordinates (~1e-12 m)
 _PATH_CACHE_SIZE = 1024  # routes kept per network (a mission map draws random routes)
 NETWORK_KINDS = frozenset({EdgeKind.LANE, EdgeKind.VIRTUAL, EdgeKind.UTURN})
 
@@ -55,6 +57,8 @@ class GraphLane(AbstractLane):
             self._ax.tolist(), self._ay.tolist(), self._sx.tolist(), self._sy.tolist(), self._l2_list, strict=True))
         self.seg_heading = np.arctan2(seg[:, 1], seg[:, 0])
         self.heading_list: list[float] = self.seg_heading.tolist()
+        self._chunks: list[tuple[int, int, float, float, float]] | None = None  # see ``_nearest_pruned``
+        self._last_segment = 0
         self.length = float(self.cum[-1])
         self.width = float(width)
         self.edge = edge
@@ -88,25 +92,74 @@ class GraphLane(AbstractLane):
         extended. The ego locates itself every frame (on lanes of a few tens of segments), so this is
         one pass over precomputed per-segment rows on Python floats: the element-wise operations of
         the array form in the same order, the first nearest segment as ``argmin`` picks it."""
-        best = math.inf
-        i = 0
-        bt = btc = brx = bry = 0.0
-        for j, (ax, ay, sx, sy, l2) in enumerate(self._seg_rows):
-            rx, ry = x_m - ax, y_m - ay
-            t = (rx * sx + ry * sy) / l2
-            tc = t if t >= 0.0 else 0.0  # np.maximum(t, 0.0)
-            tc = tc if tc <= 1.0 else 1.0  # np.minimum(tc, 1.0)
-            ex, ey = rx - sx * tc, ry - sy * tc
-            d2 = ex * ex + ey * ey
-            if d2 < best:
-                best, i, bt, btc, brx, bry = d2, j, t, tc, rx, ry
         rows = self._seg_rows
+        if len(rows) > _LANE_CHUNK + _LANE_CHUNK // 2:
+            i, bt, btc, brx, bry = self._nearest_pruned(x_m, y_m)
+        else:
+            best = math.inf
+            i = 0
+            bt = btc = brx = bry = 0.0
+            for j, (ax, ay, sx, sy, l2) in enumerate(rows):
+                rx, ry = x_m - ax, y_m - ay
+                t = (rx * sx + ry * sy) / l2
+                tc = t if t >= 0.0 else 0.0  # np.maximum(t, 0.0)
+                tc = tc if tc <= 1.0 else 1.0  # np.minimum(tc, 1.0)
+                ex, ey = rx - sx * tc, ry - sy * tc
+                d2 = ex * ex + ey * ey
+                if d2 < best:
+                    best, i, bt, btc, brx, bry = d2, j, t, tc, rx, ry
         ln = math.sqrt(rows[i][4])
         ti = bt if i in (0, len(rows) - 1) else btc
         lon = self.cum_list[i] + ti * ln
         _, _, sx, sy, _ = rows[i]
         lat = (sx * bry - sy * brx) / ln
         return lon, lat
+
+    def _nearest_pruned(self, x_m: float, y_m: float) -> tuple[int, float, float, float, float]:
+        """The first nearest segment of :meth:`local_xy`'s scan (index, t, clamped t, rx, ry), passing over runs
+        of segments whose bounding circle is farther than a segment already found (by more than any
+        rounding): those hold only strictly farther segments. The scan starts from the segment found
+        last time (the ego moves a little per frame), which only sets the first bound; ties go to the
+        lower index, so the result is the full scan's whatever the start."""
+        rows = self._seg_rows
+        chunks = self._chunks
+        if chunks is None:
+            chunks = self._chunks = []
+            for j0 in range(0, len(rows), _LANE_CHUNK):
+                j1 = min(j0 + _LANE_CHUNK, len(rows))
+                xs = [r[0] for r in rows[j0:j1]] + [rows[j1 - 1][0] + rows[j1 - 1][2]]
+                ys = [r[1] for r in rows[j0:j1]] + [rows[j1 - 1][1] + rows[j1 - 1][3]]
+                cx, cy = 0.5 * (min(xs) + max(xs)), 0.5 * (min(ys) + max(ys))
+                r = max(math.hypot(px - cx, py - cy) for px, py in zip(xs, ys, strict=True))
+                chunks.append((j0, j1, cx, cy, r * (1.0 + 1e-9) + _LANE_CHUNK_MARGIN_M))
+        sqrt = math.sqrt
+        i = self._last_segment if self._last_segment < len(rows) else 0
+        ax, ay, sx, sy, l2 = rows[i]
+        brx, bry = x_m - ax, y_m - ay
+        bt = (brx * sx + bry * sy) / l2
+        btc = bt if bt >= 0.0 else 0.0
+        btc = btc if btc <= 1.0 else 1.0
+        ex, ey = brx - sx * btc, bry - sy * btc
+        best = ex * ex + ey * ey
+        reach = sqrt(best) + _LANE_CHUNK_MARGIN_M
+        for j0, j1, cx, cy, r in chunks:
+            dcx, dcy = x_m - cx, y_m - cy
+            if sqrt(dcx * dcx + dcy * dcy) - r > reach:
+                continue
+            j = j0
+            for ax, ay, sx, sy, l2 in rows[j0:j1]:
+                rx, ry = x_m - ax, y_m - ay
+                t = (rx * sx + ry * sy) / l2
+                tc = t if t >= 0.0 else 0.0  # np.maximum(t, 0.0)
+                tc = tc if tc <= 1.0 else 1.0  # np.minimum(tc, 1.0)
+                ex, ey = rx - sx * tc, ry - sy * tc
+                d2 = ex * ex + ey * ey
+                if d2 < best or (d2 == best and j < i):
+                    best, i, bt, btc, brx, bry = d2, j, t, tc, rx, ry
+                    reach = sqrt(best) + _LANE_CHUNK_MARGIN_M
+                j += 1
+        self._last_segment = i
+        return i, bt, btc, brx, bry
 
     @classmethod
     def from_config(cls, config: dict) -> GraphLane:
@@ -208,6 +261,7 @@ class RoutePath:
         self._l2 = np.maximum(self._sx * self._sx + self._sy * self._sy, 1e-12)
         self._l2_list: list[float] = self._l2.tolist()
         self._pose_table: tuple[list[float], list[float], list[float], list[float], list[float]] | None = None
+        self._seg_rows: list[tuple[float, float, float, float, float]] | None = None
 
     def pose_table(self) -> tuple[list[float], list[float], list[float], list[float], list[float]]:
         """(x, y, heading, cos heading, sin heading) per vertex as Python lists, built on first use.
@@ -229,10 +283,35 @@ class RoutePath:
 
     def pose_at(self, station_m: float) -> tuple[float, float, float]:
         s = min(max(station_m, 0.0), self.length_m)
-        i = int(np.clip(np.searchsorted(self.cum, s, side="right") - 1, 0, len(self.seg_heading) - 1))
-        h = float(self.seg_heading[i])
-        d = s - float(self.cum[i])
-        return float(self.points[i, 0] + math.cos(h) * d), float(self.points[i, 1] + math.sin(h) * d), h
+        # ``searchsorted(cum, s, side="right")`` is ``bisect_right`` on the same floats, and the pose table
+        # holds the same vertex coordinates and segment headings as Python floats
+        i = bisect.bisect_right(self.cum_list, s) - 1
+        last = len(self.seg_heading) - 1
+        i = 0 if i < 0 else (last if i > last else i)
+        px, py, ph, _, _ = self.pose_table()
+        h = ph[i]
+        d = s - self.cum_list[i]
+        return float(px[i] + math.cos(h) * d), float(py[i] + math.sin(h) * d), h
+
+    def distance_sq_at(self, x_m: float, y_m: float, station_m: float) -> float:
+        """The squared distance of a point to the segment holding ``station_m`` (the end segments for
+        stations beyond the ends), computed as :meth:`project` computes it for that segment; ``inf``
+        for a path without segments. That segment is always in :meth:`project`'s search window around
+        a hint of ``station_m``, so the nearest segment there is at least this near."""
+        rows = self._seg_rows
+        if rows is None:
+            rows = self._seg_rows = list(zip(self._ax.tolist(), self._ay.tolist(), self._sx.tolist(),
+                                             self._sy.tolist(), self._l2_list, strict=True))
+        if not rows:
+            return math.inf
+        k = bisect.bisect_right(self.cum_list, station_m) - 1
+        k = 0 if k < 0 else (len(rows) - 1 if k > len(rows) - 1 else k)
+        ax, ay, sx, sy, l2 = rows[k]
+        rx, ry = x_m - ax, y_m - ay
+        t = (rx * sx + ry * sy) / l2
+        t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)  # np.minimum(np.maximum(t, 0.0), 1.0)
+        ex, ey = rx - sx * t, ry - sy * t
+        return ex * ex + ey * ey
 
     def project(self, x_m: float, y_m: float, hint_m: float | None = None, window_m: float = 30.0
                 ) -> tuple[float, float]:

@@ -40,6 +40,7 @@ MAX_DECEL_MPS2 = 9.0  # physical braking limit
 LOOKAHEAD_M = 80.0
 TURN_THRESHOLD_RAD = math.radians(30.0)
 _COS_40 = math.cos(math.radians(40.0))
+_BESIDE_MARGIN_M = 1e-6  # far above the rounding of a projection on map coordinates (~1e-12 m)
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,7 +134,7 @@ class CollisionPair:
     b: int
 
 
-@dataclass
+@dataclass(slots=True)
 class EgoView:
     """What the traffic needs to know of the ego each frame."""
 
@@ -671,10 +672,17 @@ class TrafficManager:
             if not g < gap[i]:
                 continue  # a nearer leader already: the path check below cannot matter
             # the straight box ahead points off a curving path (the end of a turn): the ego
-            # only leads if it is also beside the NPC's own path ahead
-            s_e, lat_path = self.vehicles[i].path.project(ex, ey, hint_m=s_l[i] + lon)
-            if s_e > s_l[i] and abs(lat_path) >= wi / 2 + across_e + 0.3:
-                continue
+            # only leads if it is also beside the NPC's own path ahead. The projection's lateral offset
+            # is the perpendicular one to its nearest segment, never more than the distance to any
+            # segment of its window: where one of them (the one at the hint) is nearer than the bound
+            # (by far more than any rounding), the check cannot skip and the projection is not needed
+            beside = wi / 2 + across_e + 0.3
+            path = self.vehicles[i].path
+            hint = s_l[i] + lon
+            if not math.sqrt(path.distance_sq_at(ex, ey, hint)) < beside - _BESIDE_MARGIN_M:
+                s_e, lat_path = path.project(ex, ey, hint_m=hint)
+                if s_e > s_l[i] and abs(lat_path) >= beside:
+                    continue
             gap[i] = g
             lead_v[i] = max(ego.speed_mps * math.cos(eyaw - hi), 0.0)
 
@@ -691,21 +699,23 @@ class TrafficManager:
         order = sorted(range(n), key=xs.__getitem__)
         rows = [(j, xs[j], ys[j], cs[j], sns[j], diag[j], widths[j], lengths[j]) for j in order]
         xs_sorted = [xs[j] for j in order]
+        ys_sorted = [ys[j] for j in order]
         best_g = [1e6] * n
         best_j = [-1] * n
         contacts: list[tuple[int, int]] = []
         for a in range(n - 1):
             i, xi, yi, ci, si, diag_i, width_i, length_i = rows[a]
             for b in range(a + 1, n):
-                if xs_sorted[b] - xi > cut:
+                dx = xs_sorted[b] - xi
+                if dx > cut:
                     break
-                j, xj, yj, cj, sj, diag_j, width_j, length_j = rows[b]
-                dx, dy = xj - xi, yj - yi
+                dy = ys_sorted[b] - yi
                 if not -cut < dy < cut:
                     continue
                 d2 = dx * dx + dy * dy
                 if d2 > cut2:
                     continue
+                j, xj, yj, cj, sj, diag_j, width_j, length_j = rows[b]  # only pairs within reach unpack a row
                 dd = (diag_i + diag_j) / 2
                 if d2 < dd * dd:
                     contacts.append((i, j) if i < j else (j, i))

@@ -104,6 +104,8 @@ class MapIndex:
         if route is not None:
             for i, e in enumerate(route.edges):
                 self.route_pos.setdefault(e, []).append(i)
+        self.last_point: tuple[float, float] | None = None  # the point of the last ``fix_on``
+        self.last_projection: dict[int, tuple[float, float]] = {}  # edge -> (station, offset) of that point
         self._build_stop_table()
         self._build_areas()
         self.merge_edges = self._merge_edges()
@@ -172,6 +174,10 @@ class MapIndex:
             return None
         bundle, half_widths = self.bundle(edges)
         s, o, h = bundle.project_point(x_m, y_m)
+        # each polyline's projection depends on that polyline alone (see ``PolylineBundle``): kept per edge
+        # for this point, for the route progress that projects the same point on some of the same edges
+        self.last_point = (x_m, y_m)
+        self.last_projection = dict(zip(edges, zip(s, o, strict=True), strict=True))
         # ``wrap`` on Python floats: ``%`` on floats is numpy's ``remainder`` (``fmod``, the same sign fix)
         errs = [abs((yaw_rad - hd + math.pi) % (2.0 * math.pi) - math.pi) for hd in h]
         for e, station, offset, heading, length, hw, err in zip(edges, s, o, h, bundle.length_m.tolist(),

@@ -167,7 +167,12 @@ class EpisodeJudge:
         if hi > lo:
             edges = tuple(route.edges[lo:hi])
             bundle, half_widths = m.bundle(edges)
-            ss, oo, _ = bundle.project_point(x, y)
+            known = m.last_projection if m.last_point == (x, y) else None
+            if known is not None and all(e in known for e in edges):
+                # the lane fix projected this point on these edges already: the same values per edge
+                ss, oo = [known[e][0] for e in edges], [known[e][1] for e in edges]
+            else:
+                ss, oo, _ = bundle.project_point(x, y)
             for i, s, o, length, hw in zip(range(lo, hi), ss, oo, bundle.length_m.tolist(), half_widths.tolist(),
                                            strict=True):
                 if s < -1.0 or s > length + 1.0:

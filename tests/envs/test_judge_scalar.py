@@ -78,3 +78,17 @@ def test_project_points_is_project(seed: int) -> None:
         s, o, _ = line.project(xs[:, 0], xs[:, 1])
         s2, o2 = line.project_points(xs[:, 0].tolist(), xs[:, 1].tolist())
         assert s.tolist() == s2 and o.tolist() == o2
+
+
+def test_bundle_projection_of_an_edge_does_not_depend_on_the_bundle() -> None:
+    """The route progress reuses the lane fix's per-edge projections: one edge, any bundle, the same values."""
+    m = _index()
+    rng = np.random.default_rng(0)
+    edges = [e.index for e in m.graph.edges if len(e.polyline) >= 2][:40]
+    for _ in range(100):
+        a = tuple(int(e) for e in rng.choice(edges, size=6, replace=False))
+        b = (*(int(e) for e in rng.choice(edges, size=5, replace=False)), a[2])
+        x, y = (float(v) for v in m.graph.edges[a[2]].polyline[0] + rng.normal(0, 5, 2))
+        sa, oa, _ = m.bundle(a)[0].project_point(x, y)
+        sb, ob, _ = m.bundle(b)[0].project_point(x, y)
+        assert (sa[2], oa[2]) == (sb[-1], ob[-1])

@@ -13,7 +13,7 @@ import pytest
 
 from envs.intersection import IntersectionEnv
 from envs.road_builder import RoutePath
-from envs.traffic import _COS_40, TrafficManager, _box, boxes_overlap
+from envs.traffic import _COS_40, EgoView, TrafficManager, _box, boxes_overlap
 
 
 def _manager(n: int, seed: int) -> TrafficManager:
@@ -134,3 +134,53 @@ def test_frame_poses_are_the_positions_of_the_new_stations(seed: int) -> None:
         tm._positions()
         assert (tm._x, tm._y, tm._h, tm._cos, tm._sin) == kept
     assert reused > 0
+
+
+def _ego_leads_reference(tm: TrafficManager, gap: list[float], lead_v: list[float], ego: EgoView) -> None:
+    """The ego-lead check with the path projection always run (the form before the distance bound)."""
+    for i, (x, y, ci, si) in enumerate(zip(tm._x, tm._y, tm._cos, tm._sin, strict=True)):
+        dx, dy = ego.x_m - x, ego.y_m - y
+        lon = dx * ci + dy * si
+        if not 0 < lon < 40.0:
+            continue
+        hi, wi, li = tm._h[i], tm._width_l[i], tm._length_l[i]
+        lat = -dx * si + dy * ci
+        rel = ego.yaw_rad - hi
+        across_e = 0.5 * (abs(math.sin(rel)) * ego.length_m + abs(math.cos(rel)) * ego.width_m)
+        if not abs(lat) < wi / 2 + across_e + 0.3:
+            continue
+        g = lon - li / 2 - ego.length_m / 2
+        if not g < gap[i]:
+            continue
+        s_e, lat_path = tm.vehicles[i].path.project(ego.x_m, ego.y_m, hint_m=tm._s_l[i] + lon)
+        if s_e > tm._s_l[i] and abs(lat_path) >= wi / 2 + across_e + 0.3:
+            continue
+        gap[i] = g
+        lead_v[i] = max(ego.speed_mps * math.cos(ego.yaw_rad - hi), 0.0)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_ego_lead_distance_bound_decides_as_the_projection(seed: int) -> None:
+    """Skipping the projection where the ego is near the path at the hint gives the same leads, on and off
+    the paths (beside them by about the bound too), through turns and at path ends."""
+    tm = _manager(10, seed)
+    tm._s_l, tm._v_l = tm.s.tolist(), tm.v.tolist()
+    rng = np.random.default_rng(seed)
+    led = 0
+    for _ in range(400):
+        i = int(rng.integers(len(tm.vehicles)))
+        path: RoutePath = tm.vehicles[i].path
+        s = min(tm._s_l[i] + float(rng.uniform(-5.0, 45.0)), path.length_m + 3.0)
+        x, y, h = path.pose_at(s)
+        off = float(rng.choice([rng.uniform(-0.5, 0.5), rng.uniform(-3.0, 3.0), 2.25, -2.25]))
+        yaw = h + float(rng.normal(0.0, 0.3))
+        ego = EgoView(x - math.sin(h) * off, y + math.cos(h) * off, yaw, float(rng.uniform(0, 10)), 5.0, 2.0,
+                      None, 0.0)
+        gap0 = [float(rng.choice([1e6, rng.uniform(0.0, 30.0)])) for _ in tm.vehicles]
+        lv0 = [0.0] * len(tm.vehicles)
+        gap_a, lv_a, gap_b, lv_b = list(gap0), list(lv0), list(gap0), list(lv0)
+        tm._ego_leads(gap_a, lv_a, ego)
+        _ego_leads_reference(tm, gap_b, lv_b, ego)
+        assert (gap_a, lv_a) == (gap_b, lv_b)
+        led += sum(1 for a, b in zip(gap_a, gap0, strict=True) if a != b)
+    assert led > 50
