@@ -218,8 +218,13 @@ class TrafficManager:
         self.vehicles: list[TrafficVehicle] = []
         self.next_id = 1
         self.time_s = 0.0
-        self.s = np.zeros(0)
-        self.v = np.zeros(0)
+        # stations and speeds: Python lists (the frame reads and writes them as lists); ``s`` and ``v``
+        # are read-only numpy views of them, built when asked for
+        self._s_list: list[float] = []
+        self._v_list: list[float] = []
+        self._s_arr: np.ndarray | None = None
+        self._v_arr: np.ndarray | None = None
+        self._s_version = 0  # bumped whenever the stations change (the poses are a function of them)
         self.crossings: list[list[Crossing]] = []
         self.cursor: list[int] = []
         self.states = [IntersectionState() for _ in graph.intersections]
@@ -245,7 +250,42 @@ class TrafficManager:
         self._s_l: list[float] = []
         self._v_l: list[float] = []
         self._caps: list[list[float]] = []
-        self._pose_of: np.ndarray | None = None  # the station array the pose lists were computed from
+        self._pose_of = -1  # the station version the pose lists were computed from
+
+    @property
+    def s(self) -> np.ndarray:
+        """(n,) NPC stations along their routes (read-only; assign a new array to change them)."""
+        if self._s_arr is None:
+            arr = np.array(self._s_list, dtype=np.float64)
+            arr.flags.writeable = False
+            self._s_arr = arr
+        return self._s_arr
+
+    @s.setter
+    def s(self, value: np.ndarray | Sequence[float]) -> None:
+        self._s_list = np.asarray(value, dtype=np.float64).tolist()
+        self._s_arr = None
+        self._s_version += 1
+
+    @property
+    def v(self) -> np.ndarray:
+        """(n,) NPC speeds (read-only; assign a new array to change them)."""
+        if self._v_arr is None:
+            arr = np.array(self._v_list, dtype=np.float64)
+            arr.flags.writeable = False
+            self._v_arr = arr
+        return self._v_arr
+
+    @v.setter
+    def v(self, value: np.ndarray | Sequence[float]) -> None:
+        self._v_list = np.asarray(value, dtype=np.float64).tolist()
+        self._v_arr = None
+
+    def _set_state(self, s: list[float], v: list[float]) -> None:
+        """New station and speed lists (Python floats), as the frame computed them."""
+        self._s_list, self._v_list = s, v
+        self._s_arr = self._v_arr = None
+        self._s_version += 1
 
     @property
     def xy(self) -> np.ndarray:
@@ -307,8 +347,8 @@ class TrafficManager:
         v0 = min(params.desired_speed_mps, self._edge_speed[edges[0]])
         speed = v0 * float(rng.uniform(0.6, 0.9)) if speed_mps is None else speed_mps
         self.vehicles.append(veh)
-        self.s = np.append(self.s, station_m)
-        self.v = np.append(self.v, speed)
+        # what ``np.append`` stored: the values as float64
+        self._set_state([*self._s_list, float(np.float64(station_m))], [*self._v_list, float(np.float64(speed))])
         self.crossings.append(self._crossings_of(path, params))
         self._caps.append([self._cap(e, params) for e in path.edges])
         self.cursor.append(0)
@@ -331,7 +371,7 @@ class TrafficManager:
 
     def _skip_passed(self, i: int) -> None:
         cr = self.crossings[i]
-        while self.cursor[i] < len(cr) and cr[self.cursor[i]].s_entry_m < self.s[i] - 1.0:
+        while self.cursor[i] < len(cr) and cr[self.cursor[i]].s_entry_m < self._s_list[i] - 1.0:
             cr[self.cursor[i]].state = DONE
             self.cursor[i] += 1
 
@@ -351,7 +391,7 @@ class TrafficManager:
         self.crossings = [self.crossings[i] for i in keep]
         self._caps = [self._caps[i] for i in keep]
         self.cursor = [self.cursor[i] for i in keep]
-        self.s, self.v = self.s[keep], self.v[keep]
+        self._set_state([self._s_list[i] for i in keep], [self._v_list[i] for i in keep])
         self._dirty = True
 
     def stall(self, vehicle_id: int) -> bool:
@@ -420,7 +460,7 @@ class TrafficManager:
         if self._dirty:
             self._rebuild_bank()
         xs, ys, hs, cs, sns = [], [], [], [], []
-        for (off, cum_b, hi, length, (px, py, ph, pc, ps)), si in zip(self._bank, self.s.tolist(), strict=True):
+        for (off, cum_b, hi, length, (px, py, ph, pc, ps)), si in zip(self._bank, self._s_list, strict=True):
             g = off + min(max(si, 0.0), length)
             k = min(max(bisect.bisect_right(cum_b, g) - 1, 0), hi)
             d = g - cum_b[k]
@@ -431,12 +471,12 @@ class TrafficManager:
             sns.append(ps[k])
         self._x, self._y, self._h, self._cos, self._sin = xs, ys, hs, cs, sns
         self._xy_arr = self._heading_arr = None
-        self._pose_of = self.s
+        self._pose_of = self._s_version
 
     def _ensure_positions(self) -> None:
         """:meth:`_positions` unless the poses are those of the current stations already (the frame's IDM
         pass sets them with the new stations; the pose is a function of the station and the bank)."""
-        if self._dirty or self._pose_of is not self.s or len(self._x) != len(self.vehicles):
+        if self._dirty or self._pose_of != self._s_version or len(self._x) != len(self.vehicles):
             self._positions()
 
     # --- one frame ----------------------------------------------------------------------------
@@ -454,7 +494,7 @@ class TrafficManager:
         if self._dirty or len(self._x) != n:
             self._positions()
         self._update_ego_registry(ego)
-        s_l, v_l = self.s.tolist(), self.v.tolist()
+        s_l, v_l = self._s_list, self._v_list  # replaced, never changed in place, at the end of the frame
         self._s_l, self._v_l = s_l, v_l
         half_l = self._half_l
         gap, lead_v, lead_s = self._route_leaders(ego, s_l, v_l)
@@ -476,15 +516,25 @@ class TrafficManager:
         # intersection rules, in vehicle order (a go reserves lanes for the vehicles after it); only
         # vehicles with a crossing in reach or under way can change any rule state this frame
         stop_gap = [1e6] * n
-        for i in self._rule_candidates(s_l):
+        # the candidates of ``_rule_candidates``, each tested just before its rules run: a vehicle's rules
+        # change only its own crossing and cursor, which are all its test reads
+        crossings, cursor, vehicles = self.crossings, self.cursor, self.vehicles
+        lookahead = LOOKAHEAD_M
+        for i in range(n):
+            k = cursor[i]
+            cr_list = crossings[i]
+            if k >= len(cr_list):
+                continue
+            cr = cr_list[k]
             si = s_l[i]
-            line = self._rules(i, self.vehicles[i], si, lead_s[i], ego)
-            if line is not None:
-                stop_gap[i] = line - si - half_l[i]
+            if cr.state == GO or not cr.s_entry_m - si - half_l[i] > lookahead:
+                line = self._rules(i, vehicles[i], si, lead_s[i], ego)
+                if line is not None:
+                    stop_gap[i] = line - si - half_l[i]
         self._corridor(gap, lead_v, ego)
         s_new, v_new = self._integrate(s_l, v_l, gap, lead_v, v0, stop_gap, speed_cap_accel, dt_s)
-        self.s, self.v = np.array(s_new), np.array(v_new)
-        self._pose_of = self.s  # ``_integrate`` set the poses at these stations
+        self._set_state(s_new, v_new)
+        self._pose_of = self._s_version  # ``_integrate`` set the poses at these stations
         done = [i for i, (si, li) in enumerate(zip(s_new, self._len_l, strict=True)) if si >= li - 0.5]
         ego_hits = self._collisions(ego)
         if done:
@@ -621,17 +671,6 @@ class TrafficManager:
             gap[i], lead_v[i], lead_s[i] = g, lv, ls
             i += 1
         return gap, lead_v, lead_s
-
-    def _rule_candidates(self, s: list[float]) -> list[int]:
-        """NPCs whose crossing is under way or within the lookahead: the only ones :meth:`_rules` acts on."""
-        out = []
-        h = self._half_l
-        for i, (cr_list, k) in enumerate(zip(self.crossings, self.cursor, strict=True)):
-            if k < len(cr_list):
-                cr = cr_list[k]
-                if cr.state == GO or not cr.s_entry_m - s[i] - h[i] > LOOKAHEAD_M:
-                    out.append(i)
-        return out
 
     def _cap(self, edge: int, idm: IDMParams) -> float:
         e = self.graph.edges[edge]
@@ -939,12 +978,12 @@ class TrafficManager:
     def sync(self) -> None:
         """Copy the array state into the highway-env vehicle objects (for rendering and snapshots)."""
         self._ensure_positions()
-        for i, (veh, x, y, h, v) in enumerate(zip(self.vehicles, self._x, self._y, self._h, self.v.tolist(),
+        for i, (veh, x, y, h, v) in enumerate(zip(self.vehicles, self._x, self._y, self._h, self._v_list,
                                                   strict=True)):
             veh.position = np.array([x, y])
             veh.heading = h
             veh.speed = v
-            k = bisect.bisect_right(veh.path.edge_starts, float(self.s[i])) - 1
+            k = bisect.bisect_right(veh.path.edge_starts, self._s_list[i]) - 1
             e = veh.path.edges[max(k, 0)]
             lane = self.index.lane_of_edge.get(e)
             if lane is not None:
@@ -953,5 +992,5 @@ class TrafficManager:
 
     def edge_of(self, i: int) -> int:
         veh = self.vehicles[i]
-        k = bisect.bisect_right(veh.path.edge_starts, float(self.s[i])) - 1
+        k = bisect.bisect_right(veh.path.edge_starts, self._s_list[i]) - 1
         return veh.path.edges[max(k, 0)]

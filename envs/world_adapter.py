@@ -72,7 +72,7 @@ def snapshot(time_s: float, ego: EgoVehicle, traffic: TrafficManager, parked: Se
     eye = (eg.pose.x_m, eg.pose.y_m)
     objects: list[TrackedObject] = []
     # the pose lists behind ``traffic.xy`` and ``traffic.heading`` (the same floats), read directly
-    for veh, x, y, h, v in zip(traffic.vehicles, traffic._x, traffic._y, traffic._h, traffic.v.tolist(), strict=True):
+    for veh, x, y, h, v in zip(traffic.vehicles, traffic._x, traffic._y, traffic._h, traffic._v_list, strict=True):
         if occluders and any(_segment_hits_polygon(eye, (x, y), poly) for poly in occluders):
             continue
         objects.append(TrackedObject(object_id=veh.vehicle_id, pose=Pose2D(x, y, h), speed_mps=v,

@@ -316,12 +316,14 @@ class EpisodeJudge:
         if not self._ttc_first_s < self.min_ttc_s:
             return  # only a step before the smallest TTC so far can lower it (``near`` below): none is left
         lon, lat = ego_frame(f.x_m, f.y_m, f.yaw_rad, f.ox, f.oy)
-        reach = (f.speed_mps + f.ov) * p.ttc_horizon_s + (f.length_m + f.olen) / 2.0 + (f.width_m + f.owid) / 2.0
+        half_len = (f.length_m + f.olen) / 2.0
+        reach = (f.speed_mps + f.ov) * p.ttc_horizon_s + half_len + (f.width_m + f.owid) / 2.0
         changing = f.fix is None or abs(f.fix.offset_m) > p.pass_offset_m
         direction = 1.0 if signed_speed >= 0 else -1.0
         ahead = lon * direction > 0.0
-        lateral = changing & (np.abs(lon) < (f.length_m + f.olen) / 2.0)
-        sel = (np.hypot(lon, lat) < reach) & (ahead | lateral)
+        sel = np.hypot(lon, lat) < reach
+        # beside the ego counts only while changing lanes (``changing & ...`` is all false otherwise)
+        sel &= (ahead | (np.abs(lon) < half_len)) if changing else ahead
         if self._contact:  # no contact under way: nothing to leave out
             in_contact = np.array([("obj", int(i)) in self._contact for i in f.ids], dtype=bool)
             sel &= ~in_contact

@@ -127,7 +127,7 @@ def test_frame_poses_are_the_positions_of_the_new_stations(seed: int) -> None:
     reused = 0
     for _ in range(10):
         env.step(0)
-        if not (tm._dirty or tm._pose_of is not tm.s or len(tm._x) != len(tm.vehicles)):
+        if not (tm._dirty or tm._pose_of != tm._s_version or len(tm._x) != len(tm.vehicles)):
             reused += 1
         kept = (list(tm._x), list(tm._y), list(tm._h), list(tm._cos), list(tm._sin))
         tm._ensure_positions()
