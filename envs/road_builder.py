@@ -26,7 +26,25 @@ from annieway_gym.world.road_graph import Annotation, EdgeKind, RoadGraph
 LaneIndex = tuple[str, str, int]
 _LANE_CHUNK = 8  # segments per run of ``GraphLane._nearest_pruned``
 _LANE_CHUNK_MARGIN_M = 1e-9  # far above the rounding of distances on map coordinates (~1e-12 m)
-_PATH_CACHE_SIZE = 1024  # routes kept per network (a mission map draws random routes)
+_PATH_CHUNK = 8  # segments per run of ``RoutePath._nearest``
+_PATH_CHUNK_MARGIN_M = 1e-9  # far above the rounding of distances on map coordinates (~1e-12 m)
+_PATH_CACHE_SIZE = 1024
+
+
+def _bounding_circles(rows: list[tuple[float, float, float, float, float]], size: int
+                      ) -> list[tuple[float, float, float]]:
+    """(centre x, centre y, radius) of each run of ``size`` segments (ax, ay, sx, sy, ...): every point of
+    the run's segments lies within the radius (the farthest vertex, plus a margin far above rounding;
+    a segment is the hull of its ends)."""
+    out = []
+    for j0 in range(0, len(rows), size):
+        run = rows[j0:j0 + size]
+        xs = [r[0] for r in run] + [run[-1][0] + run[-1][2]]
+        ys = [r[1] for r in run] + [run[-1][1] + run[-1][3]]
+        cx, cy = 0.5 * (min(xs) + max(xs)), 0.5 * (min(ys) + max(ys))
+        r = max(math.hypot(px - cx, py - cy) for px, py in zip(xs, ys, strict=True))
+        out.append((cx, cy, r * (1.0 + 1e-9) + _PATH_CHUNK_MARGIN_M))
+    return out  # routes kept per network (a mission map draws random routes)
 NETWORK_KINDS = frozenset({EdgeKind.LANE, EdgeKind.VIRTUAL, EdgeKind.UTURN})
 
 
@@ -262,6 +280,7 @@ class RoutePath:
         self._l2_list: list[float] = self._l2.tolist()
         self._pose_table: tuple[list[float], list[float], list[float], list[float], list[float]] | None = None
         self._seg_rows: list[tuple[float, float, float, float, float]] | None = None
+        self._chunks: list[tuple[float, float, float]] | None = None
 
     def pose_table(self) -> tuple[list[float], list[float], list[float], list[float], list[float]]:
         """(x, y, heading, cos heading, sin heading) per vertex as Python lists, built on first use.
@@ -298,10 +317,7 @@ class RoutePath:
         stations beyond the ends), computed as :meth:`project` computes it for that segment; ``inf``
         for a path without segments. That segment is always in :meth:`project`'s search window around
         a hint of ``station_m``, so the nearest segment there is at least this near."""
-        rows = self._seg_rows
-        if rows is None:
-            rows = self._seg_rows = list(zip(self._ax.tolist(), self._ay.tolist(), self._sx.tolist(),
-                                             self._sy.tolist(), self._l2_list, strict=True))
+        rows = self._rows()
         if not rows:
             return math.inf
         k = bisect.bisect_right(self.cum_list, station_m) - 1
@@ -330,15 +346,61 @@ class RoutePath:
             lo, hi = 0, n - 1
         if hi <= lo:
             return 0.0, 0.0
-        sx, sy, l2 = self._sx[lo:hi], self._sy[lo:hi], self._l2[lo:hi]
-        rx, ry = x_m - self._ax[lo:hi], y_m - self._ay[lo:hi]
-        t = np.minimum(np.maximum((rx * sx + ry * sy) / l2, 0.0), 1.0)
-        ex, ey = rx - sx * t, ry - sy * t
-        i = int((ex * ex + ey * ey).argmin())
-        ln = math.sqrt(self._l2_list[lo + i])
-        sxi, syi = float(sx[i]), float(sy[i])
-        lat = (sxi * float(ry[i]) - syi * float(rx[i])) / ln
-        return self.cum_list[lo + i] + float(t[i]) * ln, lat
+        k, tk, rxk, ryk = self._nearest(x_m, y_m, lo, hi)
+        _, _, sxk, syk, l2k = self._rows()[k]
+        ln = math.sqrt(l2k)
+        lat = (sxk * ryk - syk * rxk) / ln
+        return self.cum_list[k] + tk * ln, lat
+
+    def _rows(self) -> list[tuple[float, float, float, float, float]]:
+        rows = self._seg_rows
+        if rows is None:
+            rows = self._seg_rows = list(zip(self._ax.tolist(), self._ay.tolist(), self._sx.tolist(),
+                                             self._sy.tolist(), self._l2_list, strict=True))
+        return rows
+
+    def _nearest(self, x_m: float, y_m: float, lo: int, hi: int) -> tuple[int, float, float, float]:
+        """(segment, clamped foot parameter, rx, ry) of the first nearest of segments ``lo:hi``.
+
+        The array form's element-wise operations on Python floats (the same IEEE results; the first
+        nearest segment as ``argmin`` picks it), by branch and bound over runs of ``_PATH_CHUNK``
+        segments: runs are visited nearest bounding circle first, and a run whose circle is farther
+        than the nearest segment so far (by more than any rounding) holds only strictly farther
+        segments, so it is passed over; equal distances go to the lower index.
+        """
+        rows = self._rows()
+        chunks = self._chunks
+        if chunks is None:
+            chunks = self._chunks = _bounding_circles(rows, _PATH_CHUNK)
+        sqrt = math.sqrt
+        c_lo, c_hi = lo // _PATH_CHUNK, (hi - 1) // _PATH_CHUNK + 1
+        order = []
+        for c in range(c_lo, c_hi):
+            cx, cy, r = chunks[c]
+            dcx, dcy = x_m - cx, y_m - cy
+            order.append((sqrt(dcx * dcx + dcy * dcy) - r, c))
+        order.sort()
+        best = math.inf
+        k = lo
+        tk = rxk = ryk = 0.0
+        for bound, c in order:
+            if bound > sqrt(best) + _PATH_CHUNK_MARGIN_M:
+                break  # this run and every later one (farther circles) hold only strictly farther segments
+            j = c * _PATH_CHUNK
+            j = j if j > lo else lo
+            end = (c + 1) * _PATH_CHUNK
+            end = end if end < hi else hi
+            for ax, ay, sx, sy, l2 in rows[j:end]:
+                rx, ry = x_m - ax, y_m - ay
+                t = (rx * sx + ry * sy) / l2
+                t = t if t >= 0.0 else 0.0  # np.maximum(t, 0.0)
+                t = t if t <= 1.0 else 1.0  # np.minimum(t, 1.0)
+                ex, ey = rx - sx * t, ry - sy * t
+                d2 = ex * ex + ey * ey
+                if d2 < best or (d2 == best and j < k):
+                    best, k, tk, rxk, ryk = d2, j, t, rx, ry
+                j += 1
+        return k, tk, rxk, ryk
 
 
 class LaneTracker:

@@ -184,3 +184,51 @@ def test_ego_lead_distance_bound_decides_as_the_projection(seed: int) -> None:
         assert (gap_a, lv_a) == (gap_b, lv_b)
         led += sum(1 for a, b in zip(gap_a, gap0, strict=True) if a != b)
     assert led > 50
+
+
+def _project_array(path: RoutePath, x: float, y: float, hint: float | None) -> tuple[float, float]:
+    """``RoutePath.project``'s array form (before the branch and bound over runs of segments)."""
+    from bisect import bisect_left
+
+    n = len(path.points)
+    if hint is not None and n > 2:
+        lo = max(bisect_left(path.cum_list, hint - 30.0) - 1, 0)
+        hi = min(bisect_left(path.cum_list, hint + 30.0) + 1, n - 1)
+    else:
+        lo, hi = 0, n - 1
+    if hi <= lo:
+        return 0.0, 0.0
+    sx, sy, l2 = path._sx[lo:hi], path._sy[lo:hi], path._l2[lo:hi]
+    rx, ry = x - path._ax[lo:hi], y - path._ay[lo:hi]
+    t = np.minimum(np.maximum((rx * sx + ry * sy) / l2, 0.0), 1.0)
+    ex, ey = rx - sx * t, ry - sy * t
+    i = int((ex * ex + ey * ey).argmin())
+    ln = math.sqrt(path._l2_list[lo + i])
+    lat = (float(sx[i]) * float(ry[i]) - float(sy[i]) * float(rx[i])) / ln
+    return path.cum_list[lo + i] + float(t[i]) * ln, lat
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_path_projection_is_the_array_form(seed: int) -> None:
+    """The branch and bound over runs of segments gives the array scan's projection: on and off the routes,
+    at vertices (ties), hinted and global, and on a route that doubles back on itself (exact ties)."""
+    tm = _manager(6, seed)
+    rng = np.random.default_rng(seed)
+    paths = [veh.path for veh in tm.vehicles]
+    env = IntersectionEnv(config={"vehicles_count": 0, "judge": False})
+    env.reset(seed=seed)
+    g = env.graph
+    out_and_back = [e.index for e in g.edges if e.kind.name == "LANE"][:1]
+    rev = [e.index for e in g.edges if e.kind.name == "LANE" and e.src == g.edges[out_and_back[0]].dst]
+    paths.append(RoutePath(g, out_and_back + rev[:1]) if rev else paths[0])
+    for path in paths:
+        for _ in range(150):
+            s = float(rng.uniform(-5.0, path.length_m + 5.0))
+            x, y, h = path.pose_at(s)
+            off = float(rng.choice([0.0, rng.uniform(-4.0, 4.0), rng.uniform(-40.0, 40.0)]))
+            px, py = x - math.sin(h) * off, y + math.cos(h) * off
+            if rng.random() < 0.2:
+                k = int(rng.integers(len(path.points)))
+                px, py = float(path.points[k, 0]), float(path.points[k, 1])
+            hint = None if rng.random() < 0.3 else s + float(rng.uniform(-40.0, 40.0))
+            assert path.project(px, py, hint_m=hint) == _project_array(path, px, py, hint)
