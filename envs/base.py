@@ -480,7 +480,9 @@ class AnnieAbstractEnv(AbstractEnv):
                 node = g.checkpoint_node.get(cid)
                 at = next((j for j, e in enumerate(path.edges) if g.edges[e].dst == node), None)
                 cps.append(math.inf if at is None else float(path.edge_start_m[at]) + g.edges[path.edges[at]].length_m)
-            marks = {"stops": np.array(stops), "inters": np.array(inters), "cps": cps, "path": path}
+            marks = {"stops": np.array(stops), "inters": np.array(inters), "cps": cps, "path": path,
+                     "stops_l": np.array(stops, dtype=np.float64).tolist(),
+                     "inters_l": np.array(inters, dtype=np.float64).tolist()}
             self._path_cache[id(path)] = marks
         return marks
 
@@ -497,10 +499,12 @@ class AnnieAbstractEnv(AbstractEnv):
         _, _, h = path.pose_at(s)
         marks = self._path_marks(path)
         ahead = s + self.vehicle.LENGTH / 2
-        stops = marks["stops"][marks["stops"] > ahead - 1.0]
-        inters = marks["inters"][marks["inters"] > ahead - 1.0]
-        out["stop_line_m"] = float(stops[0] - ahead) if len(stops) else math.inf
-        out["intersection_m"] = float(inters[0] - ahead) if len(inters) else math.inf
+        # the first mark past ``ahead - 1`` on the marks' Python floats (what the array mask's first element is)
+        after = ahead - 1.0
+        stop = next((v for v in marks["stops_l"] if v > after), None)
+        inter = next((v for v in marks["inters_l"] if v > after), None)
+        out["stop_line_m"] = stop - ahead if stop is not None else math.inf
+        out["intersection_m"] = inter - ahead if inter is not None else math.inf
         if self.checkpoint_index < len(marks["cps"]):
             out["checkpoint_m"] = max(marks["cps"][self.checkpoint_index] - s, 0.0)
         out["lateral_offset_m"] = lat
@@ -531,9 +535,10 @@ class AnnieAbstractEnv(AbstractEnv):
         policy_dt = 1.0 / self.config["policy_frequency"]
         scale = max(float(self.config["npc_speed_mps"]), 1.0) * policy_dt
         done = self.checkpoint_index >= len(self._checkpoint_xy) and self._reached_this_step > 0
-        return {"progress": float(np.clip(getattr(self, "_progress_m", 0.0) / scale, -1.0, 1.0)),
-                "speed": float(np.clip(self.vehicle.plant.speed_mps / max(float(self.config["npc_speed_mps"]), 1.0),
-                                       -1.0, 1.0)),
+        # ``min(max(x, -1), 1)`` is ``np.clip`` for one value (NaN included), without numpy's per-call cost
+        return {"progress": float(min(max(getattr(self, "_progress_m", 0.0) / scale, -1.0), 1.0)),
+                "speed": float(min(max(self.vehicle.plant.speed_mps / max(float(self.config["npc_speed_mps"]), 1.0),
+                                       -1.0), 1.0)),
                 "collision": float(self.crashed_step),
                 "checkpoint": float(self._reached_this_step),
                 "success": float(done),

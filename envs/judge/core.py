@@ -263,10 +263,10 @@ class EpisodeJudge:
     def _collisions(self, f: darpa.FrameView, snap: WorldSnapshot, reported: Sequence[CollisionEvent]) -> None:
         now: dict[tuple[str, int], tuple[bool, str]] = {}
         if len(f.ids):
-            near = np.hypot(f.ox - f.x_m, f.oy - f.y_m) < (f.length_m + f.olen) / 2.0 + (f.width_m + f.owid) / 2.0
-            if near.any():  # the ego's box only where something is near (most frames nothing is)
+            near_k = _within_reach(f.x_m, f.y_m, f.length_m, f.width_m, f.ox, f.oy, f.olen, f.owid)
+            if near_k:  # the ego's box only where something is near (most frames nothing is)
                 ego_box = box_corners(f.x_m, f.y_m, f.yaw_rad, f.length_m, f.width_m)
-                k = np.flatnonzero(near)
+                k = np.array(near_k, dtype=np.int64)
                 hit = boxes_overlap(ego_box[None], box_corners(f.ox[k], f.oy[k], f.oyaw[k], f.olen[k], f.owid[k]))
                 for j in k[hit].tolist():
                     kind = "vehicle" if f.ovehicle[j] else self._kind(snap, j)
@@ -315,21 +315,12 @@ class EpisodeJudge:
             return
         if not self._ttc_first_s < self.min_ttc_s:
             return  # only a step before the smallest TTC so far can lower it (``near`` below): none is left
-        lon, lat = ego_frame(f.x_m, f.y_m, f.yaw_rad, f.ox, f.oy)
-        half_len = (f.length_m + f.olen) / 2.0
-        reach = (f.speed_mps + f.ov) * p.ttc_horizon_s + half_len + (f.width_m + f.owid) / 2.0
         changing = f.fix is None or abs(f.fix.offset_m) > p.pass_offset_m
         direction = 1.0 if signed_speed >= 0 else -1.0
-        ahead = lon * direction > 0.0
-        sel = np.hypot(lon, lat) < reach
-        # beside the ego counts only while changing lanes (``changing & ...`` is all false otherwise)
-        sel &= (ahead | (np.abs(lon) < half_len)) if changing else ahead
-        if self._contact:  # no contact under way: nothing to leave out
-            in_contact = np.array([("obj", int(i)) in self._contact for i in f.ids], dtype=bool)
-            sel &= ~in_contact
-        if not sel.any():
+        picked = _ttc_candidates(f, p.ttc_horizon_s, direction, changing, self._contact)
+        if not picked:
             return
-        k = np.flatnonzero(sel)
+        k = np.array(picked, dtype=np.int64)
         steps = self._ttc_steps
         ex = f.x_m + signed_speed * math.cos(f.yaw_rad) * steps
         ey = f.y_m + signed_speed * math.sin(f.yaw_rad) * steps
@@ -598,6 +589,52 @@ class EpisodeJudge:
         result = _clean(report)
         assert isinstance(result, dict)
         return result
+
+
+def _ttc_candidates(f: darpa.FrameView, horizon_s: float, direction: float, changing: bool,
+                    contact: dict[tuple[str, int], int]) -> list[int]:
+    """The objects the TTC projection looks at, in order: within the horizon's reach, ahead (or beside
+    while changing lanes), not in contact. ``ego_frame`` and the reach on Python floats (the same
+    operations as the array form); the ``hypot`` bound decided as in :func:`_within_reach`."""
+    c, s = math.cos(f.yaw_rad), math.sin(f.yaw_rad)
+    x, y, length, width, speed = f.x_m, f.y_m, f.length_m, f.width_m, f.speed_mps
+    out = []
+    for k, (px, py, pv, pl, pw, oid) in enumerate(zip(f.ox.tolist(), f.oy.tolist(), f.ov.tolist(), f.olen.tolist(),
+                                                      f.owid.tolist(), f.ids.tolist(), strict=True)):
+        dx, dy = px - x, py - y
+        lon, lat = dx * c + dy * s, -dx * s + dy * c
+        half_len = (length + pl) / 2.0
+        if not (lon * direction > 0.0 or (changing and abs(lon) < half_len)):
+            continue
+        reach = (speed + pv) * horizon_s + half_len + (width + pw) / 2.0
+        d2, r2 = lon * lon + lat * lat, reach * reach
+        if not d2 < r2 * (1.0 - 1e-9):
+            if d2 > r2 * (1.0 + 1e-9) or not bool(np.hypot(np.array([lon]), np.array([lat]))[0] < reach):
+                continue
+        if contact and ("obj", oid) in contact:
+            continue
+        out.append(k)
+    return out
+
+
+def _within_reach(x: float, y: float, length: float, width: float, ox: FloatArray, oy: FloatArray,
+                  olen: FloatArray, owid: FloatArray) -> list[int]:
+    """Indices k with ``np.hypot(ox - x, oy - y) < (length + olen) / 2 + (width + owid) / 2``, in order.
+
+    On Python floats: the squared distance decides where it is beyond doubt (more than 1e-9 relative
+    from the bound: ``hypot`` and the squares are within a few units of the last place), numpy's
+    ``hypot`` itself decides the rest, so every answer is the array test's.
+    """
+    out = []
+    for k, (px, py, pl, pw) in enumerate(zip(ox.tolist(), oy.tolist(), olen.tolist(), owid.tolist(), strict=True)):
+        r = (length + pl) / 2.0 + (width + pw) / 2.0
+        dx, dy = px - x, py - y
+        d2, r2 = dx * dx + dy * dy, r * r
+        if d2 < r2 * (1.0 - 1e-9):
+            out.append(k)
+        elif d2 <= r2 * (1.0 + 1e-9) and bool(np.hypot(np.array([dx]), np.array([dy]))[0] < r):
+            out.append(k)
+    return out
 
 
 _SCALAR_PROJECTION_MAX = 256  # points x segments up to which a projection runs on Python floats

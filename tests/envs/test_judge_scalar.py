@@ -92,3 +92,48 @@ def test_bundle_projection_of_an_edge_does_not_depend_on_the_bundle() -> None:
         sa, oa, _ = m.bundle(a)[0].project_point(x, y)
         sb, ob, _ = m.bundle(b)[0].project_point(x, y)
         assert (sa[2], oa[2]) == (sb[-1], ob[-1])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_within_reach_is_the_hypot_test(seed: int) -> None:
+    from envs.judge.core import _within_reach
+
+    rng = np.random.default_rng(seed)
+    for _ in range(300):
+        n = int(rng.integers(0, 12))
+        x, y = (float(v) for v in rng.uniform(-500, 500, 2))
+        length, width = float(rng.uniform(3, 6)), float(rng.uniform(1.5, 2.5))
+        olen, owid = rng.uniform(3, 6, n), rng.uniform(1.5, 2.5, n)
+        r = (length + olen) / 2.0 + (width + owid) / 2.0
+        ang = rng.uniform(-math.pi, math.pi, n)
+        dist = r * rng.choice([0.5, 1.0, 1.0 - 1e-12, 1.0 + 1e-12, 1.5], n)  # on the bound too
+        ox, oy = x + dist * np.cos(ang), y + dist * np.sin(ang)
+        ref = np.flatnonzero(np.hypot(ox - x, oy - y) < r).tolist()
+        assert _within_reach(x, y, length, width, ox, oy, olen, owid) == ref
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_ttc_candidates_are_the_array_selection(seed: int) -> None:
+    from types import SimpleNamespace
+
+    from envs.judge._geometry import ego_frame
+    from envs.judge.core import _ttc_candidates
+
+    rng = np.random.default_rng(seed)
+    for _ in range(300):
+        n = int(rng.integers(1, 12))
+        f = SimpleNamespace(x_m=float(rng.uniform(-300, 300)), y_m=float(rng.uniform(-300, 300)),
+                            yaw_rad=float(rng.uniform(-4, 4)), length_m=5.0, width_m=2.0,
+                            speed_mps=float(rng.uniform(0, 12)), ids=np.arange(1, n + 1, dtype=np.int64),
+                            ov=rng.uniform(0, 12, n), olen=rng.uniform(3, 6, n), owid=rng.uniform(1.5, 2.5, n))
+        ang, dist = rng.uniform(-math.pi, math.pi, n), rng.uniform(0, 120, n)
+        f.ox, f.oy = f.x_m + dist * np.cos(ang), f.y_m + dist * np.sin(ang)
+        changing, direction = bool(rng.random() < 0.5), float(rng.choice([1.0, -1.0]))
+        contact = {("obj", int(i)): 0 for i in f.ids if rng.random() < 0.2}
+        lon, lat = ego_frame(f.x_m, f.y_m, f.yaw_rad, f.ox, f.oy)
+        half_len = (f.length_m + f.olen) / 2.0
+        reach = (f.speed_mps + f.ov) * 3.0 + half_len + (f.width_m + f.owid) / 2.0
+        lateral = changing & (np.abs(lon) < half_len)
+        sel = (np.hypot(lon, lat) < reach) & ((lon * direction > 0.0) | lateral)
+        sel &= ~np.array([("obj", int(i)) in contact for i in f.ids], dtype=bool)
+        assert _ttc_candidates(f, 3.0, direction, changing, contact) == np.flatnonzero(sel).tolist()  # type: ignore[arg-type]
