@@ -131,8 +131,8 @@ class _Polyline:
     compressed, so the segments that overlap an arc-length window are one contiguous slice.
     """
 
-    __slots__ = ("_chunks", "_columns", "_rows", "ax", "ay", "count", "dx", "dy", "index", "length_sq", "s_hi", "s_lo",
-                 "t_hi", "t_lo", "x", "y")
+    __slots__ = ("_columns", "_rows", "ax", "ay", "count", "dx", "dy", "index", "length_sq", "s_hi", "s_lo", "t_hi",
+                 "t_lo", "x", "y")
 
     def __init__(self, x: FloatArray, y: FloatArray, s_m: FloatArray,
                  delta: tuple[FloatArray, FloatArray] | None = None) -> None:
@@ -158,7 +158,6 @@ class _Polyline:
             self.t_lo[0], self.t_hi[-1] = -math.inf, math.inf
         self._columns: tuple[list[float], ...] | None = None
         self._rows: list[tuple[float, float, float, float, float, float, float]] | None = None
-        self._chunks: list[tuple[int, int, float, float, float]] | None = None
 
     def columns(self) -> tuple[list[float], ...]:
         """(ax, ay, dx, dy, length_sq, t_lo, t_hi) as Python lists, built on the first projection."""
@@ -172,30 +171,6 @@ class _Polyline:
         if self._rows is None:
             self._rows = list(zip(*self.columns(), strict=True))
         return self._rows
-
-    def chunks(self) -> list[tuple[int, int, float, float, float]]:
-        """Runs of ``_CHUNK`` compressed segments: (first, end, centre x, centre y, radius).
-
-        Every point of every segment of a run lies within the radius of the centre (the largest
-        distance of a vertex, plus a margin far above rounding; a segment is the hull of its ends).
-        The runs holding the first or the last segment, which extend to lines, have an infinite
-        radius: they are never passed over.
-        """
-        if self._chunks is None:
-            ax, ay, dx, dy, _, _, _ = self.columns()
-            out = []
-            for j0 in range(0, self.count, _CHUNK):
-                j1 = min(j0 + _CHUNK, self.count)
-                xs = [*ax[j0:j1], ax[j1 - 1] + dx[j1 - 1]]
-                ys = [*ay[j0:j1], ay[j1 - 1] + dy[j1 - 1]]
-                cx, cy = 0.5 * (min(xs) + max(xs)), 0.5 * (min(ys) + max(ys))
-                r = max(math.hypot(px - cx, py - cy) for px, py in zip(xs, ys, strict=True))
-                r = r * (1.0 + 1e-9) + _CHUNK_MARGIN_M
-                if j0 == 0 or j1 == self.count:
-                    r = math.inf
-                out.append((j0, j1, cx, cy, r))
-            self._chunks = out
-        return self._chunks
 
 
 class _Path:
@@ -264,10 +239,6 @@ class _Projection(NamedTuple):
     lateral_m: float
 
 
-_CHUNK = 8  # segments per run of :meth:`_Polyline.chunks`
-_CHUNK_MARGIN_M = 1e-9  # far above the rounding of distances on map coordinates (~1e-12 m)
-
-
 def _nearest(rows: list[tuple[float, float, float, float, float, float, float]], lo: int, hi: int, qx: float,
              qy: float) -> tuple[int, float, float, float]:
     """(segment, foot parameter, offset x, offset y) of the first nearest of segments ``lo:hi``: one pass
@@ -290,42 +261,6 @@ def _nearest(rows: list[tuple[float, float, float, float, float, float, float]],
     return k, tk, ex, ey
 
 
-def _nearest_pruned(line: _Polyline, lo: int, hi: int, qx: float, qy: float) -> tuple[int, float, float, float]:
-    """:func:`_nearest` of segments ``lo:hi``, passing over the runs of segments that cannot hold a nearest one.
-
-    The distance to the segment in the middle of the window (where the previous projection was) bounds
-    the nearest distance; a run whose bounding circle is farther than that (by more than any rounding)
-    holds only segments strictly farther, so neither the minimum nor the first of equal minima can be
-    there. The other segments are computed exactly as :func:`_nearest` computes them, and the first
-    nearest one is kept (ties go to the lower index), so the result is :func:`_nearest`'s.
-    """
-    rows = line.rows()
-    mid = (lo + hi) // 2
-    k, tk, ex, ey = _nearest(rows, mid, mid + 1, qx, qy)
-    best = ex * ex + ey * ey
-    reach = math.sqrt(best) + _CHUNK_MARGIN_M
-    sqrt = math.sqrt
-    for j0, j1, cx, cy, r in line.chunks()[lo // _CHUNK:(hi - 1) // _CHUNK + 1]:
-        if r < math.inf:
-            dcx, dcy = qx - cx, qy - cy
-            if sqrt(dcx * dcx + dcy * dcy) - r > reach:
-                continue
-        j = j0 if j0 > lo else lo
-        end = j1 if j1 < hi else hi
-        for axj, ayj, dxj, dyj, l2, t_lo, t_hi in rows[j:end]:
-            t = ((qx - axj) * dxj + (qy - ayj) * dyj) / l2
-            t = t if t >= t_lo else t_lo  # np.maximum
-            t = t if t <= t_hi else t_hi  # np.minimum
-            ox_j = qx - (axj + dxj * t)
-            oy_j = qy - (ayj + dyj * t)
-            d2 = ox_j * ox_j + oy_j * oy_j
-            if d2 < best or (d2 == best and j < k):
-                best, k, tk, ex, ey = d2, j, t, ox_j, oy_j
-                reach = sqrt(best) + _CHUNK_MARGIN_M
-            j += 1
-    return k, tk, ex, ey
-
-
 def _project(line: _Polyline, heading_rad: list[float], s_m: list[float], qx: float, qy: float,
              window: tuple[float, float], direction: int) -> _Projection:
     """Project (qx, qy) on a polyline whose first and last segments extend to lines.
@@ -345,10 +280,7 @@ def _project(line: _Polyline, heading_rad: list[float], s_m: list[float], qx: fl
         # one pass over the window's segments on Python floats: the element-wise operations of the
         # array form in the same order (the same IEEE results), the first nearest segment as argmin's
         _, _, dx, dy, length_sq, _, _ = line.columns()
-        if hi - lo > _CHUNK + _CHUNK // 2:
-            k, tk, ex, ey = _nearest_pruned(line, lo, hi, qx, qy)
-        else:
-            k, tk, ex, ey = _nearest(line.rows(), lo, hi, qx, qy)
+        k, tk, ex, ey = _nearest(line.rows(), lo, hi, qx, qy)
         dx_k, dy_k = dx[k], dy[k]
         i = line.index[k]
         seg_len = math.sqrt(length_sq[k])

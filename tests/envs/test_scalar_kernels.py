@@ -107,42 +107,6 @@ def test_linspace_and_unwrap_are_numpys(seed: int) -> None:
         assert _unwrap(h).tobytes() == np.unwrap(h).tobytes()
 
 
-@pytest.mark.parametrize("seed", range(4))
-def test_controller_pruned_nearest_segment_is_the_full_scan(seed: int) -> None:
-    """Passing over runs of segments by their bounding circles keeps the full scan's first nearest segment:
-    curls, U-turns, repeated points and exact ties (a path that doubles back on itself) included."""
-    rng = np.random.default_rng(seed)
-    for shape in range(60):
-        n = int(rng.integers(20, 90))
-        u = np.linspace(0.0, 1.0, n)
-        kind = shape % 4
-        if kind == 0:  # a wiggle
-            x, y = 60.0 * u, 8.0 * np.sin(rng.uniform(1, 12) * u)
-        elif kind == 1:  # a circle (more than one turn)
-            a = rng.uniform(4, 9) * u
-            x, y = 10.0 * np.cos(a), 10.0 * np.sin(a)
-        elif kind == 2:  # out and back along the same line: exact ties
-            x = np.concatenate([np.arange(n // 2), np.arange(n - n // 2)[::-1]]).astype(float)
-            y = np.zeros(n)
-        else:  # a random walk on a grid (collinear runs, repeated points)
-            steps = rng.integers(-1, 2, (n, 2)).astype(float)
-            x, y = np.cumsum(steps[:, 0]), np.cumsum(steps[:, 1])
-        s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
-        line = control._Polyline(x, y, s)
-        if line.count <= 2 * control._CHUNK + 2:
-            continue
-        rows = line.rows()
-        for _ in range(40):
-            qx, qy = float(rng.choice(x) + rng.normal(0, 3)), float(rng.choice(y) + rng.normal(0, 3))
-            if rng.random() < 0.3:
-                qx, qy = float(np.round(qx)), float(np.round(qy))  # on grid points: ties between segments
-            lo = int(rng.integers(0, line.count - 2 * control._CHUNK))
-            hi = int(rng.integers(lo + 2 * control._CHUNK + 1, line.count + 1))
-            if rng.random() < 0.3:
-                lo, hi = 0, line.count
-            assert control._nearest_pruned(line, lo, hi, qx, qy) == control._nearest(rows, lo, hi, qx, qy)
-
-
 @pytest.mark.parametrize("seed", range(3))
 def test_lane_pruned_scan_is_the_full_scan(seed: int) -> None:
     """``local_xy`` on a long lane (runs of segments passed over) against the array form, from any start segment:
