@@ -172,7 +172,8 @@ class FootprintChecker:
         return None
 
     def first_free_word(self, words: WordSamples, dense: Callable[[int], FloatArray], coarse_stride: int = 8,
-                        first_batch: int = 8, sparse_every: int = 4) -> tuple[int, FloatArray] | None:
+                        first_batch: int = 8, sparse_every: int = 4,
+                        check: Callable[[FloatArray], BoolArray] | None = None) -> tuple[int, FloatArray] | None:
         """The first of ``words`` (in their order) that is entirely free, with its dense poses
         ``dense(k)`` (the samples after its start, as the caller will use them), or None.
 
@@ -181,8 +182,10 @@ class FootprintChecker:
         growing size (``first_batch``, four times that, ...), every ``sparse_every``-th of them first,
         so a word rejected there is never sampled densely; only words whose coarse poses are all
         free are sampled and checked in full. (Every stage only rejects, on poses of the word's
-        dense samples, so the answer is the same.)
+        dense samples, so the answer is the same.) ``check`` (default :meth:`free`) checks the
+        coarse poses (a caller may add poses of its own to a call).
         """
+        check = self.free if check is None else check
         sizes = words.sizes
         n_words = sizes.size
         half = coarse_stride // 2
@@ -202,9 +205,9 @@ class FootprintChecker:
                 # the sparse stage pays for its call only when it can spare many coarse poses
                 sparse = rank % sparse_every == sparse_every // 2
                 if total <= SPARSE_STAGE_MIN_POSES:
-                    self._reject_coarse(words, rows, q, np.ones(total, dtype=bool), bad, lo)
+                    self._reject_coarse(words, rows, q, np.ones(total, dtype=bool), bad, lo, check)
                 else:
-                    self._reject_coarse(words, rows, q, sparse, bad, lo)
+                    self._reject_coarse(words, rows, q, sparse, bad, lo, check)
                     # the rest of the coarse poses for the survivors in order, a few words at a
                     # time: the first word that passes everything is the answer, so the coarse
                     # poses of the words after it need not be computed
@@ -213,7 +216,7 @@ class FootprintChecker:
                         chunk = survivors[c: c + REST_STAGE_WORDS]
                         in_chunk = np.zeros(hi - lo, dtype=bool)
                         in_chunk[chunk] = True
-                        self._reject_coarse(words, rows, q, ~sparse & in_chunk[rows - lo], bad, lo)
+                        self._reject_coarse(words, rows, q, ~sparse & in_chunk[rows - lo], bad, lo, check)
                         hit = self._first_dense(chunk[~bad[chunk]], lo, dense)
                         if hit is not None:
                             return hit
@@ -237,12 +240,12 @@ class FootprintChecker:
         return words.poses(np.full(n_coarse, k, dtype=np.intp), q) if n_coarse else np.zeros((0, 3))
 
     def _reject_coarse(self, words: WordSamples, rows: npt.NDArray[np.intp], q: npt.NDArray[np.intp],
-                       stage: BoolArray, bad: BoolArray, lo: int) -> None:
+                       stage: BoolArray, bad: BoolArray, lo: int, check: Callable[[FloatArray], BoolArray]) -> None:
         """Mark ``bad`` (words ``lo`` ...) the words with a blocked pose among their ``stage``
         coarse poses (those of words not already bad), in one call."""
         pick = stage & ~bad[rows - lo]
         if np.any(pick):
-            blocked = ~self.free(words.poses(rows[pick], q[pick]))
+            blocked = ~check(words.poses(rows[pick], q[pick]))
             bad[np.unique(rows[pick][blocked]) - lo] = True
 
     def _first_dense(self, candidates: npt.NDArray[np.intp], lo: int,

@@ -39,6 +39,7 @@ from fsm_baseline.planning.reeds_shepp import (
     first_run_ok,
     path_words,
     reeds_shepp_length,
+    reeds_shepp_path,
     reeds_shepp_paths,
     reeds_shepp_table,
     sample_path,
@@ -148,6 +149,10 @@ def _build_primitives(vehicle: VehicleParams, params: SearchParams) -> _Primitiv
 
 class HybridAStar:
     """The search on one obstacle grid; build once per problem map, call :meth:`search` per goal."""
+
+    # leaving a spot: the lead-outs' verdicts join the candidates' first call of the checker (same
+    # answers; False: their own call first, as before, which the tests compare with)
+    defer_lead_verdicts: bool = True
 
     def __init__(self, checker: FootprintChecker, vehicle: VehicleParams, params: SearchParams,
                  clock: Clock = time.perf_counter, heuristic_cache: HeuristicCache | None = None) -> None:
@@ -405,14 +410,20 @@ class HybridAStar:
         start_xyyaw = np.array([start.x_m, start.y_m, start.yaw_rad])
         goal_xyyaw = np.array([gx, gy, gyaw])
         a0, b0 = tuple(start_xyyaw.tolist()), tuple(goal_xyyaw.tolist())
-        direct_words = reeds_shepp_paths(a0, b0, radius)
+        direct_words = _shortest_word(a0, b0, radius)
         direct_obeys = bool(direct_words) and direct_words[0].obeys(first_dir, final_dir, p.step_m)
         # the direct curve's coarse poses, the lead-out arcs when leaving a spot (needed unless the
         # direct curve is the answer) and the pending start / goal check in one call of the
         # checker: the verdicts of checking each in turn, in fewer calls
         lines = self._lead_lines(start.x_m, start.y_m, start.yaw_rad, first_dir, reach) if first_dir else []
         heads: list[tuple[float, FloatArray]] = []
-        if lines or direct_obeys:
+        # leaving a spot where the shortest word breaks the rule (so it is not the answer and the
+        # words of the combinations are needed): the combinations of the uncut lead-outs, whose
+        # verdicts come with the first call of the checker for the candidates (_first_free_candidate)
+        deferred = self.defer_lead_verdicts and bool(lines) and not direct_obeys and final_dir is None
+        if deferred:
+            heads = self._lead_steps(lines, np.ones((len(lines), lines[0].shape[0]), dtype=bool), step)
+        elif lines or direct_obeys:
             coarse = (self.checker.coarse_poses(path_words(a0, direct_words[:1], p.sample_spacing_m), 0)
                       if direct_obeys else np.zeros((0, 3)))
             n_lines = sum(line.shape[0] for line in lines)
@@ -429,7 +440,7 @@ class HybridAStar:
         heads = [(0.0, start_xyyaw[None, :]), *heads]
         tails = [(0.0, goal_xyyaw[None, :]), *tails]
         # every word of every combination, (0, 0) being the direct curve, in one vectorised evaluation
-        ii, jj = (g.ravel() for g in np.meshgrid(np.arange(len(heads)), np.arange(len(tails)), indexing="ij"))
+        ii, jj = np.divmod(np.arange(len(heads) * len(tails)), len(tails))  # np.meshgrid(..., indexing="ij")
         d1 = np.array([h[0] for h in heads])[ii]
         d2 = np.array([t[0] for t in tails])[jj]
         a = np.array([h[1][-1] for h in heads])[ii]
@@ -446,8 +457,6 @@ class HybridAStar:
             bare = jj == 0
             allowed[bare] &= first_run_ok(_rows_of(table, bare), final_dir, p.step_m, from_end=True)
         rows, words = np.nonzero(allowed)
-        if rows.size == 0:
-            return None
         # by total length; ties: the direct curve first, then the combinations in the order of
         # their lower bounds, then by word
         bound = d1 + d2 + table.shortest_m
@@ -456,24 +465,7 @@ class HybridAStar:
         rank[np.lexsort((jj, ii, bound))] = np.arange(ii.size)
         order = np.lexsort((words, table.lengths[rows, words], rank[rows], total[rows, words]))
         rows, words = rows[order], words[order]
-        paths: dict[int, tuple[ReedsSheppPath, FloatArray, FloatArray]] = {}
-
-        def dense(k: int) -> FloatArray:
-            path = table_path(table, int(rows[k]), int(words[k]))
-            poses, dirs = sample_path(tuple(a[rows[k]].tolist()), path, p.sample_spacing_m)
-            paths[k] = (path, poses, dirs)
-            return poses[1:]
-
-        # the words' samples are made batch by batch (8, 32, 128, ... words, the batches
-        # first_free_word would check), so the words after the answer's batch are never sampled
-        hit = None
-        lo, size = 0, CANDIDATE_FIRST_BATCH
-        while hit is None and lo < rows.size:
-            hi = min(rows.size, lo + size)
-            batch = table_words(table, rows[lo:hi], words[lo:hi], a[rows[lo:hi]], p.sample_spacing_m)
-            found = self.checker.first_free_word(batch, functools.partial(_offset, dense, lo), first_batch=hi - lo)
-            hit = None if found is None else (lo + found[0], found[1])
-            lo, size = hi, 4 * size
+        hit = self._first_free_candidate(table, rows, words, a, ii, lines if deferred else None, step)
         if hit is None:
             return None
         c = int(rows[hit[0]])
@@ -488,9 +480,59 @@ class HybridAStar:
         if table.lengths[c, w] <= table.shortest_m[c] + 1e-9 * radius:
             # the word is the shortest of its pair: it runs from path index n_head (the end of the
             # lead-out, or the start) over its samples after the start
-            self._shortest_span = (n_head, n_head + paths[hit[0]][1].shape[0] - 1)
-        return self._candidate_tail(start_xyyaw, goal_xyyaw, paths[hit[0]], heads[ii[c]], tails[jj[c]],
+            self._shortest_span = (n_head, n_head + hit[1][1].shape[0] - 1)
+        return self._candidate_tail(start_xyyaw, goal_xyyaw, hit[1], heads[ii[c]], tails[jj[c]],
                                     first_dir, final_dir, d0)
+
+    def _first_free_candidate(self, table: WordTable, rows: npt.NDArray[np.intp], words: npt.NDArray[np.intp],
+                              starts: FloatArray, head_of_row: npt.NDArray[np.intp], lines: list[FloatArray] | None,
+                              step_m: float) -> tuple[int, tuple[ReedsSheppPath, FloatArray, FloatArray]] | None:
+        """The first free of the candidate words ``words[k]`` of pairs ``rows[k]`` (from ``starts``),
+        with its samples (:func:`sample_path`), or None.
+
+        ``lines``: the uncut lead-outs, whose verdicts are deferred: their samples and the pending
+        start / goal check join the first call of the checker for the candidates (one call fewer).
+        A combination whose lead-out that call cuts does not exist without deferring; the order of
+        the others is that of the pairs' own values (ties by lower bound and pair index), the same
+        with or without it, and such a combination is never free (its dense poses are a pose in
+        the grid's border ring), so the first free candidate is the one without deferring."""
+        spacing = self.params.sample_spacing_m
+        paths: dict[int, tuple[ReedsSheppPath, FloatArray, FloatArray]] = {}
+        valid: list[BoolArray] = []
+
+        def check(poses: FloatArray) -> BoolArray:
+            if valid or lines is None:
+                return self.checker.free(poses)
+            n_lines = sum(line.shape[0] for line in lines)
+            free = self._check_pending(np.concatenate([*lines, poses]))
+            valid.append(self._lead_valid(lines, free[:n_lines].reshape(len(lines), -1), step_m)[head_of_row])
+            return free[n_lines:]
+
+        def dense(k: int) -> FloatArray:
+            if lines is not None:
+                if not valid:
+                    check(np.zeros((0, 3)))
+                if not valid[0][rows[k]]:
+                    return _BLOCKED_POSE
+            path = table_path(table, int(rows[k]), int(words[k]))
+            poses, dirs = sample_path(tuple(starts[rows[k]].tolist()), path, spacing)
+            paths[k] = (path, poses, dirs)
+            return poses[1:]
+
+        # the words' samples are made batch by batch (8, 32, 128, ... words, the batches
+        # first_free_word would check), so the words after the answer's batch are never sampled
+        lo, size = 0, CANDIDATE_FIRST_BATCH
+        while lo < rows.size:
+            hi = min(rows.size, lo + size)
+            batch = table_words(table, rows[lo:hi], words[lo:hi], starts[rows[lo:hi]], spacing)
+            found = self.checker.first_free_word(batch, functools.partial(_offset, dense, lo), first_batch=hi - lo,
+                                                 check=check)
+            if found is not None:
+                return lo + found[0], paths[lo + found[0]]
+            lo, size = hi, 4 * size
+        if lines is not None and not valid:  # no call of the checker was made: the start / goal verdict
+            check(np.zeros((0, 3)))
+        return None
 
     def _candidate_tail(self, start: FloatArray, goal: FloatArray,
                         word: tuple[ReedsSheppPath, FloatArray, FloatArray] | None,
@@ -531,6 +573,17 @@ class HybridAStar:
         s = direction * np.arange(spacing, reach_m + 1e-9, spacing)
         kmax = self.vehicle.max_curvature_1pm
         return [arc_poses(x, y, yaw, kappa, s) for kappa in (0.0, kmax, -kmax)]
+
+    def _lead_valid(self, lines: list[FloatArray], free_all: BoolArray, step_m: float) -> BoolArray:
+        """For the direct curve (True) and each move :meth:`_lead_steps` gives for the uncut
+        ``lines``, in its order: whether it is among the moves it gives for the verdicts ``free_all``
+        (a line is cut at its first blocked sample)."""
+        per_step = max(1, round(step_m / self.params.sample_spacing_m))
+        out = [np.ones(1, dtype=bool)]
+        for line, free in zip(lines, free_all, strict=True):
+            n = int(np.argmin(free)) if not np.all(free) else line.shape[0]
+            out.append(np.arange(per_step, line.shape[0] + 1, per_step) <= n)
+        return np.concatenate(out)
 
     def _lead_steps(self, lines: list[FloatArray], free_all: BoolArray,
                     step_m: float) -> list[tuple[float, FloatArray]]:
@@ -639,6 +692,21 @@ def _pose_verdict(goal_free: bool, start_free: bool) -> str | None:
     if not start_free:
         return "start in collision"
     return None
+
+
+# the dense poses of a candidate that does not exist: far outside every grid, in its border ring
+# (always occupied), so the checker finds it blocked
+_BLOCKED_POSE = np.array([[-1e9, -1e9, 0.0]])
+
+
+def _shortest_word(start: tuple[float, ...], goal: tuple[float, ...], radius_m: float) -> list[ReedsSheppPath]:
+    """``reeds_shepp_paths(start, goal, radius_m)[:1]`` without sorting and keeping the others: the
+    first shortest word (a stable sort's first), unless it has no segment left (start = goal)."""
+    try:
+        path = reeds_shepp_path(start, goal, radius_m)
+    except ValueError:  # no word at all: min() of nothing
+        return []
+    return [path] if path.segments else reeds_shepp_paths(start, goal, radius_m)[:1]
 
 
 def _offset(fn: Callable[[int], FloatArray], lo: int, k: int) -> FloatArray:

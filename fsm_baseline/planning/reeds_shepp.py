@@ -445,13 +445,15 @@ def arc_poses(x: float, y: float, yaw: float, curvature_1pm: float, s_m: FloatAr
 # many others, where one vectorised evaluation replaces dozens of scalar ones.
 
 _BoolArr = np.ndarray
-_VecSolver = Callable[[FloatArray, FloatArray, FloatArray], "tuple[_BoolArr, tuple[FloatArray, ...]]"]
 
 
 def _vmod2pi(angle: FloatArray) -> FloatArray:
+    """Wrap to (-pi, pi], as :func:`_mod2pi` (the two corrections in place, on the elements that
+    need them: the same values as two ``np.where``)."""
     wrapped = np.fmod(angle, _TWO_PI)
-    wrapped = np.where(wrapped <= -_PI, wrapped + _TWO_PI, wrapped)
-    return np.asarray(np.where(wrapped > _PI, wrapped - _TWO_PI, wrapped))
+    np.add(wrapped, _TWO_PI, out=wrapped, where=wrapped <= -_PI)
+    np.subtract(wrapped, _TWO_PI, out=wrapped, where=wrapped > _PI)
+    return wrapped
 
 
 def _vtau_omega(u: FloatArray, v: FloatArray, xi: FloatArray, eta: FloatArray,
@@ -465,86 +467,107 @@ def _vtau_omega(u: FloatArray, v: FloatArray, xi: FloatArray, eta: FloatArray,
     return tau, _vmod2pi(tau - u + v - phi)
 
 
-def _v_lp_sp_lp(x: FloatArray, y: FloatArray, phi: FloatArray) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
-    dx, dy = x - np.sin(phi), y - 1.0 + np.cos(phi)
-    u, t = np.hypot(dx, dy), np.arctan2(dy, dx)
-    v = _vmod2pi(phi - t)
+@dataclass(frozen=True, slots=True)
+class _Shared:
+    """What several base formulas compute from the goal variants (x, y, phi): the points
+    (x - sin phi, y - 1 + cos phi) ("minus") and (x + sin phi, y - 1 - cos phi) ("plus") with the
+    minus point's polar coordinates and the plus point's norm; each formula takes the first
+    ``len(x)`` elements (the same values, computed once for all)."""
+
+    phi: FloatArray
+    xm: FloatArray
+    em: FloatArray
+    xp: FloatArray
+    ep: FloatArray
+    rho_m: FloatArray
+    theta_m: FloatArray
+    rho_p: FloatArray
+
+    @staticmethod
+    def of(x: FloatArray, y: FloatArray, phi: FloatArray) -> _Shared:
+        sphi, cphi = np.sin(phi), np.cos(phi)
+        ym1 = y - 1.0
+        xm, em = x - sphi, ym1 + cphi
+        xp, ep = x + sphi, ym1 - cphi
+        return _Shared(phi, xm, em, xp, ep, np.hypot(xm, em), np.arctan2(em, xm), np.hypot(xp, ep))
+
+
+def _v_lp_sp_lp(m: int, c: _Shared) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
+    u, t = c.rho_m[:m], c.theta_m[:m]
+    v = _vmod2pi(c.phi[:m] - t)
     return (t >= -_EPS) & (v >= -_EPS), (t, u, v)
 
 
-def _v_lp_sp_rp(x: FloatArray, y: FloatArray, phi: FloatArray) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
-    dx, dy = x + np.sin(phi), y - 1.0 - np.cos(phi)
-    u1 = np.hypot(dx, dy) ** 2
-    t1 = np.arctan2(dy, dx)
+def _v_lp_sp_rp(m: int, c: _Shared) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
+    u1 = c.rho_p[:m] ** 2
+    t1 = np.arctan2(c.ep[:m], c.xp[:m])
     ok = u1 >= 4.0
     u = np.sqrt(np.where(ok, u1 - 4.0, 0.0))
     t = _vmod2pi(t1 + np.arctan2(2.0, u))
-    v = _vmod2pi(t - phi)
+    v = _vmod2pi(t - c.phi[:m])
     return ok & (t >= -_EPS) & (v >= -_EPS), (t, u, v)
 
 
-def _v_lp_rm_l(x: FloatArray, y: FloatArray, phi: FloatArray) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
-    xi, eta = x - np.sin(phi), y - 1.0 + np.cos(phi)
-    u1, theta = np.hypot(xi, eta), np.arctan2(eta, xi)
+def _v_lp_rm_l(m: int, c: _Shared) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
+    u1, theta = c.rho_m[:m], c.theta_m[:m]
     ok = u1 <= 4.0
     u = -2.0 * np.arcsin(0.25 * np.minimum(u1, 4.0))
     t = _vmod2pi(theta + 0.5 * u + _PI)
-    v = _vmod2pi(phi - t + u)
+    v = _vmod2pi(c.phi[:m] - t + u)
     return ok & (t >= -_EPS) & (u <= _EPS), (t, u, v)
 
 
-def _v_lp_rup_lum_rm(x: FloatArray, y: FloatArray, phi: FloatArray) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
-    xi, eta = x + np.sin(phi), y - 1.0 - np.cos(phi)
-    rho = 0.25 * (2.0 + np.hypot(xi, eta))
+def _v_lp_rup_lum_rm(m: int, c: _Shared) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
+    rho = 0.25 * (2.0 + c.rho_p[:m])
     ok = rho <= 1.0
     u = np.arccos(np.minimum(rho, 1.0))
-    t, v = _vtau_omega(u, -u, xi, eta, phi)
+    t, v = _vtau_omega(u, -u, c.xp[:m], c.ep[:m], c.phi[:m])
     return ok & (t >= -_EPS) & (v <= _EPS), (t, u, -u, v)
 
 
-def _v_lp_rum_lum_rp(x: FloatArray, y: FloatArray, phi: FloatArray) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
-    xi, eta = x + np.sin(phi), y - 1.0 - np.cos(phi)
+def _v_lp_rum_lum_rp(m: int, c: _Shared) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
+    xi, eta = c.xp[:m], c.ep[:m]
     rho = (20.0 - xi * xi - eta * eta) / 16.0
     ok = (rho >= 0.0) & (rho <= 1.0)
-    u = -np.arccos(np.clip(rho, 0.0, 1.0))
+    u = -np.arccos(np.minimum(np.maximum(rho, 0.0), 1.0))  # np.clip(rho, 0, 1)
     ok &= u >= -_HALF_PI
-    t, v = _vtau_omega(u, u, xi, eta, phi)
+    t, v = _vtau_omega(u, u, xi, eta, c.phi[:m])
     return ok & (t >= -_EPS) & (v >= -_EPS), (t, u, u, v)
 
 
-def _v_lp_rm_sm_lm(x: FloatArray, y: FloatArray, phi: FloatArray) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
-    xi, eta = x - np.sin(phi), y - 1.0 + np.cos(phi)
-    rho, theta = np.hypot(xi, eta), np.arctan2(eta, xi)
+def _v_lp_rm_sm_lm(m: int, c: _Shared) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
+    rho, theta = c.rho_m[:m], c.theta_m[:m]
     ok = rho >= 2.0
     r = np.sqrt(np.where(ok, rho * rho - 4.0, 0.0))
     u = 2.0 - r
     t = _vmod2pi(theta + np.arctan2(r, -2.0))
-    v = _vmod2pi(phi - _HALF_PI - t)
+    v = _vmod2pi(c.phi[:m] - _HALF_PI - t)
     return ok & (t >= -_EPS) & (u <= _EPS) & (v <= _EPS), (t, np.full_like(t, -_HALF_PI), u, v)
 
 
-def _v_lp_rm_sm_rm(x: FloatArray, y: FloatArray, phi: FloatArray) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
-    xi, eta = x + np.sin(phi), y - 1.0 - np.cos(phi)
+def _v_lp_rm_sm_rm(m: int, c: _Shared) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
+    xi, eta = c.xp[:m], c.ep[:m]
     rho, t = np.hypot(-eta, xi), np.arctan2(xi, -eta)
     u = 2.0 - rho
-    v = _vmod2pi(t + _HALF_PI - phi)
+    v = _vmod2pi(t + _HALF_PI - c.phi[:m])
     return (rho >= 2.0) & (t >= -_EPS) & (u <= _EPS) & (v <= _EPS), (t, np.full_like(t, -_HALF_PI), u, v)
 
 
-def _v_lp_rm_slm_rp(x: FloatArray, y: FloatArray, phi: FloatArray) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
-    xi, eta = x + np.sin(phi), y - 1.0 - np.cos(phi)
-    rho = np.hypot(xi, eta)
+def _v_lp_rm_slm_rp(m: int, c: _Shared) -> tuple[_BoolArr, tuple[FloatArray, ...]]:
+    xi, eta = c.xp[:m], c.ep[:m]
+    rho = c.rho_p[:m]
     ok = rho >= 2.0
     u = 4.0 - np.sqrt(np.where(ok, rho * rho - 4.0, 0.0))
     ok &= u <= _EPS
     t = _vmod2pi(np.arctan2((4.0 - u) * xi - 2.0 * eta, -2.0 * xi + (u - 4.0) * eta))
-    v = _vmod2pi(t - phi)
+    v = _vmod2pi(t - c.phi[:m])
     half = np.full_like(t, -_HALF_PI)
     return ok & (t >= -_EPS) & (v >= -_EPS), (t, half, u, half, v)
 
 
-_VBASE: tuple[_VecSolver, ...] = (_v_lp_sp_lp, _v_lp_sp_rp, _v_lp_rm_l, _v_lp_rup_lum_rm, _v_lp_rum_lum_rp,
-                                  _v_lp_rm_sm_lm, _v_lp_rm_sm_rm, _v_lp_rm_slm_rp)
+_VBASE: tuple[Callable[[int, _Shared], tuple[_BoolArr, tuple[FloatArray, ...]]], ...] = (
+    _v_lp_sp_lp, _v_lp_sp_rp, _v_lp_rm_l, _v_lp_rup_lum_rm, _v_lp_rum_lum_rp, _v_lp_rm_sm_lm, _v_lp_rm_sm_rm,
+    _v_lp_rm_slm_rp)
 MAX_SEGMENTS = 5
 _VARIANT_SIGN = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
 
@@ -629,9 +652,10 @@ def reeds_shepp_table(starts: FloatArray, goals: FloatArray, radius_m: float) ->
     raw = np.zeros((len(WORDS), n, MAX_SEGMENTS))
     ok_all = np.empty((len(WORDS), n), dtype=bool)
     w0 = 0
+    shared = _Shared.of(gx, gy, gp)
     for b, (_solver, _word, backwards) in enumerate(_BASE):
         k = 8 if backwards else 4
-        ok, parts = _VBASE[b](gx[: k * n], gy[: k * n], gp[: k * n])
+        ok, parts = _VBASE[b](k * n, shared)
         for j, part in enumerate(parts):
             raw[w0: w0 + k, :, j] = part.reshape(k, n)
         ok_all[w0: w0 + k] = ok.reshape(k, n)
@@ -657,14 +681,19 @@ def _signs(table: WordTable) -> FloatArray:
 def first_run_ok(table: WordTable, wanted: int, min_run_m: float, from_end: bool = False) -> _BoolArr:
     """:meth:`ReedsSheppPath.obeys` for one end and every word of ``table``: whether the first
     (``from_end``: last) run is driven in gear ``wanted`` for at least ``min_run_m``."""
-    signs = _signs(table)
-    order = range(MAX_SEGMENTS - 1, -1, -1) if from_end else range(MAX_SEGMENTS)
-    going = np.ones(table.lengths.shape, dtype=bool)
+    seg = table.segments
+    size = np.abs(seg)
+    # a segment keeps the run going when the path drops it (|length| <= 1e-9 radii) or it is driven
+    # in gear ``wanted``; the run goes on while every segment before it does
+    going = ~(size > 1e-9 * table.radius_m) | (np.sign(seg) == wanted)
+    if from_end:
+        going = going[:, :, ::-1]
+        size = size[:, :, ::-1]
+    np.logical_and.accumulate(going, axis=2, out=going)
+    part = np.where(going, size, 0.0)
     run = np.zeros(table.lengths.shape)
-    for k in order:
-        s = signs[:, :, k]
-        going &= (s == 0.0) | (s == wanted)
-        run += np.where(going, np.abs(table.segments[:, :, k]), 0.0)
+    for k in range(MAX_SEGMENTS):  # added in driving order from the end in question, as before
+        run += part[:, :, k]
     return np.asarray((run >= min_run_m) & (run > 0.0))
 
 
@@ -708,6 +737,7 @@ class WordSamples:
     length: FloatArray  # (K, M) signed length in metres, 0 for a segment the path drops
     counts: npt.NDArray[np.intp]  # (K, M) samples per segment (0 for a dropped one)
     ends: npt.NDArray[np.intp]  # (K, M) cumulative counts
+    trig: FloatArray  # (K, M, 2) sin and cos of each segment's start heading
 
     @property
     def sizes(self) -> npt.NDArray[np.intp]:
@@ -721,13 +751,16 @@ class WordSamples:
         step = q - (ends[np.arange(rows.size), seg] - count)
         s = self.length[rows, seg] * step / count
         k = self.curvature[rows, seg]
-        x0, y0, yaw0 = (self.seg_start[rows, seg, c] for c in range(3))
+        start = self.seg_start[rows, seg]
+        trig = self.trig[rows, seg]
+        x0, y0, yaw0 = start[:, 0], start[:, 1], start[:, 2]
+        s0, c0 = trig[:, 0], trig[:, 1]  # np.sin(yaw0), np.cos(yaw0)
         straight = k == 0.0
         safe = np.where(straight, 1.0, k)
         heading = yaw0 + k * s
         out = np.empty((rows.size, 3))
-        out[:, 0] = x0 + np.where(straight, s * np.cos(yaw0), (np.sin(heading) - np.sin(yaw0)) / safe)
-        out[:, 1] = y0 + np.where(straight, s * np.sin(yaw0), -(np.cos(heading) - np.cos(yaw0)) / safe)
+        out[:, 0] = x0 + np.where(straight, s * c0, (np.sin(heading) - s0) / safe)
+        out[:, 1] = y0 + np.where(straight, s * s0, -(np.cos(heading) - c0) / safe)
         out[:, 2] = heading
         return out
 
@@ -744,17 +777,23 @@ def sample_words(starts: FloatArray, segments: FloatArray, turns: FloatArray, ra
     start = np.broadcast_to(np.asarray(starts, dtype=np.float64), (k_count, 3))
     x, y, yaw = start[:, 0].copy(), start[:, 1].copy(), start[:, 2].copy()
     seg_start = np.empty((k_count, m, 3))
+    # sin / cos of each segment's start heading, kept for WordSamples.poses (a segment's end heading
+    # is the next one's start: its sin / cos are computed once)
+    trig = np.empty((k_count, m, 2))
+    sy, cy = np.sin(yaw), np.cos(yaw)
     for j in range(m):
         seg_start[:, j, 0], seg_start[:, j, 1], seg_start[:, j, 2] = x, y, yaw
+        trig[:, j, 0], trig[:, j, 1] = sy, cy
         ln, kap = length[:, j], curvature[:, j]
         straight = kap == 0.0
         safe = np.where(straight, 1.0, kap)
         heading = yaw + kap * ln
-        x = x + np.where(straight, ln * np.cos(yaw), (np.sin(heading) - np.sin(yaw)) / safe)
-        y = y + np.where(straight, ln * np.sin(yaw), -(np.cos(heading) - np.cos(yaw)) / safe)
-        yaw = heading
+        sh, ch = np.sin(heading), np.cos(heading)
+        x = x + np.where(straight, ln * cy, (sh - sy) / safe)
+        y = y + np.where(straight, ln * sy, -(ch - cy) / safe)
+        yaw, sy, cy = heading, sh, ch
     counts = np.where(length != 0.0, np.maximum(1, np.ceil(np.abs(length) / spacing_m - 1e-9)), 0).astype(np.intp)
-    return WordSamples(seg_start, curvature, length, counts, np.cumsum(counts, axis=1))
+    return WordSamples(seg_start, curvature, length, counts, np.cumsum(counts, axis=1), trig)
 
 
 def table_words(table: WordTable, pairs: npt.NDArray[np.intp], words: npt.NDArray[np.intp], starts: FloatArray,
