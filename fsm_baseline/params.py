@@ -77,6 +77,8 @@ class PlannerParams:
     stopline_register_radius_m: float = 4.0  # a vehicle this close to another stop line waits there
     intersection_through_m: float = 25.0  # a lane crossing an intersection straight on: its extent
     max_intersection_wait_s: float = 180.0  # AnnieWAY INTERSECTION_MAX_WAIT_TIME
+    intersection_deadlock_s: float = 4.0  # standing inside, each in the other's way, this long: back off
+    intersection_backoff_m: float = 4.0  # at most this far the ego backs off out of the other's way (once)
 
     # blockades and lane changes
     blockade_standstill_s: float = 10.0  # AnnieWAY VEHICLE_STAND_TILL_BLOCKADE_TIME

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from annieway_gym.types import Maneuver, TurnSignal
-from annieway_gym.world.geometry import cumulative_length, wrap_angle
+from annieway_gym.types import EgoState, Gear, Maneuver, TrackedObject, Trajectory, TurnSignal
+from annieway_gym.world.geometry import FloatArray, cumulative_length, wrap_angle
 from annieway_gym.world.road_graph import EdgeKind
 from annieway_gym.world.road_graph import Intersection as IntersectionInfo
 from fsm_baseline.hsm.engine import Result, reacts
@@ -24,7 +24,8 @@ from fsm_baseline.hsm.events import EvProcess
 from fsm_baseline.managers.precedence import PrecedenceRegistry
 from fsm_baseline.managers.progress import ProgressMonitor
 from fsm_baseline.managers.traffic import MovingTrafficCheck, MtcResult, ego_clear_times
-from fsm_baseline.motion.profile import stopping_distance_m
+from fsm_baseline.motion.paths import trajectory_along
+from fsm_baseline.motion.profile import SpeedPlan, integrate_profile, stopping_distance_m
 from fsm_baseline.scene.route_tracker import EventKind
 from fsm_baseline.scene.scene import Scene
 from fsm_baseline.states.top import Active, PlannerState
@@ -94,6 +95,7 @@ class Intersection(PlannerState):
         self.mtc = MovingTrafficCheck(p.merge_gap_s, p.merge_spacing_m, p.mtc_hysteresis_s, p.mtc_horizon_s,
                                       p.mtc_conflict_radius_m, p.mtc_clear_margin_s)
         self.recover_attempts = 0
+        self.backed_off = False  # the one back-off out of a mutual block (IntersectionDriveInside) is used
         self.arrivals_s: dict[int, float] = {}  # when vehicles came to a stop at the other stop lines
         self.ego_arrival_s: float | None = None
         self.observer = PrecedenceRegistry(graph, info, edge.src, p.stopline_register_radius_m) \
@@ -322,14 +324,163 @@ class IntersectionWait(_InIntersection):
 
 
 class IntersectionDriveInside(_InIntersection):
+    """Drive through; resolve a standstill where the ego and a crossing vehicle block each other.
+
+    Two cars that entered together can end up standing inside the intersection, each in the
+    other's way: the ego's corner reaches into the lane of a car that waits for it, and the
+    collision check holds the ego for that car. After ``intersection_deadlock_s`` of this the ego
+    backs off up to ``intersection_backoff_m`` straight behind it (once per crossing) to clear the
+    other's lane, then drives on when the other has passed.
+    """
+
     parent = Intersection
+
+    def on_entry(self) -> None:
+        super().on_entry()
+        self.deadlock_since_s: float | None = None
+        self.backoff_start: tuple[float, float] | None = None
+        self.backoff_since_s = -math.inf
+        self.backoff_from: TrackedObject | None = None
+        self.backoff_limit_m = 0.0
 
     @reacts(EvProcess, targets=())
     def on_process(self, ev: EvProcess) -> Result:
         if not self.has_crossing():
             return self.forward()
+        if self._backing_off():
+            return self.forward()
         self.drive_through()
         return self.forward()
+
+    def _backing_off(self) -> bool:
+        """True while reversing out of a mutual block (output set)."""
+        ctx = self.ctx
+        p = ctx.params
+        ego = ctx.ego
+        if self.backoff_start is not None:
+            left_m = self.backoff_limit_m - math.dist(self.backoff_start, (ego.pose.x_m, ego.pose.y_m))
+            # out of its way with a margin (its driver keeps one too), or as far as allowed (the profile's
+            # last few centimetres are below what the controller moves the car for), or out of time
+            blocker = self.backoff_from
+            clear = blocker is None or not in_way_of(ego, blocker, CLEAR_MARGIN_M)
+            done = clear or left_m <= 0.3 or ctx.time_s - self.backoff_since_s > BACKOFF_TIMEOUT_S
+            if not done and self._room_behind_m() > 0.2:
+                ctx.output = self._reverse(left_m)
+                return True
+            if abs(ego.speed_mps) >= p.stopped_speed_mps:
+                ctx.output = ctx.stop_now(p.comfort_decel_mps2, TurnSignal.HAZARD)
+                return True
+            self.backoff_start = None
+            return False
+        if self.inter.backed_off or abs(ego.speed_mps) >= p.stopped_speed_mps or ctx.snapshot is None:
+            self.deadlock_since_s = None
+            return False
+        scene = ctx.require_scene()
+        blocker = next((o for o in ctx.snapshot.objects if mutual_block(ego, scene.ahead.polyline, o)), None)
+        if blocker is None:
+            self.deadlock_since_s = None
+            return False
+        if self.deadlock_since_s is None:
+            self.deadlock_since_s = ctx.time_s
+        if ctx.time_s - self.deadlock_since_s < p.intersection_deadlock_s:
+            return False
+        # never back out over the stop line: behind it the car would be a new arrival there
+        limit = min(p.intersection_backoff_m, self._room_behind_m(), self._past_entry_m(scene) - ENTRY_KEEP_M)
+        if limit < 0.5:
+            return False
+        ctx.say(f"standing in vehicle {blocker.object_id}'s way while it waits for us: backing off up to {limit:.1f} m")
+        self.inter.backed_off = True
+        self.backoff_start = (ego.pose.x_m, ego.pose.y_m)
+        self.backoff_since_s = ctx.time_s
+        self.backoff_from = blocker
+        self.backoff_limit_m = limit
+        ctx.output = self._reverse(limit)
+        return True
+
+    def _past_entry_m(self, scene: Scene) -> float:
+        """How far the front bumper is past the intersection entry (the stop line) along the route."""
+        index, crossing = scene.progress.route_index, self.crossing
+        if index < crossing.route_index:
+            return 0.0
+        if index > crossing.route_index:
+            return math.inf
+        return scene.progress.station_m + 0.5 * scene.ego.length_m
+
+    def _reverse(self, distance_m: float) -> Trajectory:
+        ctx = self.ctx
+        p = ctx.params
+        ego = ctx.ego.pose
+        c, s = math.cos(ego.yaw_rad), math.sin(ego.yaw_rad)
+        back = np.array([[ego.x_m - d * c, ego.y_m - d * s] for d in np.arange(0.0, 10.0, 1.0)])
+        plan = SpeedPlan(p.backup_speed_mps, stop_at_m=max(distance_m, 0.0))
+        v0 = abs(ctx.ego.speed_mps) if ctx.ego.gear is Gear.REVERSE else 0.0
+        profile = integrate_profile(v0, plan, ctx.limits, p.trajectory_horizon_s, p.trajectory_dt_s)
+        return trajectory_along(back, 0.0, profile, ctx.time_s, Gear.REVERSE, TurnSignal.HAZARD)
+
+    def _room_behind_m(self) -> float:
+        """Free distance straight behind the ego's rear bumper (objects within the ego's width + 0.5 m)."""
+        ctx = self.ctx
+        ego = ctx.ego
+        c, s = math.cos(ego.pose.yaw_rad), math.sin(ego.pose.yaw_rad)
+        room = ctx.params.intersection_backoff_m + 1.0
+        for o in ctx.snapshot.objects if ctx.snapshot is not None else ():
+            dx, dy = o.pose.x_m - ego.pose.x_m, o.pose.y_m - ego.pose.y_m
+            along, across = dx * c + dy * s, -dx * s + dy * c
+            if along < 0 and abs(across) < 0.5 * (ego.width_m + o.width_m) + 0.5:
+                room = min(room, -along - 0.5 * (ego.length_m + o.length_m) - 1.0)
+        return max(room, 0.0)
+
+
+ENTRY_KEEP_M = 0.5  # a back-off keeps the front bumper this far past the entry
+BACKOFF_TIMEOUT_S = 8.0  # a back-off that has not covered its distance by then is over
+MUTUAL_BLOCK_AHEAD_M = 12.0  # how far ahead on its path (the ego's, or the other's heading) a block counts
+MUTUAL_BLOCK_MARGIN_M = 0.3
+CLEAR_MARGIN_M = 0.8  # a back-off ends when no ego corner is this close to the other's way ahead
+
+
+def mutual_block(ego: EgoState, path_xy_m: FloatArray, obj: TrackedObject) -> bool:
+    """Does standing ``obj`` stand on the ego's path ahead while a corner of the ego stands in the way
+    straight ahead of it (so each waits for the other)?
+
+    Only crossing traffic (headings more than 45 degrees apart) counts: a car ahead in the ego's
+    direction is a queue.
+    """
+    if abs(obj.speed_mps) > 0.3 or abs(wrap_angle(obj.pose.yaw_rad - ego.pose.yaw_rad)) < math.radians(45):
+        return False
+    ex, ey = ego.pose.x_m, ego.pose.y_m
+    if math.hypot(obj.pose.x_m - ex, obj.pose.y_m - ey) > MUTUAL_BLOCK_AHEAD_M + ego.length_m:
+        return False
+    # its box on the ego's path ahead: a path vertex at most 12 m ahead within the ego's half width of it
+    pts = np.asarray(path_xy_m, dtype=float)
+    if len(pts) == 0:
+        return False
+    d_ego = np.hypot(pts[:, 0] - ex, pts[:, 1] - ey)
+    ahead = pts[d_ego <= MUTUAL_BLOCK_AHEAD_M + 0.5 * ego.length_m]
+    if not len(ahead):
+        return False
+    c, s = math.cos(obj.pose.yaw_rad), math.sin(obj.pose.yaw_rad)
+    rx, ry = ahead[:, 0] - obj.pose.x_m, ahead[:, 1] - obj.pose.y_m
+    out_lon = np.maximum(np.abs(rx * c + ry * s) - 0.5 * obj.length_m, 0.0)
+    out_lat = np.maximum(np.abs(-rx * s + ry * c) - 0.5 * obj.width_m, 0.0)
+    if float(np.min(np.hypot(out_lon, out_lat))) > 0.5 * ego.width_m + MUTUAL_BLOCK_MARGIN_M:
+        return False
+    return in_way_of(ego, obj, MUTUAL_BLOCK_MARGIN_M)
+
+
+def in_way_of(ego: EgoState, obj: TrackedObject, margin_m: float) -> bool:
+    """Is a corner of the ego straight ahead of ``obj`` (in its frame: ahead of its front, within its
+    half width plus ``margin_m``)?"""
+    c, s = math.cos(obj.pose.yaw_rad), math.sin(obj.pose.yaw_rad)
+    ce, se = math.cos(ego.pose.yaw_rad), math.sin(ego.pose.yaw_rad)
+    hl, hw = 0.5 * ego.length_m, 0.5 * ego.width_m
+    for lon, lat in ((hl, hw), (hl, -hw), (-hl, hw), (-hl, -hw)):
+        x = ego.pose.x_m + lon * ce - lat * se - obj.pose.x_m
+        y = ego.pose.y_m + lon * se + lat * ce - obj.pose.y_m
+        along, across = x * c + y * s, -x * s + y * c
+        if 0.5 * obj.length_m <= along <= 0.5 * obj.length_m + MUTUAL_BLOCK_AHEAD_M \
+                and abs(across) <= 0.5 * obj.width_m + margin_m:
+            return True
+    return False
 
 
 class IntersectionPrioDriveInside(_InIntersection):
