@@ -28,23 +28,21 @@ _LANE_CHUNK = 8  # segments per run of ``GraphLane._nearest_pruned``
 _LANE_CHUNK_MARGIN_M = 1e-9  # far above the rounding of distances on map coordinates (~1e-12 m)
 _PATH_CHUNK = 8  # segments per run of ``RoutePath._nearest``
 _PATH_CHUNK_MARGIN_M = 1e-9  # far above the rounding of distances on map coordinates (~1e-12 m)
-_PATH_CACHE_SIZE = 1024
+_PATH_CACHE_SIZE = 1024  # routes kept per network (a mission map draws random routes)
+_PATH_SCALAR_MAX = 256  # window segments up to which a projection runs on Python floats
 
 
-def _bounding_circles(rows: list[tuple[float, float, float, float, float]], size: int
-                      ) -> list[tuple[float, float, float]]:
-    """(centre x, centre y, radius) of each run of ``size`` segments (ax, ay, sx, sy, ...): every point of
-    the run's segments lies within the radius (the farthest vertex, plus a margin far above rounding;
-    a segment is the hull of its ends)."""
-    out = []
-    for j0 in range(0, len(rows), size):
-        run = rows[j0:j0 + size]
-        xs = [r[0] for r in run] + [run[-1][0] + run[-1][2]]
-        ys = [r[1] for r in run] + [run[-1][1] + run[-1][3]]
-        cx, cy = 0.5 * (min(xs) + max(xs)), 0.5 * (min(ys) + max(ys))
-        r = max(math.hypot(px - cx, py - cy) for px, py in zip(xs, ys, strict=True))
-        out.append((cx, cy, r * (1.0 + 1e-9) + _PATH_CHUNK_MARGIN_M))
-    return out  # routes kept per network (a mission map draws random routes)
+def _bounding_circle(run: list[tuple[float, float, float, float, float]]) -> tuple[float, float, float]:
+    """(centre x, centre y, radius) of a run of segments (ax, ay, sx, sy, ...): every point of the run's
+    segments lies within the radius (the farthest vertex, plus a margin far above rounding; a segment
+    is the hull of its ends)."""
+    xs = [r[0] for r in run] + [run[-1][0] + run[-1][2]]
+    ys = [r[1] for r in run] + [run[-1][1] + run[-1][3]]
+    cx, cy = 0.5 * (min(xs) + max(xs)), 0.5 * (min(ys) + max(ys))
+    r = max(math.hypot(px - cx, py - cy) for px, py in zip(xs, ys, strict=True))
+    return cx, cy, r * (1.0 + 1e-9) + _PATH_CHUNK_MARGIN_M
+
+
 NETWORK_KINDS = frozenset({EdgeKind.LANE, EdgeKind.VIRTUAL, EdgeKind.UTURN})
 
 
@@ -280,7 +278,7 @@ class RoutePath:
         self._l2_list: list[float] = self._l2.tolist()
         self._pose_table: tuple[list[float], list[float], list[float], list[float], list[float]] | None = None
         self._seg_rows: list[tuple[float, float, float, float, float]] | None = None
-        self._chunks: list[tuple[float, float, float]] | None = None
+        self._chunks: list[tuple[float, float, float] | None] | None = None
 
     def pose_table(self) -> tuple[list[float], list[float], list[float], list[float], list[float]]:
         """(x, y, heading, cos heading, sin heading) per vertex as Python lists, built on first use.
@@ -307,9 +305,13 @@ class RoutePath:
         i = bisect.bisect_right(self.cum_list, s) - 1
         last = len(self.seg_heading) - 1
         i = 0 if i < 0 else (last if i > last else i)
-        px, py, ph, _, _ = self.pose_table()
-        h = ph[i]
         d = s - self.cum_list[i]
+        table = self._pose_table
+        if table is None:  # not built for a path only asked for a pose or two (a spawn attempt)
+            h = float(self.seg_heading[i])
+            return float(self.points[i, 0] + math.cos(h) * d), float(self.points[i, 1] + math.sin(h) * d), h
+        px, py, ph, _, _ = table
+        h = ph[i]
         return float(px[i] + math.cos(h) * d), float(py[i] + math.sin(h) * d), h
 
     def distance_sq_at(self, x_m: float, y_m: float, station_m: float) -> float:
@@ -346,6 +348,16 @@ class RoutePath:
             lo, hi = 0, n - 1
         if hi <= lo:
             return 0.0, 0.0
+        if hi - lo > _PATH_SCALAR_MAX:  # a long window (a global search on a mission route): the array scan
+            sx, sy, l2 = self._sx[lo:hi], self._sy[lo:hi], self._l2[lo:hi]
+            rx, ry = x_m - self._ax[lo:hi], y_m - self._ay[lo:hi]
+            t = np.minimum(np.maximum((rx * sx + ry * sy) / l2, 0.0), 1.0)
+            ex, ey = rx - sx * t, ry - sy * t
+            i = int((ex * ex + ey * ey).argmin())
+            ln = math.sqrt(self._l2_list[lo + i])
+            sxi, syi = float(sx[i]), float(sy[i])
+            lat = (sxi * float(ry[i]) - syi * float(rx[i])) / ln
+            return self.cum_list[lo + i] + float(t[i]) * ln, lat
         k, tk, rxk, ryk = self._nearest(x_m, y_m, lo, hi)
         _, _, sxk, syk, l2k = self._rows()[k]
         ln = math.sqrt(l2k)
@@ -371,12 +383,15 @@ class RoutePath:
         rows = self._rows()
         chunks = self._chunks
         if chunks is None:
-            chunks = self._chunks = _bounding_circles(rows, _PATH_CHUNK)
+            chunks = self._chunks = [None] * ((len(rows) + _PATH_CHUNK - 1) // _PATH_CHUNK)
         sqrt = math.sqrt
         c_lo, c_hi = lo // _PATH_CHUNK, (hi - 1) // _PATH_CHUNK + 1
         order = []
         for c in range(c_lo, c_hi):
-            cx, cy, r = chunks[c]
+            circle = chunks[c]
+            if circle is None:  # built on first use (a long route is searched near the vehicle only)
+                circle = chunks[c] = _bounding_circle(rows[c * _PATH_CHUNK:(c + 1) * _PATH_CHUNK])
+            cx, cy, r = circle
             dcx, dcy = x_m - cx, y_m - cy
             order.append((sqrt(dcx * dcx + dcy * dcy) - r, c))
         order.sort()
