@@ -543,10 +543,10 @@ class MergeJudge:
 
     A merge starts when the ego's lane fix enters a virtual lane from a stop line that crosses or
     joins a priority lane. Gap: at that moment, for every moving vehicle (other than those behind the
-    ego in its own lane, and those on a lane that ends at a stop line ahead of them: they must stop
-    there and yield themselves) the time until its front reaches the ego's virtual lane along its
-    lanes (every way on from its lane, the nearest; straight along its heading when it is on no
-    lane); the smallest is the gap. Traffic is present (the criterion exercised) when that gap is
+    ego in its own lane) the time until its front reaches the ego's virtual lane along its lanes
+    (every way on from its lane, the nearest, except ways through a stop line ahead of it: it must
+    stop there and yield itself; straight along its heading when it is on no lane); the smallest is
+    the gap. Traffic is present (the criterion exercised) when that gap is
     below ``merge_consider_s``. Spacing: from the merge start until the ego has driven the virtual
     lane plus ``merge_window_m``, the smallest bumper-to-bumper gap to a vehicle driving in the ego's
     direction (within 45°) and within 2.5 m laterally, fore or aft: traffic on the lanes the ego
@@ -625,7 +625,10 @@ class MergeJudge:
             if len(near):
                 best = min(best, before + float(cum[keep][near[0]]))
                 continue
-            for o in g.out_edges[g.edges[e].dst]:
+            edge = g.edges[e]
+            if edge.kind is EdgeKind.LANE and g.nodes[edge.dst].is_stop and before + float(cum[-1]) > 0.5:
+                continue  # a stop line ahead on this way: it stops and yields there before going on
+            for o in g.out_edges[edge.dst]:
                 if g.edges[o].kind in (EdgeKind.LANE, EdgeKind.VIRTUAL):
                     stack.append((o, before + float(cum[-1]), 0.0))
         return max(best, 0.0)

@@ -383,3 +383,34 @@ def test_report_is_json_and_live_equals_replay() -> None:
     for crit in darpa.values():
         assert set(crit) == {"value", "pass"}
         assert crit["pass"] in (True, False, None)
+
+
+def test_a_car_with_a_stop_line_further_down_its_lane_is_no_merge_traffic() -> None:
+    """The ego turns left from the south stop line of the priority crossing while a car on the north
+    yield lane, still on its first edge (the stop line is two edges on), accelerates towards its line:
+    it must stop there, so it is no gap to keep, however fast it comes (7.4 m/s, about 8 s from the
+    ego's turn by its lanes if it ran the line)."""
+    import numpy as np
+
+    from annieway_gym.types import Mission
+    from envs.maps import graph_from_text, intersection_rndf
+
+    g = graph_from_text(intersection_rndf("priority", 80.0), "<priority crossing>")
+    south = g.lane_polyline((4, 1))
+    turn = g.edge_between("4.1.4", "3.2.1").polyline
+    ego_line = np.vstack([south, turn[1:], g.lane_polyline((3, 2))[1:]])
+    s_stop = float(cumulative_length(south)[-1])
+    ego = Actor(Path(ego_line), stop_at(s_stop - 40.0, 5.0, s_stop - 0.2, wait_s=2.0, then_accel_mps2=1.5,
+                                        then_s=8.0))
+    north = g.lane_polyline((2, 1))
+    first_edge_m = g.edges[g.lane_edges[(2, 1)][0]].length_m
+    s_line = float(cumulative_length(north)[-1])
+    # stands until t = 10 s, then 2.4 m/s^2 for 3 s (at the merge start, t = 13.1 s: 16.5 m along, 7.4 m/s), then
+    # brakes to stand at its line
+    s_go, v = 5.0 + 10.8, 7.2
+    brake_m = v * v / (2 * 2.0)
+    other = Actor(Path(north), Motion(5.0, 0.0, ((10.0, 0.0), (3.0, 2.4), ((s_line - 0.3 - s_go - brake_m) / v, 0.0),
+                                                 (v / 2.0, -2.0))), object_id=5)
+    assert 0.0 < other.motion.at(13.1)[0] < first_edge_m
+    report = judge_episode(g, Mission((3,)), None, episode(ego, (other,), 25.0))
+    assert _crit(report, "merge_gap_time")["pass"] is None  # nobody with priority: not exercised
