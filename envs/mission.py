@@ -5,6 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from annieway_gym import DARPA_DIR
 from annieway_gym.routing import MissionPlanner, RouteError
 from annieway_gym.types import Mission, Pose2D
@@ -27,7 +29,9 @@ class MissionEnv(AnnieAbstractEnv):
     stop lines and right of way; finished NPCs are replaced away from the ego.
     ``blockades_count`` blockades are placed on lanes of the ego's route, each one leaving the
     mission feasible (a U-turn or another road gets round it); the planner is not told where they are
-    (``info["episode"]``'s road graph has no edge marked blocked), it has to find them. ``pauses``
+    (``info["episode"]``'s road graph has no edge marked blocked), it has to find them. Where no
+    further lane leaves the mission feasible fewer are placed: the reset's ``info["blockades_placed"]``
+    names the lanes that got one (ground truth for evaluation, not planner input). ``pauses``
     (``[[t_pause_s, t_resume_s], ...]``) or scenario events pause the ego as DARPA's radio does.
 
     ## Action Space
@@ -110,6 +114,11 @@ class MissionEnv(AnnieAbstractEnv):
                 continue
             if self.traffic.spawn(self._random_route(e), rng, ego=view, clearance_m=15.0):
                 return
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        obs, info = super().reset(seed=seed, options=options)
+        info["blockades_placed"] = [self.graph.edge_name(e) for e in sorted(self._blockaded)]
+        return obs, info
 
     def _populate(self) -> None:
         self._blockaded: set[int] = set()

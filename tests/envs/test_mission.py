@@ -17,6 +17,7 @@ def test_blockades_lie_on_the_route_leave_the_mission_feasible_and_are_not_told(
         assert not init.road_graph.blocked_edges  # the planner has to find them
         assert len(base.obstacles) == 2 and len(base._blockaded) == 2
         assert base._blockaded <= set(base.route.edges)
+        assert info["blockades_placed"] == [base.graph.edge_name(e) for e in sorted(base._blockaded)]
         for e in base._blockaded:
             init.road_graph.mark_blocked(e)
         try:
@@ -35,3 +36,12 @@ def test_auto_duration_allows_for_the_way_round_the_blockades() -> None:
     route_s = plain.unwrapped.route.expected_time_s
     assert plain.unwrapped.episode_duration_s == max(60.0, 1.5 * route_s + 60.0)
     assert blocked.unwrapped.episode_duration_s >= plain.unwrapped.episode_duration_s + 1.5 * route_s
+
+
+def test_fewer_blockades_than_asked_when_no_further_one_leaves_the_mission_feasible() -> None:
+    """NQE area A drives one loop again and again: with one lane of it blocked, every other lane on the
+    route is needed, so a second blockade is not placed, and the reset's info says so."""
+    env = make("annieway/Mission-v0", blockades_count=2, vehicles_count=0, action={"type": "trajectory"})
+    _, info = env.reset(seed=0)
+    assert len(info["blockades_placed"]) == 1 == len(env.unwrapped.obstacles)
+    env.close()
