@@ -21,15 +21,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from annieway_gym.types import TrackedObject, Trajectory, WorldSnapshot
+from annieway_gym.types import Pose2D, TrackedObject, Trajectory, WorldSnapshot
 from annieway_gym.world.geometry import FloatArray, cumulative_length
-from fsm_baseline.context import PlannerContext
+from fsm_baseline.context import PlannerContext, controlled_stop
 from fsm_baseline.managers.traffic import predicted_path
 from fsm_baseline.planning.collision_check import LowLevelCollisionCheck, _boxes, boxes_overlap, shifted
 from fsm_baseline.planning.params import LowLevelCheckParams, VehicleParams
 
 FREE_SPACE_STATES = frozenset({"Zone", "DriveKTurn", "DriveRecover", "GetBackOnTrack", "GlobalRecover", "Goal",
                                "Pause", "Error"})
+# free-space manoeuvres leave the lane by design (a K-turn crosses the road, a recovery goes round an
+# obstacle, a zone path passes parked cars closely): their paths are planned around what stands, so the
+# check looks only at moving objects there, and its only alternative is the stop (no lane to shift in)
+STOP_ONLY_STATES = frozenset({"Zone", "DriveKTurn", "DriveRecover", "GetBackOnTrack", "GlobalRecover"})
+MOVING_MPS = 0.5  # in the stop-only states an object slower than this is treated as standing
 
 
 STOP_LINE_RADIUS_M = 2.5
@@ -258,6 +263,15 @@ def overlap_survives_shifts(ego: Footprints, objects: Footprints, k: np.ndarray,
     return bool(inside.any())
 
 
+def _standing(traj: Trajectory, pose: Pose2D) -> Trajectory:
+    """``traj``'s timing with the car standing at ``pose`` throughout (what stopping now would be)."""
+    n = len(traj.t_s)
+    return Trajectory(t_s=traj.t_s.copy(), x_m=np.full(n, pose.x_m), y_m=np.full(n, pose.y_m),
+                      yaw_rad=np.full(n, pose.yaw_rad), v_mps=np.zeros(n), a_mps2=np.zeros(n),
+                      curvature_1pm=np.zeros(n), gear=traj.gear, turn_signal=traj.turn_signal,
+                      start_time_s=traj.start_time_s)
+
+
 class CollisionCheckStage:
     """Callable stage for :class:`fsm_baseline.planner.AnnieWayPlanner` (``collision_check=``).
 
@@ -265,6 +279,8 @@ class CollisionCheckStage:
     without a conflict; else a stop short of the first conflict), taken with
     :func:`first_overlap` on footprints predicted once per cycle by :func:`predict_objects`.
     A checker with a drivable or lane area (not built here) goes through ``check`` itself.
+    In ``STOP_ONLY_STATES`` only moving objects count and the alternative is a stop (see
+    ``docs/planner.md``, the cycle's step 6).
     """
 
     def __init__(self, params: LowLevelCheckParams | None = None) -> None:
@@ -302,8 +318,9 @@ class CollisionCheckStage:
             return traj
         states = ctx.extras.get("active_states", ())
         active = set(states) if isinstance(states, tuple) else set()
-        if active & FREE_SPACE_STATES:
-            return traj
+        stop_only = bool(active & FREE_SPACE_STATES)
+        if stop_only and not active & STOP_ONLY_STATES:
+            return traj  # Pause, Error, Goal: the trajectory is a stop already
         ego = snapshot.ego
         reach = (abs(ego.speed_mps) + 15.0) * self.params.horizon_s + 10.0
         c, s = math.cos(ego.pose.yaw_rad), math.sin(ego.pose.yaw_rad)
@@ -315,6 +332,8 @@ class CollisionCheckStage:
                 continue
             if dx * c + dy * s < -half_len and math.cos(o.pose.yaw_rad - eyaw) > 0.7:
                 continue  # a follower closing in is its own driver's business: braking would not help
+            if stop_only and abs(o.speed_mps) < MOVING_MPS:
+                continue
             near.append(o)
         if not near:
             return traj
@@ -323,12 +342,23 @@ class CollisionCheckStage:
         self.last_candidates = len(candidates)
         if not candidates:
             return traj  # the check of no objects keeps the trajectory
-        if checker.drivable is not None or checker.lane_area is not None:
+        if (checker.drivable is not None or checker.lane_area is not None) and not stop_only:
             result = checker.check(traj, candidates, {k: lane.path for k, lane in lanes.items()})
             action, out, conflict = result.action, result.trajectory, (result.conflict_time_s,
                                                                        result.conflict_object_id)
         else:
-            action, out, conflict = self._decide(traj, candidates, lanes, stations, checker)
+            action, out, conflict = self._decide(traj, candidates, lanes, stations, checker, allow_shift=not stop_only)
+            if stop_only and action == "stop" and \
+                    self._decide(out, candidates, lanes, stations, checker, allow_shift=False)[0] != "keep":
+                # the stop short of the conflict still leaves the car in the other's way: brake where it is
+                # if that is clear; if even that conflicts (it is in the other's way already), clearing the
+                # way is better than stopping in it
+                if self._decide(_standing(traj, ego.pose), candidates, lanes, stations, checker,
+                                allow_shift=False)[0] == "keep":
+                    out = controlled_stop(ego, ctx.time_s, ctx.params.max_decel_mps2, ctx.params.trajectory_dt_s,
+                                          traj.turn_signal)
+                else:
+                    action, out = "keep", traj
         self.last_action = action
         if action != "keep":
             ctx.say(f"collision check: {action} for object {conflict[1]} "
@@ -336,7 +366,7 @@ class CollisionCheckStage:
         return out
 
     def _decide(self, traj: Trajectory, objects: list[TrackedObject], lanes: Mapping[int, LanePath],
-                stations: Mapping[int, float], checker: LowLevelCollisionCheck
+                stations: Mapping[int, float], checker: LowLevelCollisionCheck, allow_shift: bool = True
                 ) -> tuple[str, Trajectory, tuple[float | None, int | None]]:
         """``check``'s decision without an area: keep, the first free shift, or a stop.
 
@@ -382,7 +412,7 @@ class CollisionCheckStage:
         if not len(k):
             return "keep", traj, (None, None)
         conflict = (float(times[k[0]]), objects[int(m[0])].object_id)
-        shifts = self.params.lateral_shifts_m
+        shifts = self.params.lateral_shifts_m if allow_shift else ()
         # an overlap no shift within the lane can undo: every shift conflicts, so the check stops
         if not shifts or not overlap_survives_shifts(ego, others, k, m, max(abs(d) for d in shifts)):
             for shift in shifts:

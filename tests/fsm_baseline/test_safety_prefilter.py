@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -138,8 +139,10 @@ class _FullCheckStage(CollisionCheckStage):
     """The stage with its decision taken by ``LowLevelCollisionCheck.check`` on every candidate."""
 
     def _decide(self, traj: Trajectory, objects: list[TrackedObject], lanes: Mapping[int, LanePath],
-                stations: Mapping[int, float], checker: LowLevelCollisionCheck
+                stations: Mapping[int, float], checker: LowLevelCollisionCheck, allow_shift: bool = True
                 ) -> tuple[str, Trajectory, tuple[float | None, int | None]]:
+        if not allow_shift:  # the free-space manoeuvres' stop-only check
+            checker = LowLevelCollisionCheck(checker.vehicle, replace(checker.params, lateral_shifts_m=()))
         result = checker.check(traj, objects, {k: lane.path for k, lane in lanes.items()})
         return result.action, result.trajectory, (result.conflict_time_s, result.conflict_object_id)
 
