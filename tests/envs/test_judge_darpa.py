@@ -9,6 +9,7 @@ import pytest
 
 from annieway_gym.types import Gear, OperatorSignal
 from annieway_gym.world.geometry import cumulative_length
+from annieway_gym.world.road_graph import RoadGraph
 from envs.judge import MPH, EpisodeJudge, judge_episode
 from tests.envs.test_judge_support import (
     Actor,
@@ -271,13 +272,11 @@ def test_the_queue_behind_the_ego_is_not_merge_spacing() -> None:
     assert _crit(report, "merge_spacing")["pass"] is None
 
 
-def test_an_opposing_left_turn_is_not_merge_traffic() -> None:
-    """Priority crossing: the ego turns left from the south stop line while a car from the north stop
-    line turns left to the east, in front of it. The two turns pass each other: no gap to keep.
-    A car on the priority road 40 m out at 8 m/s is (about 5 s: fails the 10 s)."""
+def _priority_crossing_left_turn() -> tuple[RoadGraph, Actor]:
+    """The priority crossing and an ego that stops at the south stop line and turns left to the west
+    (its centre enters the turn at about t = 13.1 s)."""
     import numpy as np
 
-    from annieway_gym.types import Mission
     from envs.maps import graph_from_text, intersection_rndf
 
     g = graph_from_text(intersection_rndf("priority", 80.0), "<priority crossing>")
@@ -287,6 +286,18 @@ def test_an_opposing_left_turn_is_not_merge_traffic() -> None:
     s_stop = float(cumulative_length(south)[-1])
     ego = Actor(Path(ego_line), stop_at(s_stop - 40.0, 5.0, s_stop - 0.2, wait_s=2.0, then_accel_mps2=1.5,
                                         then_s=8.0))
+    return g, ego
+
+
+def test_an_opposing_left_turn_is_not_merge_traffic() -> None:
+    """Priority crossing: the ego turns left from the south stop line while a car from the north stop
+    line turns left to the east, in front of it. The two turns pass each other: no gap to keep.
+    A car on the priority road 40 m out at 8 m/s is (about 5 s: fails the 10 s)."""
+    import numpy as np
+
+    from annieway_gym.types import Mission
+
+    g, ego = _priority_crossing_left_turn()
     t_enter = 13.1  # when the ego's centre enters the turn (the merge starts)
     other_turn = np.vstack([g.lane_polyline((2, 1)), g.edge_between("2.1.4", "1.2.1").polyline[1:],
                             g.lane_polyline((1, 2))[1:]])
@@ -390,18 +401,10 @@ def test_a_car_with_a_stop_line_further_down_its_lane_is_no_merge_traffic() -> N
     yield lane, still on its first edge (the stop line is two edges on), accelerates towards its line:
     it must stop there, so it is no gap to keep, however fast it comes (7.4 m/s, about 8 s from the
     ego's turn by its lanes if it ran the line)."""
-    import numpy as np
 
     from annieway_gym.types import Mission
-    from envs.maps import graph_from_text, intersection_rndf
 
-    g = graph_from_text(intersection_rndf("priority", 80.0), "<priority crossing>")
-    south = g.lane_polyline((4, 1))
-    turn = g.edge_between("4.1.4", "3.2.1").polyline
-    ego_line = np.vstack([south, turn[1:], g.lane_polyline((3, 2))[1:]])
-    s_stop = float(cumulative_length(south)[-1])
-    ego = Actor(Path(ego_line), stop_at(s_stop - 40.0, 5.0, s_stop - 0.2, wait_s=2.0, then_accel_mps2=1.5,
-                                        then_s=8.0))
+    g, ego = _priority_crossing_left_turn()
     north = g.lane_polyline((2, 1))
     first_edge_m = g.edges[g.lane_edges[(2, 1)][0]].length_m
     s_line = float(cumulative_length(north)[-1])
