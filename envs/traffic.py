@@ -43,6 +43,13 @@ _COS_40 = math.cos(math.radians(40.0))
 _BESIDE_MARGIN_M = 1e-6  # far above the rounding of a projection on map coordinates (~1e-12 m)
 
 
+def _read_only(values: list[float]) -> np.ndarray:
+    """A read-only float array of ``values`` (the traffic keeps its state as Python lists)."""
+    arr = np.array(values, dtype=np.float64)
+    arr.flags.writeable = False
+    return arr
+
+
 @dataclass(frozen=True, slots=True)
 class IDMParams:
     """One driver: IDM parameters plus the rule-following ones (per vehicle, never per class)."""
@@ -256,9 +263,7 @@ class TrafficManager:
     def s(self) -> np.ndarray:
         """(n,) NPC stations along their routes (read-only; assign a new array to change them)."""
         if self._s_arr is None:
-            arr = np.array(self._s_list, dtype=np.float64)
-            arr.flags.writeable = False
-            self._s_arr = arr
+            self._s_arr = _read_only(self._s_list)
         return self._s_arr
 
     @s.setter
@@ -271,9 +276,7 @@ class TrafficManager:
     def v(self) -> np.ndarray:
         """(n,) NPC speeds (read-only; assign a new array to change them)."""
         if self._v_arr is None:
-            arr = np.array(self._v_list, dtype=np.float64)
-            arr.flags.writeable = False
-            self._v_arr = arr
+            self._v_arr = _read_only(self._v_list)
         return self._v_arr
 
     @v.setter
