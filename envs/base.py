@@ -317,9 +317,9 @@ class AnnieAbstractEnv(AbstractEnv):
         for vid in hits:
             if vid in self.collided_with:
                 continue
-            i = next(k for k, v in enumerate(tm.vehicles) if v.vehicle_id == vid)
-            other_speed = float(tm.v[i])
-            dx, dy = tm.xy[i, 0] - p.x_m, tm.xy[i, 1] - p.y_m
+            # (as the traffic step saw it: an NPC that ended its route in that frame is gone from the list)
+            other_speed, x, y = tm.hit_states[vid]
+            dx, dy = x - p.x_m, y - p.y_m
             self._collide(vid, other_speed, dx * math.cos(p.yaw_rad) + dy * math.sin(p.yaw_rad))
 
     def _collide(self, other_id: int, other_speed_mps: float, lon_m: float) -> None:

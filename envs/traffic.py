@@ -225,6 +225,7 @@ class TrafficManager:
         self.vehicles: list[TrafficVehicle] = []
         self.next_id = 1
         self.time_s = 0.0
+        self.hit_states: dict[int, tuple[float, float, float]] = {}  # ego contacts of the last step: speed, x, y
         # stations and speeds: Python lists (the frame reads and writes them as lists); ``s`` and ``v``
         # are read-only numpy views of them, built when asked for
         self._s_list: list[float] = []
@@ -540,6 +541,9 @@ class TrafficManager:
         self._pose_of = self._s_version  # ``_integrate`` set the poses at these stations
         done = [i for i, (si, li) in enumerate(zip(s_new, self._len_l, strict=True)) if si >= li - 0.5]
         ego_hits = self._collisions(ego)
+        # what the env records of a contact, taken before an NPC that ends its route this frame is removed
+        index = {self.vehicles[i].vehicle_id: i for i in range(n)} if ego_hits else {}
+        self.hit_states = {vid: (v_new[index[vid]], self._x[index[vid]], self._y[index[vid]]) for vid in ego_hits}
         if done:
             self.remove(done)
             self._positions()

@@ -232,3 +232,24 @@ def test_path_projection_is_the_array_form(seed: int) -> None:
                 px, py = float(path.points[k, 0]), float(path.points[k, 1])
             hint = None if rng.random() < 0.3 else s + float(rng.uniform(-40.0, 40.0))
             assert path.project(px, py, hint_m=hint) == _project_array(path, px, py, hint)
+
+
+def test_a_contact_in_the_frame_an_npc_ends_its_route_is_registered() -> None:
+    """An NPC that reaches the end of its route in the very frame it touches the ego is removed in that
+    frame; the env still records the contact (with the NPC's speed and place as the step saw them)."""
+    env = IntersectionEnv(config={"vehicles_count": 0, "traffic_density": 0.0, "action": {"type": "continuous"}})
+    env.reset(seed=0)
+    tm = env.traffic
+    edges = env.npc_route(0, 2)
+    npc = tm.spawn(edges, np.random.default_rng(0), station_m=tm.index.route_path(env.graph, edges).length_m - 0.6,
+                   speed_mps=3.0, clearance_m=0.0)
+    assert npc is not None
+    tm._positions()
+    x, y, h = tm._x[0], tm._y[0], tm._h[0]
+    env.vehicle.plant.pose = type(env.vehicle.plant.pose)(x - 1.0 * math.cos(h), y - 1.0 * math.sin(h), h)
+    hits = tm.step(0.1, env.ego_view())
+    assert hits == [npc.vehicle_id] and not tm.vehicles  # touched, and gone at its route's end
+    env._register_hits(hits)
+    assert npc.vehicle_id in env.collided_with
+    speed, hx, hy = tm.hit_states[npc.vehicle_id]
+    assert speed > 0.0 and math.hypot(hx - x, hy - y) < 1.0
