@@ -36,8 +36,10 @@ from fsm_baseline.planning.zone_planner import ObstacleInput, ZonePlan, ZonePlan
 KTURN_SEARCH = SearchParams(xy_resolution_m=0.25, heading_bins=72, step_m=0.5, steering_samples=3,
                             sample_spacing_m=0.05, reverse_cost_factor=1.0, direction_change_cost_m=3.0,
                             obstacle_cost_factor=0.0, heuristic_mode=HeuristicMode.NONHOLONOMIC_ONLY,
-                            heuristic_weight=3.0, analytic_expansion_interval=3, timeout_s=20.0,
+                            heuristic_weight=3.0, analytic_expansion_interval=3, timeout_s=math.inf,
                             max_expansions=20_000)
+# the K-turn search is bounded by its expansions, not the wall clock: the car stands while it plans, and a
+# clock guard made the outcome depend on the machine's load (NQE area A: 14 500 expansions, 13-15 s CPU)
 KTURN_COLLISION = CollisionParams(grid_resolution_m=0.05, footprint_heading_bins=720, safety_margin_m=0.02)
 MAX_KTURN_MOVES = 16
 KTURN_STEP_BINS = 1.1  # a full-lock search step turns the car by this many heading bins at least
