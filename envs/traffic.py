@@ -40,6 +40,7 @@ MAX_DECEL_MPS2 = 9.0  # physical braking limit
 LOOKAHEAD_M = 80.0
 TURN_THRESHOLD_RAD = math.radians(30.0)
 _COS_40 = math.cos(math.radians(40.0))
+_BEND_REACH_M = 25.0  # an ego this close, off an NPC's straight box ahead, is looked for on its curving path
 _BESIDE_MARGIN_M = 1e-6  # far above the rounding of a projection on map coordinates (~1e-12 m)
 
 
@@ -713,6 +714,15 @@ class TrafficManager:
             rel = eyaw - hi  # the ego's half extent across this NPC's heading
             across_e = 0.5 * (abs(math.sin(rel)) * elen + abs(math.cos(rel)) * ewid)
             if not abs(lat) < wi / 2 + across_e + 0.3:
+                # off the straight box ahead, but the NPC's path may curve to it (an ego standing across
+                # the lane round a bend): a leader where its own path ahead passes the ego
+                if lon * lon + lat * lat < _BEND_REACH_M * _BEND_REACH_M:
+                    path = self.vehicles[i].path
+                    s_e, lat_path = path.project(ex, ey, hint_m=s_l[i] + math.hypot(lon, lat))
+                    g = s_e - s_l[i] - li / 2 - elen / 2
+                    if s_e > s_l[i] and abs(lat_path) < wi / 2 + across_e + 0.3 and g < gap[i]:
+                        gap[i] = g
+                        lead_v[i] = max(ego.speed_mps * math.cos(eyaw - hi), 0.0)
                 continue
             g = lon - li / 2 - elen / 2
             if not g < gap[i]:

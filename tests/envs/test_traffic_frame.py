@@ -148,6 +148,12 @@ def _ego_leads_reference(tm: TrafficManager, gap: list[float], lead_v: list[floa
         rel = ego.yaw_rad - hi
         across_e = 0.5 * (abs(math.sin(rel)) * ego.length_m + abs(math.cos(rel)) * ego.width_m)
         if not abs(lat) < wi / 2 + across_e + 0.3:
+            if math.hypot(lon, lat) < 25.0:  # round a bend: where the NPC's own path ahead passes the ego
+                s_e, lat_path = tm.vehicles[i].path.project(ego.x_m, ego.y_m, hint_m=tm._s_l[i] + math.hypot(lon, lat))
+                g = s_e - tm._s_l[i] - li / 2 - ego.length_m / 2
+                if s_e > tm._s_l[i] and abs(lat_path) < wi / 2 + across_e + 0.3 and g < gap[i]:
+                    gap[i] = g
+                    lead_v[i] = max(ego.speed_mps * math.cos(ego.yaw_rad - hi), 0.0)
             continue
         g = lon - li / 2 - ego.length_m / 2
         if not g < gap[i]:
@@ -253,3 +259,27 @@ def test_a_contact_in_the_frame_an_npc_ends_its_route_is_registered() -> None:
     assert npc.vehicle_id in env.collided_with
     speed, hx, hy = tm.hit_states[npc.vehicle_id]
     assert speed > 0.0 and math.hypot(hx - x, hy - y) < 1.0
+
+
+def test_an_ego_standing_across_the_lane_round_a_bend_leads_the_npc() -> None:
+    """The NPC's straight box ahead points off its turning path; the ego standing across that path 14 m
+    further along it (outside the box) still leads it, at the path distance."""
+    env = IntersectionEnv(config={"vehicles_count": 0, "traffic_density": 0.0, "judge": False})
+    env.reset(seed=0)
+    tm = env.traffic
+    edges = env.npc_route(0, 1)  # a left turn
+    path = tm.index.route_path(env.graph, edges)
+    turn = env.graph.edges[edges[3]]  # the connector through the intersection
+    s_turn = sum(env.graph.edges[e].length_m for e in edges[:3])
+    npc = tm.spawn(edges, np.random.default_rng(0), station_m=s_turn - 2.0, speed_mps=6.0, clearance_m=0.0)
+    assert npc is not None and turn.length_m > 10.0
+    tm._positions()
+    tm._s_l, tm._v_l = tm.s.tolist(), tm.v.tolist()
+    x, y, h = path.pose_at(s_turn + 12.0)
+    ego = EgoView(x, y, h + math.pi / 2, 0.0, 5.0, 2.0, None, 0.0)  # across the path
+    dx, dy = x - tm._x[0], y - tm._y[0]
+    lat = -dx * tm._sin[0] + dy * tm._cos[0]
+    assert abs(lat) > 1.0 + 2.5 + 0.3  # outside the straight box ahead
+    gap, lead_v = [1e6], [0.0]
+    tm._ego_leads(gap, lead_v, ego)
+    assert gap[0] == pytest.approx(14.0 - 2.4 - 2.5, abs=0.5) and lead_v[0] == 0.0
