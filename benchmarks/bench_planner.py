@@ -177,8 +177,12 @@ clock = time.perf_counter  # what every timing of this module reads (``--clock``
 
 
 def closed_loop(graph: RoadGraph, mission: Mission, start: Pose2D, cycles: int, seed: int, traffic: bool,
-                low_level_check: bool, instrument: Callable[[AnnieWayPlanner], None] | None = None) -> LoopResult:
-    """Drive the mission for ``cycles`` planner cycles; restart from ``start`` at the goal."""
+                low_level_check: bool, instrument: Callable[[AnnieWayPlanner], None] | None = None,
+                after_cycle: Callable[[], None] | None = None) -> LoopResult:
+    """Drive the mission for ``cycles`` planner cycles; restart from ``start`` at the goal.
+
+    ``after_cycle`` is called after every timed ``planner.step`` (the stage timer closes its cycle there).
+    """
     planner = AnnieWayPlanner(low_level_check=low_level_check)
     planner.reset(EpisodeInit(graph, mission, start))
     if instrument is not None:
@@ -201,6 +205,8 @@ def closed_loop(graph: RoadGraph, mission: Mission, start: Pose2D, cycles: int, 
         t0 = clock()
         traj = planner.step(snapshot)
         times[k] = clock() - t0
+        if after_cycle is not None:
+            after_cycle()
         leaf = planner.active_leaf
         leaves[leaf] += 1
         cycle_leaf.append(leaf)
@@ -230,18 +236,28 @@ class StageTimer:
         self.totals: dict[str, float] = {"scene": 0.0, "dispatch": 0.0, "trajectory": 0.0, "mtc": 0.0,
                                          "collision check": 0.0, "lane search": 0.0}
         self.calls: dict[str, int] = dict.fromkeys(self.totals, 0)
+        self._cycle: dict[str, float] = dict.fromkeys(self.totals, 0.0)
+        self.per_cycle: dict[str, list[float]] = {k: [] for k in self.totals}  # seconds per stage per cycle
 
     def _timed(self, key: str, fn: Callable[..., Any]) -> Callable[..., Any]:
-        totals, calls = self.totals, self.calls
+        totals, calls, cycle = self.totals, self.calls, self._cycle
 
         def wrapper(*args: Any, **kwargs: Any) -> Any:
             t0 = clock()
             try:
                 return fn(*args, **kwargs)
             finally:
-                totals[key] += clock() - t0
+                dt = clock() - t0
+                totals[key] += dt
+                cycle[key] += dt
                 calls[key] += 1
         return wrapper
+
+    def end_cycle(self) -> None:
+        """Close one planner cycle: its time per stage joins ``per_cycle`` (for the stages' p99)."""
+        for key, value in self._cycle.items():
+            self.per_cycle[key].append(value)
+            self._cycle[key] = 0.0
 
     @contextmanager
     def installed(self) -> Iterator[Callable[[AnnieWayPlanner], None]]:
@@ -322,20 +338,25 @@ def main() -> None:
 
     timer = StageTimer()
     with timer.installed() as instrument:
-        r = closed_loop(graph, mission, start, args.cycles, args.seed, True, True, instrument)
+        r = closed_loop(graph, mission, start, args.cycles, args.seed, True, True, instrument, timer.end_cycle)
     total = float(np.sum(r.cycle_ms)) / 1000.0
     per = {k: 1000.0 * v / args.cycles for k, v in timer.totals.items()}
     other = 1000.0 * total / args.cycles - per["scene"] - per["dispatch"] - per["collision check"]
-    print(f"\nstage breakdown, full cycle (instrumented replay, mean ms per cycle; "
-          f"instrumented total {1000.0 * total / args.cycles:.3f} ms):")
+    stage_p99 = {k: float(np.percentile(1000.0 * np.asarray(v[w:]), 99)) if len(v) > w else float("nan")
+                 for k, v in timer.per_cycle.items()}
+    print(f"\nstage breakdown, full cycle (instrumented replay, ms per cycle; "
+          f"instrumented total {1000.0 * total / args.cycles:.3f} ms mean):")
     mean_ms = 1000.0 * total / args.cycles
-    for label, value in (("scene building", per["scene"]), ("state machine dispatch", per["dispatch"]),
-                         ("  of which trajectory (drive)", per["trajectory"]),
-                         ("  of which moving traffic check", per["mtc"]),
-                         ("collision check", per["collision check"]),
-                         ("  of which lane search (misses)", per["lane search"]),
-                         ("rest (input checks, bookkeeping)", other)):
-        print(f"  {label:<32}{value:>8.3f}  {100.0 * value / mean_ms:>5.1f} %")
+    print(f"  {'stage':<32}{'mean':>8}  {'share':>7}{'p99':>9}")
+    for label, key, value in (("scene building", "scene", per["scene"]),
+                              ("state machine dispatch", "dispatch", per["dispatch"]),
+                              ("  of which trajectory (drive)", "trajectory", per["trajectory"]),
+                              ("  of which moving traffic check", "mtc", per["mtc"]),
+                              ("collision check", "collision check", per["collision check"]),
+                              ("  of which lane search (misses)", "lane search", per["lane search"]),
+                              ("rest (input checks, bookkeeping)", None, other)):
+        p99 = f"{stage_p99[key]:>9.3f}" if key is not None else f"{'':>9}"
+        print(f"  {label:<32}{value:>8.3f}  {100.0 * value / mean_ms:>5.1f} %{p99}")
 
     n_mtc = timer.calls["mtc"]
     mtc_call_ms = 1000.0 * timer.totals["mtc"] / max(n_mtc, 1)
@@ -356,7 +377,8 @@ def main() -> None:
           f"target p99 < {TARGET_P99_MS:.0f} ms: {'met' if head['p99_ms'] < TARGET_P99_MS else 'NOT met'}")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"configs": results, "stages_ms": per, "mtc_calls": n_mtc, "mtc_ms_per_call": mtc_call_ms,
+            json.dump({"configs": results, "stages_ms": per, "stages_p99_ms": stage_p99, "mtc_calls": n_mtc,
+                       "mtc_ms_per_call": mtc_call_ms,
                        "leaves": dict(full.leaves),
                        "p99_leaves": dict(slow_leaves), "median_ms_by_leaf": by_leaf}, fh, indent=2)
 
