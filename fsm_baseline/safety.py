@@ -10,14 +10,15 @@ in free space and are left as they are; so is a stop.
 Most objects near the ego cannot touch it within the horizon. An object too far from the
 trajectory to reach it by any path is dropped before its lane is looked up; for the others, only
 the (time, object) pairs whose footprints' covering discs come close go through the check's
-rectangle test (:func:`first_overlap`), so the decision is the one the full test gives.
+rectangle test (:class:`TrajectoryOverlaps`), so the decision is the one the full test gives.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -44,32 +45,68 @@ MAX_TRACKED_LANES = 64
 BOUND_EPS_M = 1e-6  # float slack on the circle bound (box corners are computed with cos/sin)
 
 
-def _until_stop_line(path: FloatArray, stops: FloatArray) -> FloatArray:
-    """A vehicle's predicted lane path ends at the first stop line more than a metre ahead of it."""
+def _until_stop_line(path: FloatArray, stops: FloatArray, stations_m: FloatArray | None = None) -> FloatArray:
+    """A vehicle's predicted lane path ends at the first stop line more than a metre ahead of it.
+
+    ``stations_m`` may give the path's :func:`cumulative_length` when known. Only the stop points
+    within the radius (plus ``BOUND_EPS_M``) of the path's bounding box are measured: any other is
+    farther than the radius from every vertex (a distance is at least either coordinate difference).
+    """
     if not len(stops) or len(path) < 2:
         return path
-    d = np.hypot(path[:, None, 0] - stops[None, :, 0], path[:, None, 1] - stops[None, :, 1]).min(axis=1)
-    station = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    reach_m = STOP_LINE_RADIUS_M + BOUND_EPS_M
+    lo_x, lo_y = (float(v) - reach_m for v in path.min(axis=0))
+    hi_x, hi_y = (float(v) + reach_m for v in path.max(axis=0))
+    near = [k for k, (sx, sy) in enumerate(stops.tolist()) if lo_x <= sx <= hi_x and lo_y <= sy <= hi_y]
+    if not near:
+        return path
+    close = stops[near]
+    d = np.hypot(path[:, None, 0] - close[None, :, 0], path[:, None, 1] - close[None, :, 1]).min(axis=1)
+    station = cumulative_length(path) if stations_m is None else stations_m
     hit = np.flatnonzero((d < STOP_LINE_RADIUS_M) & (station > 1.0))
     return path[: int(hit[0]) + 1] if len(hit) else path
 
 
 @dataclass(frozen=True, slots=True)
 class LanePath:
-    """A predicted lane path (at least two vertices) with its segments precomputed once."""
+    """A predicted lane path (at least two vertices) with its segments precomputed once.
+
+    ``table`` holds per vertex the station, x, y and the slopes of x and y by station towards the
+    next vertex: what ``np.interp`` computes on every call, once per path (see :class:`LaneTables`).
+    The lists hold the same floats for scalar use (indexing numpy arrays element by element costs
+    more than the arithmetic).
+    """
 
     path: FloatArray
     stations: FloatArray
     a: FloatArray
     seg: FloatArray
     seg_len2: FloatArray
+    table: FloatArray
+    stations_list: list[float]
+    seg_len2_list: list[float]
+    seg_list: list[list[float]]
+    signed_zero: bool  # a coordinate is -0.0: interpolate with np.interp itself (LaneTables)
 
     @classmethod
-    def of(cls, path: FloatArray) -> LanePath:
+    def of(cls, path: FloatArray, stations_m: FloatArray | None = None) -> LanePath:
+        """``stations_m``: the path's :func:`cumulative_length`, when known."""
         path = np.asarray(path, dtype=np.float64)
+        stations = cumulative_length(path) if stations_m is None else stations_m
         a = path[:-1]
         seg = path[1:] - a
-        return cls(path, cumulative_length(path), a, seg, np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12))
+        seg_len2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12)
+        table = np.empty((len(path), 5))
+        table[:, 0], table[:, 1:3] = stations, path
+        step = np.diff(stations)
+        # np.interp's slope, (y[j + 1] - y[j]) / (s[j + 1] - s[j]); a repeated vertex spans no
+        # station, so its slope is never looked up. At the last vertex the slope -1 times a
+        # distance of +0.0 adds -0.0, which leaves every value as it is (+0.0 would turn -0.0 into +0.0)
+        table[:-1, 3:] = seg / np.where(step > 0.0, step, 1.0)[:, None]
+        table[-1, 3:] = -1.0
+        signed_zero = bool(np.signbit(path[path == 0.0]).any())
+        return cls(path, stations, a, seg, seg_len2, table, stations.tolist(), seg_len2.tolist(), seg.tolist(),
+                   signed_zero)
 
     @property
     def length_m(self) -> float:
@@ -89,6 +126,8 @@ class LanePath:
 
     def locate(self, x_m: float, y_m: float) -> float:
         """Arc length of the closest point (the first of equally near segments)."""
+        if len(self.stations) and x_m == self.path[0, 0] and y_m == self.path[0, 1]:
+            return 0.0  # on the first vertex: distance 0 there, the first segment's start
         return self.project(x_m, y_m)[1]
 
 
@@ -96,14 +135,14 @@ def project_many(lanes: Sequence[LanePath], points: Sequence[tuple[float, float]
     """``lanes[k].project(*points[k])`` for every k, all segments measured in one array pass.
 
     Row by row the arithmetic of :meth:`LanePath.project` (and its choice among equally near
-    segments, the first), so the same floats.
+    segments, the first), so the same floats; the choice per lane and the station in Python
+    floats (``list.index`` of the ``min``: the first nearest).
     """
     if not lanes:
         return []
     if len(lanes) == 1:
         return [lanes[0].project(*points[0])]
-    counts = [len(lane.seg) for lane in lanes]
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    counts = [len(lane.seg_len2_list) for lane in lanes]
     owner = np.repeat(np.arange(len(lanes)), counts)
     a = np.concatenate([lane.a for lane in lanes])
     seg = np.concatenate([lane.seg for lane in lanes])
@@ -111,131 +150,176 @@ def project_many(lanes: Sequence[LanePath], points: Sequence[tuple[float, float]
     p = np.asarray(points, dtype=np.float64)[owner]
     t = np.minimum(np.maximum(np.einsum("ij,ij->i", p - a, seg) / seg_len2, 0.0), 1.0)
     closest = a + seg * t[:, None]
-    dist = np.hypot(*(p - closest).T)
-    lowest = np.minimum.reduceat(dist, starts)
-    hits = np.flatnonzero(dist == lowest[owner])
-    pick = hits[np.searchsorted(owner[hits], np.arange(len(lanes)))].tolist()  # the first nearest per lane
+    dist = np.hypot(*(p - closest).T).tolist()
+    along = t.tolist()
     out = []
-    for k, j in enumerate(pick):
-        i = j - int(starts[k])
-        lane = lanes[k]
-        station = float(lane.stations[i] + t[j] * math.sqrt(lane.seg_len2[i]))
-        out.append((float(dist[j]), station, math.atan2(lane.seg[i, 1], lane.seg[i, 0])))
+    start = 0
+    for lane, n in zip(lanes, counts, strict=True):
+        near = dist[start:start + n]
+        i = near.index(min(near))
+        station = lane.stations_list[i] + along[start + i] * math.sqrt(lane.seg_len2_list[i])
+        dx, dy = lane.seg_list[i]
+        out.append((near[i], station, math.atan2(dy, dx)))
+        start += n
     return out
 
 
-def predict_objects(objects: Sequence[TrackedObject], times_s: FloatArray,
-                    lanes: Mapping[int, LanePath | FloatArray] | None = None,
-                    stations_m: Mapping[int, float] | None = None) -> FloatArray:
-    """Predicted (x, y, yaw) of every object at every time, shape (T, M, 3), in numpy.
+class LaneTables:
+    """Several lane paths' tables end to end, to interpolate on all of them in one pass.
+
+    :meth:`at` is ``np.interp(station, lane.stations, lane.path[:, i])`` for every lane and
+    coordinate at once, the same floats: the row is found by ``np.searchsorted`` on complex keys
+    (lane index + 1j station, ordered lexicographically), the last row of the lane at or before
+    the station, which is ``np.interp``'s interval; then its ``slope * (s - station) + value``
+    (at the station of a vertex, and at the end, ``value`` plus a zero of the sign that keeps it).
+    One interpolation per lane and coordinate cost the check most of its time in numpy's
+    per-call overhead on arrays of a few elements (measured in bench_planner).
+    """
+
+    def __init__(self, lanes: Sequence[LanePath]) -> None:
+        self.lanes = tuple(lanes)
+        self._exact = not any(lane.signed_zero for lane in lanes)
+        table = np.concatenate([lane.table for lane in lanes]) if len(lanes) > 1 else lanes[0].table
+        self.keys = np.empty(len(table), dtype=np.complex128)
+        self.keys.real = np.repeat(np.arange(len(lanes), dtype=np.float64), [len(lane.table) for lane in lanes])
+        self.keys.imag = table[:, 0]
+        self.columns = tuple(np.ascontiguousarray(table[:, c]) for c in range(5))
+
+    def same_lanes(self, lanes: Sequence[LanePath]) -> bool:
+        return len(lanes) == len(self.lanes) and all(a is b for a, b in zip(lanes, self.lanes, strict=True))
+
+    def at(self, lane: np.ndarray, station_m: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(x, y) at ``station_m`` (T, L) on the lanes ``lane`` (L,); every station lies within its lane's."""
+        if not self._exact:
+            x, y = np.empty(np.shape(station_m)), np.empty(np.shape(station_m))
+            for c, k in enumerate(lane.tolist()):
+                path, st = self.lanes[k].path, self.lanes[k].stations
+                x[:, c] = np.interp(station_m[:, c], st, path[:, 0])
+                y[:, c] = np.interp(station_m[:, c], st, path[:, 1])
+            return x, y
+        query = np.empty(np.shape(station_m), dtype=np.complex128)
+        query.real, query.imag = lane, station_m
+        j = np.searchsorted(self.keys, query, side="right") - 1
+        st, x, y, slope_x, slope_y = self.columns
+        along = station_m - st[j]
+        return slope_x[j] * along + x[j], slope_y[j] * along + y[j]
+
+
+class ObjectPrediction:
+    """The predicted centres (``x``, ``y``, both (T, M)) of objects at every time, headings on demand.
 
     The motion model of :func:`fsm_baseline.planning.collision_check.predict_objects`: the
     distance travelled is ``v t`` (``max(0, v t + a t^2 / 2)`` when braking), along the lane from
     the object's projection on it, clamped to the lane's ends, heading towards the lane point
     half a metre further on; without a lane straight along the heading. Equal to it up to
-    rounding (linear interpolation by arc length instead of the geometry library's).
+    rounding (linear interpolation by arc length instead of the geometry library's). All objects
+    in one array pass, with per element the arithmetic of a per-object ``np.interp`` loop.
     ``stations_m`` may give an object's station on its lane (:meth:`LanePath.locate`) when known.
     """
-    t = np.asarray(times_s, dtype=np.float64)
-    out = np.zeros((t.size, len(objects), 3))
-    for m, o in enumerate(objects):
-        dist = np.maximum(0.0, o.speed_mps * t + 0.5 * o.accel_mps2 * t * t) if o.accel_mps2 < 0 else o.speed_mps * t
-        lane = None if lanes is None else lanes.get(o.object_id)
-        if lane is not None and not isinstance(lane, LanePath):
-            lane = LanePath.of(lane) if len(lane) >= 2 else None
-        if lane is not None:
-            st, line = lane.stations, lane.path
-            length = float(st[-1])
+
+    def __init__(self, objects: Sequence[TrackedObject], times_s: FloatArray,
+                 lanes: Mapping[int, LanePath | FloatArray] | None = None,
+                 stations_m: Mapping[int, float] | None = None, tables: LaneTables | None = None) -> None:
+        """``tables``: the :class:`LaneTables` of an earlier prediction, used again if its lanes are these."""
+        t = np.asarray(times_s, dtype=np.float64)[:, None]
+        state = np.array([(o.speed_mps, o.pose.x_m, o.pose.y_m, o.pose.yaw_rad, math.cos(o.pose.yaw_rad),
+                           math.sin(o.pose.yaw_rad)) for o in objects], dtype=np.float64).reshape(-1, 6)
+        speed = state[:, 0]
+        dist = speed * t
+        accel = [o.accel_mps2 for o in objects]
+        if any(a < 0 for a in accel):
+            a = np.array(accel, dtype=np.float64)
+            dist = np.where(a < 0, np.maximum(0.0, speed * t + 0.5 * a * t * t), dist)
+        self.yaw0 = state[:, 3]
+        self.x = state[:, 1] + state[:, 4] * dist
+        self.y = state[:, 2] + state[:, 5] * dist
+        cols, paths, starts = [], [], []
+        for m, o in enumerate(objects):
+            lane = None if lanes is None else lanes.get(o.object_id)
+            if lane is not None and not isinstance(lane, LanePath):
+                lane = LanePath.of(lane) if len(lane) >= 2 else None
+            if lane is None:
+                continue
             s0 = None if stations_m is None else stations_m.get(o.object_id)
-            s0 = lane.locate(o.pose.x_m, o.pose.y_m) if s0 is None else s0
-            stations = np.minimum(np.maximum(s0 + dist, 0.0), length)  # np.clip without its overhead
-            ahead = np.minimum(stations + 0.5, length)
-            x, y = np.interp(stations, st, line[:, 0]), np.interp(stations, st, line[:, 1])
-            dx, dy = np.interp(ahead, st, line[:, 0]) - x, np.interp(ahead, st, line[:, 1]) - y
-            yaw = np.where(np.hypot(dx, dy) > 1e-6, np.arctan2(dy, dx), o.pose.yaw_rad)
-            out[:, m, 0], out[:, m, 1], out[:, m, 2] = x, y, yaw
-        else:
-            c, s = math.cos(o.pose.yaw_rad), math.sin(o.pose.yaw_rad)
-            out[:, m, 0] = o.pose.x_m + c * dist
-            out[:, m, 1] = o.pose.y_m + s * dist
-            out[:, m, 2] = o.pose.yaw_rad
-    return out
+            cols.append(m)
+            paths.append(lane)
+            starts.append(lane.locate(o.pose.x_m, o.pose.y_m) if s0 is None else s0)
+        self._cols = cols
+        self._yaw: FloatArray | None = None
+        self.tables = tables
+        if cols:
+            if tables is None or not tables.same_lanes(paths):
+                self.tables = LaneTables(paths)
+            self._lane = np.arange(len(cols))
+            self._length = np.array([lane.stations_list[-1] for lane in paths])
+            self._station = np.minimum(np.maximum(np.array(starts) + dist[:, cols], 0.0), self._length)
+            self.x[:, cols], self.y[:, cols] = self._tables().at(self._lane, self._station)
 
-
-DISCS_PER_BOX = 3  # a footprint is covered by this many discs along its length for the bound
-
-
-class Footprints:
-    """Rectangles by centre (``x``, ``y``), heading and half extents, all arrays of one shape.
-
-    ``radius`` is the circumradius; :meth:`discs` covers each rectangle with ``n`` discs: the
-    rectangle cut into ``n`` equal pieces along its length, each piece inside the disc around
-    its centre with the piece's half diagonal as radius, so every point of the rectangle lies
-    in one of them. The headings may be given as a function, called once when first needed.
-    """
-
-    def __init__(self, x: FloatArray, y: FloatArray, yaw: FloatArray | Callable[[], FloatArray],
-                 half_length_m: FloatArray | float, half_width_m: FloatArray | float) -> None:
-        self.x, self.y, self._yaw = x, y, yaw
-        self.half_length_m = np.broadcast_to(np.asarray(half_length_m, dtype=np.float64), np.shape(x))
-        self.half_width_m = np.broadcast_to(np.asarray(half_width_m, dtype=np.float64), np.shape(x))
-        self.radius = np.hypot(self.half_length_m, self.half_width_m)
-
-    def discs(self, index: tuple[np.ndarray, ...], n: int = DISCS_PER_BOX) -> tuple[FloatArray, FloatArray]:
-        """Centres (P, n, 2) and radii (P,) of the covering discs of the rectangles at ``index``."""
-        hl, hw, yaw = self.half_length_m[index], self.half_width_m[index], self.yaw[index]
-        along = hl[:, None] * ((2.0 * np.arange(n) + 1.0) / n - 1.0)  # piece centres along the length
-        cx = self.x[index][:, None] + np.cos(yaw)[:, None] * along
-        cy = self.y[index][:, None] + np.sin(yaw)[:, None] * along
-        return np.stack([cx, cy], axis=-1), np.hypot(hl / n, hw)
+    def _tables(self) -> LaneTables:
+        assert self.tables is not None
+        return self.tables
 
     @property
     def yaw(self) -> FloatArray:
-        if callable(self._yaw):
-            self._yaw = self._yaw()
+        """Headings (T, M), computed once when first needed."""
+        if self._yaw is None:
+            yaw = np.broadcast_to(self.yaw0, self.x.shape).copy()
+            cols = self._cols
+            if cols:
+                xa, ya = self._tables().at(self._lane, np.minimum(self._station + 0.5, self._length))
+                dx, dy = xa - self.x[:, cols], ya - self.y[:, cols]
+                yaw[:, cols] = np.where(np.hypot(dx, dy) > 1e-6, np.arctan2(dy, dx), self.yaw0[cols])
+            self._yaw = yaw
         return self._yaw
 
 
-def overlapping_pairs(ego: Footprints, objects: Footprints, boxes_at: Callable[[np.ndarray, np.ndarray], tuple[
-        FloatArray, FloatArray]], eps_m: float = BOUND_EPS_M) -> tuple[np.ndarray, np.ndarray]:
-    """(time indices, object indices) of every overlap of the ego's footprints (T,) with the objects' (T, M).
+def predict_objects(objects: Sequence[TrackedObject], times_s: FloatArray,
+                    lanes: Mapping[int, LanePath | FloatArray] | None = None,
+                    stations_m: Mapping[int, float] | None = None) -> FloatArray:
+    """Predicted (x, y, yaw) of every object at every time, shape (T, M, 3) (:class:`ObjectPrediction`)."""
+    pred = ObjectPrediction(objects, times_s, lanes, stations_m)
+    return np.stack([pred.x, pred.y, pred.yaw], axis=-1)
 
-    The pairs, in row-major order, where ``boxes_overlap(ego_corners[:, None], object_corners)``
-    is true, without testing every pair: a pair whose circumcircles, or else whose covering discs,
-    are all more than ``eps_m`` apart cannot overlap (every point of each rectangle lies in one of
-    its discs; ``eps_m`` absorbs the rounding of the corners). The remaining pairs go through
-    :func:`boxes_overlap` with the corners ``boxes_at(times, objects)`` gives for them (the
-    check's own corners).
+
+DISCS_PER_BOX = 3  # a footprint is covered by this many discs along its length for the bound
+DISC_ALONG = (2.0 * np.arange(DISCS_PER_BOX) + 1.0) / DISCS_PER_BOX - 1.0  # disc centres, in half lengths
+
+
+class Boxes(NamedTuple):
+    """Rectangles by centre, heading and half extents (arrays of one shape, or a scalar extent)."""
+
+    x: FloatArray
+    y: FloatArray
+    yaw: FloatArray
+    half_length_m: FloatArray | float
+    half_width_m: FloatArray | float
+
+
+def covering_discs(boxes: Boxes) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Centres x, y (P, n) and radii of ``DISCS_PER_BOX`` discs covering each rectangle (P,).
+
+    The rectangle cut into ``n`` equal pieces along its length, each piece inside the disc round
+    its centre with the piece's half diagonal as radius: every point of the rectangle lies in one.
     """
-    none = np.zeros(0, dtype=np.int64)
-    if objects.x.shape[1] == 0:
-        return none, none
-    gap = np.hypot(objects.x - ego.x[:, None], objects.y - ego.y[:, None])
-    k, m = np.nonzero(gap <= ego.radius[:, None] + objects.radius + eps_m)
-    if not len(k):
-        return none, none
-    ego_c, ego_r = ego.discs((k,))
-    obj_c, obj_r = objects.discs((k, m))
-    d = ego_c[:, :, None, :] - obj_c[:, None, :, :]  # (P, n, n, 2)
-    close = np.hypot(d[..., 0], d[..., 1]).min(axis=(1, 2)) <= ego_r + obj_r + eps_m
-    k, m = k[close], m[close]
-    if not len(k):
-        return none, none
-    hit = boxes_overlap(*boxes_at(k, m))
-    return k[hit], m[hit]
+    hl = np.asarray(boxes.half_length_m, dtype=np.float64)
+    along = hl[..., None] * DISC_ALONG  # piece centres along the length
+    cx = boxes.x[:, None] + np.cos(boxes.yaw)[:, None] * along
+    cy = boxes.y[:, None] + np.sin(boxes.yaw)[:, None] * along
+    return cx, cy, np.hypot(hl / DISCS_PER_BOX, boxes.half_width_m)
 
 
-def first_overlap(ego: Footprints, objects: Footprints, boxes_at: Callable[[np.ndarray, np.ndarray], tuple[
-        FloatArray, FloatArray]], eps_m: float = BOUND_EPS_M) -> tuple[int, int] | None:
-    """(time index, object index) of the first overlap (:func:`overlapping_pairs`), or None: the
-    answer of ``np.argwhere(boxes_overlap(ego_corners[:, None], object_corners))[0]``."""
-    k, m = overlapping_pairs(ego, objects, boxes_at, eps_m)
-    return (int(k[0]), int(m[0])) if len(k) else None
+def discs_apart(a: Boxes, b: Boxes, eps_m: float = BOUND_EPS_M) -> np.ndarray:
+    """Per pair (P,): whether every covering disc of ``a`` is more than ``eps_m`` from every one of
+    ``b``, so the rectangles cannot overlap (``eps_m`` absorbs the rounding of the corners)."""
+    ax, ay, ar = covering_discs(a)
+    bx, by, br = covering_discs(b)
+    gap = np.hypot(ax[:, :, None] - bx[:, None, :], ay[:, :, None] - by[:, None, :]).min(axis=(1, 2))
+    return np.asarray(gap > ar + br + eps_m)
 
 
-def overlap_survives_shifts(ego: Footprints, objects: Footprints, k: np.ndarray, m: np.ndarray, shift_m: float,
-                            eps_m: float = BOUND_EPS_M) -> bool:
-    """Whether one of the pairs (``k``, ``m``) overlaps however far (up to ``shift_m``) the ego moves sideways.
+def overlap_survives_shifts(ego: Boxes, objects: Boxes, shift_m: float, eps_m: float = BOUND_EPS_M) -> bool:
+    """Whether one of the pairs (``ego[p]``, ``objects[p]``) overlaps however far (up to ``shift_m``)
+    the ego moves sideways.
 
     Sufficient condition: a point ``q`` at least ``2 eps_m`` inside the ego's rectangle such that
     the whole sideways segment ``q +- shift_m n`` (``n`` the ego's left normal) lies at least
@@ -244,12 +328,14 @@ def overlap_survives_shifts(ego: Footprints, objects: Footprints, k: np.ndarray,
     larger than the rounding of their corners, so the box test finds them overlapping for every
     such shift. ``q`` is the object's centre clamped into the ego's rectangle (in its frame).
     """
-    if not len(k):
+    if not len(ego.x):
         return False
-    ex, ey, eyaw = ego.x[k], ego.y[k], ego.yaw[k]
-    ox, oy, oyaw = objects.x[k, m], objects.y[k, m], objects.yaw[k, m]
-    e_hl, e_hw = ego.half_length_m[k] - 2.0 * eps_m, ego.half_width_m[k] - 2.0 * eps_m
-    o_hl, o_hw = objects.half_length_m[k, m] - eps_m, objects.half_width_m[k, m] - eps_m
+    ex, ey, eyaw = ego.x, ego.y, ego.yaw
+    ox, oy, oyaw = objects.x, objects.y, objects.yaw
+    e_hl = np.asarray(ego.half_length_m, dtype=np.float64) - 2.0 * eps_m
+    e_hw = np.asarray(ego.half_width_m, dtype=np.float64) - 2.0 * eps_m
+    o_hl = np.asarray(objects.half_length_m, dtype=np.float64) - eps_m
+    o_hw = np.asarray(objects.half_width_m, dtype=np.float64) - eps_m
     c, s = np.cos(eyaw), np.sin(eyaw)
     dx, dy = ox - ex, oy - ey
     lon = np.minimum(np.maximum(dx * c + dy * s, -e_hl), e_hl)
@@ -259,8 +345,99 @@ def overlap_survives_shifts(ego: Footprints, objects: Footprints, k: np.ndarray,
     inside = (e_hl > 0) & (e_hw > 0)
     for side in (-shift_m, shift_m):
         px, py = qx - s * side - ox, qy + c * side - oy
-        inside &= (np.abs(px * co + py * so) <= o_hl) & (np.abs(-px * so + py * co) <= o_hw)
-    return bool(inside.any())
+        inside = inside & (np.abs(px * co + py * so) <= o_hl) & (np.abs(-px * so + py * co) <= o_hw)
+    return bool(np.any(inside))
+
+
+def unwrapped(yaw_rad: FloatArray) -> FloatArray:
+    """``np.unwrap(yaw_rad)``, the same floats: without a step of pi or more (the common case) its
+    corrections are all zero, so it is ``yaw_rad`` with ``+ 0.0`` added after the first element,
+    in a few numpy calls instead of its dozen."""
+    yaw_rad = np.asarray(yaw_rad, dtype=np.float64)
+    if len(yaw_rad) > 1 and float(np.max(np.abs(np.diff(yaw_rad)))) < math.pi:
+        out = yaw_rad + 0.0
+        out[0] = yaw_rad[0]
+        return out
+    return np.asarray(np.unwrap(yaw_rad))
+
+
+class TrajectoryOverlaps:
+    """The overlaps of a trajectory's footprints (and of its lateral shifts) with predicted objects'.
+
+    The pairs (time, object) where the check's box test (:func:`boxes_overlap` on the corners
+    ``LowLevelCollisionCheck._ego_boxes`` and ``_boxes`` build) finds the footprints overlapping,
+    without testing every pair: a pair whose circumcircles, or else whose covering discs
+    (:func:`discs_apart`), are all more than ``BOUND_EPS_M`` apart cannot overlap. All shifts
+    asked for at once are measured in one array pass.
+    """
+
+    def __init__(self, traj: Trajectory, times_s: FloatArray, pred: ObjectPrediction, half_length_m: FloatArray,
+                 half_width_m: FloatArray, vehicle: VehicleParams, margin_m: float) -> None:
+        self.traj, self.times, self.pred = traj, times_s, pred
+        self.hl, self.hw = half_length_m, half_width_m
+        self.e_hl, self.e_hw = 0.5 * vehicle.length_m + margin_m, 0.5 * vehicle.width_m + margin_m
+        self.off = vehicle.rear_axle_to_centre_m
+        self.x = np.interp(times_s, traj.t_s, traj.x_m)
+        self.y = np.interp(times_s, traj.t_s, traj.y_m)
+        self.reach = np.hypot(self.e_hl, self.e_hw) + np.hypot(half_length_m, half_width_m) + BOUND_EPS_M
+        self._yaw: FloatArray | None = None
+
+    @property
+    def yaw(self) -> FloatArray:
+        """The ego's headings at the check's times (computed once, when first needed)."""
+        if self._yaw is None:
+            self._yaw = np.interp(self.times, self.traj.t_s, unwrapped(self.traj.yaw_rad))
+        return self._yaw
+
+    def centres(self, k: np.ndarray, shift_m: FloatArray | float) -> tuple[FloatArray, FloatArray]:
+        """The ego's centres at time indices ``k``, shifted ``shift_m`` (broadcast) to the left, with the
+        arithmetic of ``LowLevelCollisionCheck._ego_boxes``."""
+        h = self.yaw[k]
+        c, s = np.cos(h), np.sin(h)
+        x, y = self.x[k] - s * shift_m, self.y[k] + c * shift_m
+        return x + c * self.off, y + s * self.off
+
+    def ego_boxes(self, k: np.ndarray, shift_m: FloatArray | float = 0.0) -> Boxes:
+        """The ego's rectangles at time indices ``k`` (the circle and disc bounds' centres: the
+        trajectory's own when neither shifted nor offset)."""
+        if self.off == 0.0 and np.ndim(shift_m) == 0 and shift_m == 0.0:
+            return Boxes(self.x[k], self.y[k], self.yaw[k], self.e_hl, self.e_hw)
+        cx, cy = self.centres(k, shift_m)
+        return Boxes(cx, cy, self.yaw[k], self.e_hl, self.e_hw)
+
+    def object_boxes(self, k: np.ndarray, m: np.ndarray) -> Boxes:
+        pred = self.pred
+        return Boxes(pred.x[k, m], pred.y[k, m], pred.yaw[k, m], self.hl[m], self.hw[m])
+
+    def pairs(self, shifts_m: Sequence[float]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per shift, (time indices, object indices) of the overlaps in row-major order."""
+        pred, none = self.pred, np.zeros(0, dtype=np.int64)
+        out: list[tuple[np.ndarray, np.ndarray]] = [(none, none)] * len(shifts_m)
+        if pred.x.shape[1] == 0 or not len(shifts_m):
+            return out
+        shift = np.asarray(shifts_m, dtype=np.float64)
+        if self.off == 0.0 and len(shift) == 1 and shift[0] == 0.0:
+            cx, cy = self.x[None, :], self.y[None, :]
+        else:
+            cx, cy = self.centres(slice(None), shift[:, None])  # type: ignore[arg-type]
+        gap = np.hypot(pred.x[None] - cx[:, :, None], pred.y[None] - cy[:, :, None])
+        j, k, m = np.nonzero(gap <= self.reach)
+        if not len(k):
+            return out
+        ego = Boxes(cx[j, k], cy[j, k], self.yaw[k], self.e_hl, self.e_hw)
+        obj = self.object_boxes(k, m)
+        near = ~discs_apart(ego, obj)
+        if not near.any():
+            return out
+        j, k, m = j[near], k[near], m[near]
+        ex, ey = self.centres(k, shift[j])
+        yaw = self.yaw[k]
+        hit = boxes_overlap(_boxes(ex, ey, yaw, self.e_hl, self.e_hw),
+                            _boxes(pred.x[k, m], pred.y[k, m], pred.yaw[k, m], self.hl[m], self.hw[m]))
+        j, k, m = j[hit], k[hit], m[hit]
+        if len(shifts_m) == 1:
+            return [(k, m)]
+        return [(k[j == i], m[j == i]) for i in range(len(shifts_m))]
 
 
 def _standing(traj: Trajectory, pose: Pose2D) -> Trajectory:
@@ -277,7 +454,7 @@ class CollisionCheckStage:
 
     The decision is :meth:`LowLevelCollisionCheck.check`'s (keep; else the first lateral shift
     without a conflict; else a stop short of the first conflict), taken with
-    :func:`first_overlap` on footprints predicted once per cycle by :func:`predict_objects`.
+    :class:`TrajectoryOverlaps` on footprints predicted once per cycle by :class:`ObjectPrediction`.
     A checker with a drivable or lane area (not built here) goes through ``check`` itself.
     In ``STOP_ONLY_STATES`` only moving objects count and the alternative is a stop (see
     ``docs/planner.md``, the cycle's step 6).
@@ -288,6 +465,7 @@ class CollisionCheckStage:
         self._checker: LowLevelCollisionCheck | None = None
         self._stops: FloatArray | None = None
         self._lanes: dict[int, LanePath] = {}  # object id -> its last predicted lane path
+        self._tables: LaneTables | None = None  # the last prediction's lanes, end to end
         self._stops_graph: object | None = None
         self._times = np.arange(0.0, self.params.horizon_s + 1e-9, self.params.time_step_s)
         self.last_action = "keep"
@@ -370,53 +548,28 @@ class CollisionCheckStage:
                 ) -> tuple[str, Trajectory, tuple[float | None, int | None]]:
         """``check``'s decision without an area: keep, the first free shift, or a stop.
 
-        The objects' footprints are predicted once (:func:`predict_objects`) and every candidate
-        (the trajectory, then each lateral shift) is searched for its overlaps by
-        :func:`overlapping_pairs`, with the corners the check itself builds for the pairs it tests.
-        When one of the trajectory's overlaps survives every shift (:func:`overlap_survives_shifts`),
-        the shifts, which would all conflict, are not tried: the answer is the stop.
+        The objects' footprints are predicted once (:class:`ObjectPrediction`) and the trajectory's
+        overlaps found by :class:`TrajectoryOverlaps`, then, if it has any, those of all lateral
+        shifts in one pass. When one of the trajectory's overlaps survives every shift
+        (:func:`overlap_survives_shifts`), the shifts, which would all conflict, are not tried:
+        the answer is the stop.
         """
         times = self._times
-        pred = predict_objects(objects, times, lanes, stations)
+        pred = ObjectPrediction(objects, times, lanes, stations, self._tables)
+        self._tables = pred.tables
         hl = np.array([0.5 * o.length_m for o in objects])
         hw = np.array([0.5 * o.width_m for o in objects])
-        others = Footprints(pred[..., 0], pred[..., 1], pred[..., 2], hl[None, :], hw[None, :])
-        v, margin = checker.vehicle, self.params.object_margin_m
-        e_hl, e_hw, off = 0.5 * v.length_m + margin, 0.5 * v.width_m + margin, v.rear_axle_to_centre_m
-        x = np.interp(times, traj.t_s, traj.x_m)
-        y = np.interp(times, traj.t_s, traj.y_m)
-        yaw: FloatArray | None = None
-
-        def headings() -> FloatArray:
-            nonlocal yaw
-            if yaw is None:
-                yaw = np.interp(times, traj.t_s, np.unwrap(traj.yaw_rad))
-            return yaw
-
-        def first(shift_m: float) -> tuple[Footprints, tuple[np.ndarray, np.ndarray]]:
-            cx, cy = x, y
-            if shift_m != 0.0 or off != 0.0:  # the centres as the check places them
-                h = headings()
-                cx, cy = x - np.sin(h) * shift_m, y + np.cos(h) * shift_m
-                cx, cy = cx + np.cos(h) * off, cy + np.sin(h) * off
-            # the discs need the headings only once a pair is close
-            ego = Footprints(cx, cy, yaw if yaw is not None else headings, e_hl, e_hw)
-
-            def boxes_at(k: np.ndarray, m: np.ndarray) -> tuple[FloatArray, FloatArray]:
-                return (checker._ego_boxes(traj, times[k], shift_m),
-                        _boxes(pred[k, m, 0], pred[k, m, 1], pred[k, m, 2], hl[m], hw[m]))
-
-            return ego, overlapping_pairs(ego, others, boxes_at)
-
-        ego, (k, m) = first(0.0)
+        scene = TrajectoryOverlaps(traj, times, pred, hl, hw, checker.vehicle, self.params.object_margin_m)
+        k, m = scene.pairs((0.0,))[0]
         if not len(k):
             return "keep", traj, (None, None)
         conflict = (float(times[k[0]]), objects[int(m[0])].object_id)
         shifts = self.params.lateral_shifts_m if allow_shift else ()
         # an overlap no shift within the lane can undo: every shift conflicts, so the check stops
-        if not shifts or not overlap_survives_shifts(ego, others, k, m, max(abs(d) for d in shifts)):
-            for shift in shifts:
-                if not len(first(shift)[1][0]):
+        if shifts and not overlap_survives_shifts(scene.ego_boxes(k), scene.object_boxes(k, m),
+                                                  max(abs(d) for d in shifts)):
+            for shift, (k_shifted, _) in zip(shifts, scene.pairs(shifts), strict=True):
+                if not len(k_shifted):
                     return "shift", shifted(traj, shift), conflict
         return "stop", checker.stop_profile(traj, conflict[0]), conflict
 
@@ -440,11 +593,13 @@ class CollisionCheckStage:
             aligned = math.cos(obj.pose.yaw_rad - heading) > 0.9
             if dist <= LANE_REUSE_M and aligned and cached.stations[-1] - station >= reach_m:
                 return cached, station
-        path = _until_stop_line(predicted_path(ctx.graph, obj, reach_m + LANE_REUSE_AHEAD_M), stops)
+        path = predicted_path(ctx.graph, obj, reach_m + LANE_REUSE_AHEAD_M)
+        stations_m = cumulative_length(path)
+        path = _until_stop_line(path, stops, stations_m)
         if len(path) < 2:
             self._lanes.pop(obj.object_id, None)
             return None
-        lane = self._lanes[obj.object_id] = LanePath.of(path)
+        lane = self._lanes[obj.object_id] = LanePath.of(path, stations_m[:len(path)])
         if len(self._lanes) > 4 * MAX_TRACKED_LANES:
             self._lanes.clear()
         return lane, lane.locate(x, y)

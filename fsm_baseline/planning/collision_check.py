@@ -49,16 +49,19 @@ def _boxes(cx: FloatArray, cy: FloatArray, yaw: FloatArray, half_l: FloatArray |
 
 
 def boxes_overlap(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Separating-axis test of rectangles with corners ``a`` (..., 4, 2) and ``b`` (..., 4, 2)."""
-    overlap = np.ones(np.broadcast_shapes(a.shape[:-2], b.shape[:-2]), dtype=bool)
-    for box in (a, b):
-        for k in (0, 1):
-            edge = box[..., k + 1, :] - box[..., k, :]
-            axis = np.stack([-edge[..., 1], edge[..., 0]], axis=-1)[..., None, :]
-            pa = np.sum(a * axis, axis=-1)
-            pb = np.sum(b * axis, axis=-1)
-            overlap &= (pa.max(-1) >= pb.min(-1)) & (pb.max(-1) >= pa.min(-1))
-    return overlap
+    """Separating-axis test of rectangles with corners ``a`` (..., 4, 2) and ``b`` (..., 4, 2).
+
+    The candidate axes are the normals of each rectangle's first two edges, all four measured in
+    one pass (a loop over the axes cost four times the numpy calls, measured in bench_planner).
+    Each projection is ``x * nx + y * ny``, the products and the sum of the axis-by-axis test.
+    """
+    ea = a[..., 1:3, :] - a[..., 0:2, :]  # edges 0-1 and 1-2 of each rectangle
+    eb = b[..., 1:3, :] - b[..., 0:2, :]
+    edges = np.concatenate(np.broadcast_arrays(ea, eb), axis=-2)  # (..., 4, 2)
+    nx, ny = (-edges[..., 1])[..., :, None], edges[..., 0][..., :, None]  # (..., 4 axes, 1)
+    pa = a[..., None, :, 0] * nx + a[..., None, :, 1] * ny  # (..., 4 axes, 4 corners)
+    pb = b[..., None, :, 0] * nx + b[..., None, :, 1] * ny
+    return np.all((pa.max(-1) >= pb.min(-1)) & (pb.max(-1) >= pa.min(-1)), axis=-1)
 
 
 def predict_objects(objects: Sequence[TrackedObject], times_s: FloatArray,
@@ -197,10 +200,13 @@ class LowLevelCollisionCheck:
         idx = np.arange(last + 1)
         vv = v[idx].copy()
         vv[-1] = 0.0
-        t = np.zeros(idx.size)
+        # the running time in Python floats: the same double arithmetic as on numpy scalars, without
+        # their per-element overhead (measured in bench_planner)
+        speeds, steps, elapsed = vv.tolist(), ds.tolist(), [0.0]
         for i in range(1, idx.size):
-            avg = 0.5 * (vv[i - 1] + vv[i])
-            t[i] = t[i - 1] + (ds[i - 1] / avg if avg > 1e-3 else max(ds[i - 1] / 0.05, 1e-3))
+            avg = 0.5 * (speeds[i - 1] + speeds[i])
+            elapsed.append(elapsed[-1] + (steps[i - 1] / avg if avg > 1e-3 else max(steps[i - 1] / 0.05, 1e-3)))
+        t = np.array(elapsed)
         a = np.zeros(idx.size)
         if idx.size > 1:
             a[:-1] = np.diff(vv) / np.maximum(np.diff(t), 1e-6)
