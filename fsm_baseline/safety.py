@@ -616,16 +616,16 @@ class CollisionCheckStage:
         """
         assert ctx.graph is not None
         p, v = self.params, checker.vehicle
-        ego_xy = np.column_stack([traj.x_m, traj.y_m])
-        ego_half_seg = 0.5 * float(np.hypot(*np.diff(ego_xy, axis=0).T).max()) if len(ego_xy) > 1 else 0.0
+        ex, ey = traj.x_m, traj.y_m
+        ego_half_seg = 0.5 * float(np.hypot(np.diff(ex), np.diff(ey)).max()) if len(ex) > 1 else 0.0
         ego_radius = (math.hypot(0.5 * v.length_m + p.object_margin_m, 0.5 * v.width_m + p.object_margin_m)
                       + max((abs(x) for x in p.lateral_shifts_m), default=0.0) + abs(v.rear_axle_to_centre_m)
                       + ego_half_seg + 1e-6)
-        obj_xy = np.array([[o.pose.x_m, o.pose.y_m] for o in near])
-        gap = np.hypot(ego_xy[None, :, 0] - obj_xy[:, None, 0], ego_xy[None, :, 1] - obj_xy[:, None, 1]).min(axis=1)
-        radii = np.array([ego_radius + math.hypot(0.5 * o.length_m, 0.5 * o.width_m) for o in near])
-        travel = np.array([abs(o.speed_mps) * p.horizon_s for o in near])
-        far = (gap > radii + travel + 1.0).tolist()
+        reach = np.array([(o.pose.x_m, o.pose.y_m,
+                         ego_radius + math.hypot(0.5 * o.length_m, 0.5 * o.width_m) + abs(o.speed_mps) * p.horizon_s
+                         + 1.0) for o in near])  # x, y, how far away it can still reach a footprint
+        gap = np.hypot(ex[None, :] - reach[:, 0:1], ey[None, :] - reach[:, 1:2]).min(axis=1)
+        far = (gap > reach[:, 2]).tolist()
         lanes: dict[int, LanePath] = {}
         stations: dict[int, float] = {}
         stops = self._stop_points(ctx)

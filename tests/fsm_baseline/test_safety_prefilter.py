@@ -1,7 +1,7 @@
 """The collision check stage's shortcuts give the low-level check's own answers.
 
 Each piece against what it replaces: the numpy projection and prediction against the geometry
-helpers and the shapely prediction, the disc-bounded first overlap against the full box test,
+helpers and the shapely prediction, the disc-bounded overlaps against the full box test,
 the stage's decision against ``LowLevelCollisionCheck.check``, and the whole stage in a closed
 loop on the NQE map against a stage that hands every candidate object to ``check``.
 """
@@ -25,10 +25,13 @@ from fsm_baseline.planning.collision_check import LowLevelCollisionCheck, _boxes
 from fsm_baseline.planning.collision_check import predict_objects as shapely_predict
 from fsm_baseline.planning.params import LowLevelCheckParams, VehicleParams
 from fsm_baseline.safety import (
+    Boxes,
     CollisionCheckStage,
-    Footprints,
     LanePath,
-    first_overlap,
+    ObjectPrediction,
+    TrajectoryOverlaps,
+    covering_discs,
+    overlap_survives_shifts,
     predict_objects,
     project_many,
 )
@@ -93,16 +96,23 @@ def test_numpy_prediction_matches_the_checks_prediction() -> None:
 def test_covering_discs_contain_every_point_of_their_rectangle() -> None:
     rng = np.random.default_rng(3)
     n = 500
-    fp = Footprints(rng.uniform(-20, 20, n), rng.uniform(-20, 20, n), rng.uniform(-4, 4, n),
-                    rng.uniform(0.3, 4.0, n), rng.uniform(0.3, 4.0, n))
-    centres, radii = fp.discs((np.arange(n),))
+    x, y, yaw = rng.uniform(-20, 20, n), rng.uniform(-20, 20, n), rng.uniform(-4, 4, n)
+    hl, hw = rng.uniform(0.3, 4.0, n), rng.uniform(0.3, 4.0, n)
+    cx, cy, radii = covering_discs(Boxes(x, y, yaw, hl, hw))
     u, w = rng.uniform(-1, 1, (2, n, 50))
     u[:, :4], w[:, :4] = [-1, 1, 1, -1], [-1, -1, 1, 1]  # the corners
-    c, s = np.cos(fp.yaw), np.sin(fp.yaw)
-    px = fp.x[:, None] + c[:, None] * u * fp.half_length_m[:, None] - s[:, None] * w * fp.half_width_m[:, None]
-    py = fp.y[:, None] + s[:, None] * u * fp.half_length_m[:, None] + c[:, None] * w * fp.half_width_m[:, None]
-    d = np.hypot(px[:, :, None] - centres[:, None, :, 0], py[:, :, None] - centres[:, None, :, 1])
+    c, s = np.cos(yaw), np.sin(yaw)
+    px = x[:, None] + c[:, None] * u * hl[:, None] - s[:, None] * w * hw[:, None]
+    py = y[:, None] + s[:, None] * u * hl[:, None] + c[:, None] * w * hw[:, None]
+    d = np.hypot(px[:, :, None] - cx[:, None, :], py[:, :, None] - cy[:, None, :])
     assert bool(np.all(d.min(axis=2) <= radii[:, None] + 1e-9))
+
+
+class _Given(ObjectPrediction):
+    """Predicted footprints given directly (centres and headings (T, M))."""
+
+    def __init__(self, x: FloatArray, y: FloatArray, yaw: FloatArray) -> None:
+        self.x, self.y, self._yaw = x, y, yaw
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -115,16 +125,13 @@ def test_first_overlap_is_the_full_box_tests_first(seed: int) -> None:
     oy = rng.choice([-4.2, -3.9, -3.6, 3.6, 3.9, rng.uniform(-3, 3)], (t, m)) + rng.normal(0, 0.05, (t, m))
     oyaw = rng.choice([0.0, math.pi, math.pi / 2, rng.uniform(-3, 3)], (t, m))
     hl, hw = np.full(m, 2.4), np.full(m, 0.9)
+    vehicle = VehicleParams(length_m=4.8, width_m=1.8, wheelbase_m=2.4, rear_overhang_m=2.4)
+    traj = Trajectory(TIMES, ex, ey, eyaw, np.ones(t), np.zeros(t), np.zeros(t))
     ego_c = _boxes(ex, ey, eyaw, 2.7, 1.2)
     obj_c = _boxes(ox, oy, oyaw, hl[None, :], hw[None, :])
     full = boxes_overlap(ego_c[:, None], obj_c)
-    expected = tuple(int(v) for v in np.argwhere(full)[0]) if full.any() else None
-
-    def boxes_at(k: np.ndarray, j: np.ndarray) -> tuple[FloatArray, FloatArray]:
-        return _boxes(ex[k], ey[k], eyaw[k], 2.7, 1.2), _boxes(ox[k, j], oy[k, j], oyaw[k, j], hl[j], hw[j])
-
-    ego = Footprints(ex, ey, lambda: eyaw, 2.7, 1.2)
-    assert first_overlap(ego, Footprints(ox, oy, oyaw, hl[None, :], hw[None, :]), boxes_at) == expected
+    k, j = TrajectoryOverlaps(traj, TIMES, _Given(ox, oy, oyaw), hl, hw, vehicle, 0.3).pairs((0.0,))[0]
+    assert np.array_equal(np.argwhere(full), np.column_stack([k, j]))
 
 
 def _straight(speed_mps: float, yaw: float = 0.0) -> Trajectory:
@@ -248,8 +255,6 @@ def test_the_stage_keeps_a_clear_trajectory_without_a_map_search() -> None:
 
 @pytest.mark.parametrize("seed", range(4))
 def test_an_overlap_said_to_survive_shifts_survives_every_shift(seed: int) -> None:
-    from fsm_baseline.safety import overlap_survives_shifts
-
     rng = np.random.default_rng(seed)
     shifts = np.concatenate([np.linspace(-0.75, 0.75, 31), [-0.75, 0.75]])
     said = 0
@@ -257,9 +262,9 @@ def test_an_overlap_said_to_survive_shifts_survives_every_shift(seed: int) -> No
         ex, ey, eyaw = rng.normal(0, 1, 3)
         ox, oy = ex + rng.uniform(-6, 6), ey + rng.uniform(-4, 4)
         oyaw = float(rng.choice([eyaw, eyaw + math.pi / 2, rng.uniform(-3, 3)]))
-        ego = Footprints(np.array([ex]), np.array([ey]), np.array([eyaw]), 2.7, 1.2)
-        obj = Footprints(np.array([[ox]]), np.array([[oy]]), np.array([[oyaw]]), np.array([[2.4]]), np.array([[0.9]]))
-        if not overlap_survives_shifts(ego, obj, np.array([0]), np.array([0]), 0.75):
+        ego = Boxes(np.array([ex]), np.array([ey]), np.array([eyaw]), 2.7, 1.2)
+        obj = Boxes(np.array([ox]), np.array([oy]), np.array([oyaw]), np.array([2.4]), np.array([0.9]))
+        if not overlap_survives_shifts(ego, obj, 0.75):
             continue
         said += 1
         for d in shifts:
