@@ -71,8 +71,9 @@ def _until_stop_line(path: FloatArray, stops: FloatArray, stations_m: FloatArray
 class LanePath:
     """A predicted lane path (at least two vertices) with its segments precomputed once.
 
-    ``table`` holds per vertex the station, x, y and the slopes of x and y by station towards the
-    next vertex: what ``np.interp`` computes on every call, once per path (see :class:`LaneTables`).
+    ``table`` holds in its rows the vertices' stations, x, y and the slopes of x and y by station
+    towards the next vertex: what ``np.interp`` computes on every call, once per path; ``keys``
+    the stations as complex numbers (see :class:`LaneTables`).
     The lists hold the same floats for scalar use (indexing numpy arrays element by element costs
     more than the arithmetic).
     """
@@ -83,6 +84,7 @@ class LanePath:
     seg: FloatArray
     seg_len2: FloatArray
     table: FloatArray
+    keys: np.ndarray
     stations_list: list[float]
     seg_len2_list: list[float]
     seg_list: list[list[float]]
@@ -96,17 +98,19 @@ class LanePath:
         a = path[:-1]
         seg = path[1:] - a
         seg_len2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12)
-        table = np.empty((len(path), 5))
-        table[:, 0], table[:, 1:3] = stations, path
+        table = np.empty((5, len(path)))
+        table[0], table[1:3] = stations, path.T
         step = np.diff(stations)
         # np.interp's slope, (y[j + 1] - y[j]) / (s[j + 1] - s[j]); a repeated vertex spans no
         # station, so its slope is never looked up. At the last vertex the slope -1 times a
         # distance of +0.0 adds -0.0, which leaves every value as it is (+0.0 would turn -0.0 into +0.0)
-        table[:-1, 3:] = seg / np.where(step > 0.0, step, 1.0)[:, None]
-        table[-1, 3:] = -1.0
+        table[3:, :-1] = seg.T / np.where(step > 0.0, step, 1.0)
+        table[3:, -1] = -1.0
+        keys = np.zeros(len(path), dtype=np.complex128)
+        keys.imag = stations
         signed_zero = bool(np.signbit(path[path == 0.0]).any())
-        return cls(path, stations, a, seg, seg_len2, table, stations.tolist(), seg_len2.tolist(), seg.tolist(),
-                   signed_zero)
+        return cls(path, stations, a, seg, seg_len2, table, keys, stations.tolist(), seg_len2.tolist(),
+                   seg.tolist(), signed_zero)
 
     @property
     def length_m(self) -> float:
@@ -179,11 +183,12 @@ class LaneTables:
     def __init__(self, lanes: Sequence[LanePath]) -> None:
         self.lanes = tuple(lanes)
         self._exact = not any(lane.signed_zero for lane in lanes)
-        table = np.concatenate([lane.table for lane in lanes]) if len(lanes) > 1 else lanes[0].table
-        self.keys = np.empty(len(table), dtype=np.complex128)
-        self.keys.real = np.repeat(np.arange(len(lanes), dtype=np.float64), [len(lane.table) for lane in lanes])
-        self.keys.imag = table[:, 0]
-        self.columns = tuple(np.ascontiguousarray(table[:, c]) for c in range(5))
+        if len(lanes) == 1:
+            self.table, self.keys = lanes[0].table, lanes[0].keys
+        else:
+            self.table = np.concatenate([lane.table for lane in lanes], axis=1)
+            self.keys = np.concatenate([lane.keys for lane in lanes])
+            self.keys.real = np.repeat(np.arange(len(lanes), dtype=np.float64), [len(lane.keys) for lane in lanes])
 
     def same_lanes(self, lanes: Sequence[LanePath]) -> bool:
         return len(lanes) == len(self.lanes) and all(a is b for a, b in zip(lanes, self.lanes, strict=True))
@@ -200,7 +205,7 @@ class LaneTables:
         query = np.empty(np.shape(station_m), dtype=np.complex128)
         query.real, query.imag = lane, station_m
         j = np.searchsorted(self.keys, query, side="right") - 1
-        st, x, y, slope_x, slope_y = self.columns
+        st, x, y, slope_x, slope_y = self.table
         along = station_m - st[j]
         return slope_x[j] * along + x[j], slope_y[j] * along + y[j]
 
@@ -416,27 +421,35 @@ class TrajectoryOverlaps:
         if pred.x.shape[1] == 0 or not len(shifts_m):
             return out
         shift = np.asarray(shifts_m, dtype=np.float64)
-        if self.off == 0.0 and len(shift) == 1 and shift[0] == 0.0:
-            cx, cy = self.x[None, :], self.y[None, :]
+        if len(shift) == 1:
+            if self.off == 0.0 and shift[0] == 0.0:
+                cx, cy = self.x, self.y
+            else:
+                cx, cy = self.centres(slice(None), float(shift[0]))  # type: ignore[arg-type]
+            k, m = np.nonzero(np.hypot(pred.x - cx[:, None], pred.y - cy[:, None]) <= self.reach)
+            ego = Boxes(cx[k], cy[k], self.yaw[k], self.e_hl, self.e_hw) if len(k) else None
+            j = none
         else:
             cx, cy = self.centres(slice(None), shift[:, None])  # type: ignore[arg-type]
-        gap = np.hypot(pred.x[None] - cx[:, :, None], pred.y[None] - cy[:, :, None])
-        j, k, m = np.nonzero(gap <= self.reach)
-        if not len(k):
+            gap = np.hypot(pred.x[None] - cx[:, :, None], pred.y[None] - cy[:, :, None])
+            j, k, m = np.nonzero(gap <= self.reach)
+            ego = Boxes(cx[j, k], cy[j, k], self.yaw[k], self.e_hl, self.e_hw) if len(k) else None
+        if ego is None:
             return out
-        ego = Boxes(cx[j, k], cy[j, k], self.yaw[k], self.e_hl, self.e_hw)
-        obj = self.object_boxes(k, m)
-        near = ~discs_apart(ego, obj)
+        near = ~discs_apart(ego, self.object_boxes(k, m))
         if not near.any():
             return out
-        j, k, m = j[near], k[near], m[near]
-        ex, ey = self.centres(k, shift[j])
-        yaw = self.yaw[k]
-        hit = boxes_overlap(_boxes(ex, ey, yaw, self.e_hl, self.e_hw),
+        k, m = k[near], m[near]
+        if len(shift) == 1:
+            ex, ey = self.centres(k, float(shift[0]))
+        else:
+            j = j[near]
+            ex, ey = self.centres(k, shift[j])
+        hit = boxes_overlap(_boxes(ex, ey, self.yaw[k], self.e_hl, self.e_hw),
                             _boxes(pred.x[k, m], pred.y[k, m], pred.yaw[k, m], self.hl[m], self.hw[m]))
-        j, k, m = j[hit], k[hit], m[hit]
         if len(shifts_m) == 1:
-            return [(k, m)]
+            return [(k[hit], m[hit])]
+        j, k, m = j[hit], k[hit], m[hit]
         return [(k[j == i], m[j == i]) for i in range(len(shifts_m))]
 
 

@@ -35,16 +35,23 @@ class CheckResult:
     conflict_object_id: int | None = None
 
 
+_LENGTH_SIGNS = np.array([-1.0, 1.0, 1.0, -1.0])  # the corners, counter-clockwise from the rear right
+_WIDTH_SIGNS = np.array([-1.0, -1.0, 1.0, 1.0])
+
+
 def _boxes(cx: FloatArray, cy: FloatArray, yaw: FloatArray, half_l: FloatArray | float,
            half_w: FloatArray | float) -> FloatArray:
-    """Corners (..., 4, 2) of oriented rectangles."""
-    c, s = np.cos(yaw), np.sin(yaw)
+    """Corners (..., 4, 2) of oriented rectangles.
+
+    All four corners in one pass (a loop over them cost four times the numpy calls, measured in
+    bench_planner); per corner ``cx + c * lx - s * ly`` and ``cy + s * lx + c * ly``.
+    """
+    c, s = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
+    lx = _LENGTH_SIGNS * np.asarray(half_l)[..., None]
+    ly = _WIDTH_SIGNS * np.asarray(half_w)[..., None]
     out = np.empty((*np.shape(cx), 4, 2))
-    for k, (a, b) in enumerate(((-1, -1), (1, -1), (1, 1), (-1, 1))):
-        lx = a * np.asarray(half_l)
-        ly = b * np.asarray(half_w)
-        out[..., k, 0] = cx + c * lx - s * ly
-        out[..., k, 1] = cy + s * lx + c * ly
+    out[..., 0] = np.asarray(cx)[..., None] + c * lx - s * ly
+    out[..., 1] = np.asarray(cy)[..., None] + s * lx + c * ly
     return out
 
 
@@ -57,7 +64,7 @@ def boxes_overlap(a: FloatArray, b: FloatArray) -> FloatArray:
     """
     ea = a[..., 1:3, :] - a[..., 0:2, :]  # edges 0-1 and 1-2 of each rectangle
     eb = b[..., 1:3, :] - b[..., 0:2, :]
-    edges = np.concatenate(np.broadcast_arrays(ea, eb), axis=-2)  # (..., 4, 2)
+    edges = np.concatenate((ea, eb) if ea.shape == eb.shape else np.broadcast_arrays(ea, eb), axis=-2)  # (..., 4, 2)
     nx, ny = (-edges[..., 1])[..., :, None], edges[..., 0][..., :, None]  # (..., 4 axes, 1)
     pa = a[..., None, :, 0] * nx + a[..., None, :, 1] * ny  # (..., 4 axes, 4 corners)
     pb = b[..., None, :, 0] * nx + b[..., None, :, 1] * ny

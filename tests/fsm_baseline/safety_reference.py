@@ -206,3 +206,16 @@ def stop_profile(params: LowLevelCheckParams, traj: Trajectory, conflict_time_s:
     return Trajectory(t, traj.x_m[idx].copy(), traj.y_m[idx].copy(), traj.yaw_rad[idx].copy(), vv, a,
                       traj.curvature_1pm[idx].copy(), gear=traj.gear, turn_signal=traj.turn_signal,
                       start_time_s=traj.start_time_s)
+
+
+def boxes(cx: FloatArray, cy: FloatArray, yaw: FloatArray, half_l: FloatArray | float,
+          half_w: FloatArray | float) -> FloatArray:
+    """Corners (..., 4, 2) of oriented rectangles."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    out = np.empty((*np.shape(cx), 4, 2))
+    for k, (a, b) in enumerate(((-1, -1), (1, -1), (1, 1), (-1, 1))):
+        lx = a * np.asarray(half_l)
+        ly = b * np.asarray(half_w)
+        out[..., k, 0] = cx + c * lx - s * ly
+        out[..., k, 1] = cy + s * lx + c * ly
+    return out

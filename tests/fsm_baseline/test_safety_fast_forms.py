@@ -116,6 +116,16 @@ def test_prediction_is_the_per_object_interpolation(seed: int) -> None:
     assert predict_objects([], TIMES).shape == (len(TIMES), 0, 3)
 
 
+def test_corners_are_the_corner_by_corner_form() -> None:
+    rng = np.random.default_rng(18)
+    x, y, yaw = rng.uniform(-50, 50, (3, 61, 7))
+    for hl, hw in ((2.7, 1.2), (rng.uniform(1, 3, (1, 7)), rng.uniform(0.5, 1, (1, 7))),
+                   (rng.uniform(1, 3, (61, 7)), 0.9)):
+        assert np.array_equal(_bits(_boxes(x, y, yaw, hl, hw)), _bits(ref.boxes(x, y, yaw, hl, hw)))
+    assert np.array_equal(_bits(_boxes(x[:, 0], y[:, 0], yaw[:, 0], 2.4, 0.9)),
+                          _bits(ref.boxes(x[:, 0], y[:, 0], yaw[:, 0], 2.4, 0.9)))
+
+
 def test_box_test_is_the_axis_by_axis_test() -> None:
     rng = np.random.default_rng(13)
     t, m = 61, 9
