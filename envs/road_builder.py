@@ -30,6 +30,10 @@ _PATH_CHUNK = 8  # segments per run of ``RoutePath._nearest``
 _PATH_CHUNK_MARGIN_M = 1e-9  # far above the rounding of distances on map coordinates (~1e-12 m)
 _PATH_CACHE_SIZE = 1024  # routes kept per network (a mission map draws random routes)
 _PATH_SCALAR_MAX = 256  # window segments up to which a projection runs on Python floats
+_CLEAR_CELL_M = 0.5  # cell side of a path's clearance grid (see ``RoutePath.clearance_lb_m``)
+_CLEAR_TILE_CELLS = 16  # cells per tile side; tiles are built on first use
+_CLEAR_CAP_M = 8.0  # clearance bounds are capped here (an ego-lead reach is at most ~4 m)
+_CLEAR_MARGIN_M = 1e-4  # far above the rounding of a projection's lateral offset (~1e-12 m)
 
 
 def _bounding_circle(run: list[tuple[float, float, float, float, float]]) -> tuple[float, float, float]:
@@ -74,6 +78,7 @@ class GraphLane(AbstractLane):
         self.seg_heading = np.arctan2(seg[:, 1], seg[:, 0])
         self.heading_list: list[float] = self.seg_heading.tolist()
         self._chunks: list[tuple[int, int, float, float, float]] | None = None  # see ``_nearest_pruned``
+        self._chunk_orders: list[list[tuple[float, int]]] | None = None
         self._last_segment = 0
         self.length = float(self.cum[-1])
         self.width = float(width)
@@ -136,7 +141,13 @@ class GraphLane(AbstractLane):
         of segments whose bounding circle is farther than a segment already found (by more than any
         rounding): those hold only strictly farther segments. The scan starts from the segment found
         last time (the ego moves a little per frame), which only sets the first bound; ties go to the
-        lower index, so the result is the full scan's whatever the start."""
+        lower index, so the result is the full scan's whatever the start.
+
+        The runs are visited nearest first as seen from the run of the start segment (see
+        :meth:`_chunk_order`): the point is within its distance ``d0`` to that segment of the run's circle,
+        so a run whose circles are ``sep`` apart is at least ``sep - d0`` away, and once that exceeds the
+        nearest distance so far, it and every later run are passed over without measuring them.
+        """
         rows = self._seg_rows
         chunks = self._chunks
         if chunks is None:
@@ -157,8 +168,12 @@ class GraphLane(AbstractLane):
         btc = btc if btc <= 1.0 else 1.0
         ex, ey = brx - sx * btc, bry - sy * btc
         best = ex * ex + ey * ey
-        reach = sqrt(best) + _LANE_CHUNK_MARGIN_M
-        for j0, j1, cx, cy, r in chunks:
+        d0 = sqrt(best)
+        reach = d0 + _LANE_CHUNK_MARGIN_M
+        for sep, c in self._chunk_order()[i // _LANE_CHUNK]:
+            if sep - d0 > reach:
+                break  # this run and every later one (farther apart) hold only strictly farther segments
+            j0, j1, cx, cy, r = chunks[c]
             dcx, dcy = x_m - cx, y_m - cy
             if sqrt(dcx * dcx + dcy * dcy) - r > reach:
                 continue
@@ -176,6 +191,19 @@ class GraphLane(AbstractLane):
                 j += 1
         self._last_segment = i
         return i, bt, btc, brx, bry
+
+    def _chunk_order(self) -> list[list[tuple[float, int]]]:
+        """Per run of segments, every run as (separation, run) in ascending order: the distance between the
+        two bounding circles (centre distance less both radii, less a margin above rounding), 0 for itself."""
+        order = self._chunk_orders
+        if order is None:
+            chunks = self._chunks
+            assert chunks is not None
+            order = self._chunk_orders = []
+            for _, _, ax, ay, ar in chunks:
+                seps = [(math.hypot(bx - ax, by - ay) - ar - br - 1e-6, c) for c, (_, _, bx, by, br) in enumerate(chunks)]
+                order.append(sorted(seps))
+        return order
 
     @classmethod
     def from_config(cls, config: dict) -> GraphLane:
@@ -279,6 +307,8 @@ class RoutePath:
         self._pose_table: tuple[list[float], list[float], list[float], list[float], list[float]] | None = None
         self._seg_rows: list[tuple[float, float, float, float, float]] | None = None
         self._chunks: list[tuple[float, float, float] | None] | None = None
+        self._clear_tiles: dict[tuple[int, int], list[float]] = {}
+        self._min_turn_cos: float | None = None
 
     def pose_table(self) -> tuple[list[float], list[float], list[float], list[float], list[float]]:
         """(x, y, heading, cos heading, sin heading) per vertex as Python lists, built on first use.
@@ -363,6 +393,100 @@ class RoutePath:
         ln = math.sqrt(l2k)
         lat = (sxk * ryk - syk * rxk) / ln
         return self.cum_list[k] + tk * ln, lat
+
+    def clearance_lb_m(self, x_m: float, y_m: float) -> float:
+        """A lower bound on the distance of a point to every segment of the path (0.0 without segments).
+
+        From a grid of cells ``_CLEAR_CELL_M`` wide: a cell holds the distance of its centre to the path
+        less the centre's distance to the cell's corners (and a margin above rounding), so the bound
+        holds for every point in the cell. Tiles of cells are computed on first use and kept (paths are
+        shared by the vehicles on a route and kept with the network, so the same tiles serve again).
+        """
+        if len(self.points) < 2:
+            return 0.0
+        ix, iy = math.floor(x_m / _CLEAR_CELL_M), math.floor(y_m / _CLEAR_CELL_M)
+        key = (ix // _CLEAR_TILE_CELLS, iy // _CLEAR_TILE_CELLS)
+        tile = self._clear_tiles.get(key)
+        if tile is None:
+            tile = self._clear_tiles[key] = self._clearance_tile(*key)
+        return tile[(iy % _CLEAR_TILE_CELLS) * _CLEAR_TILE_CELLS + ix % _CLEAR_TILE_CELLS]
+
+    def _clearance_tile(self, tx: int, ty: int) -> list[float]:
+        """The lower bounds of one tile's cells, row by row (see :meth:`clearance_lb_m`), capped at
+        ``_CLEAR_CAP_M`` (a smaller bound is still a bound): only runs of segments whose bounding circle
+        comes within the cap (plus the tile's and the circle's radii) of the tile's centre can matter."""
+        side_m = _CLEAR_TILE_CELLS * _CLEAR_CELL_M
+        tcx, tcy = (tx + 0.5) * side_m, (ty + 0.5) * side_m
+        reach_m = _CLEAR_CAP_M + side_m * math.sqrt(0.5)
+        rows = self._rows()
+        chunks = self._chunks
+        if chunks is None:
+            chunks = self._chunks = [None] * ((len(rows) + _PATH_CHUNK - 1) // _PATH_CHUNK)
+        near: list[int] = []
+        for c in range(len(chunks)):
+            circle = chunks[c]
+            if circle is None:
+                circle = chunks[c] = _bounding_circle(rows[c * _PATH_CHUNK:(c + 1) * _PATH_CHUNK])
+            cx, cy, r = circle
+            if math.hypot(tcx - cx, tcy - cy) - r <= reach_m:
+                near.extend(range(c * _PATH_CHUNK, min((c + 1) * _PATH_CHUNK, len(rows))))
+        cells = _CLEAR_TILE_CELLS * _CLEAR_TILE_CELLS
+        if not near:  # every cell is farther than the cap from the path
+            return [_CLEAR_CAP_M] * cells
+        seg = np.array(near)
+        ax, ay, sx, sy, l2 = self._ax[seg], self._ay[seg], self._sx[seg], self._sy[seg], self._l2[seg]
+        k = np.arange(_CLEAR_TILE_CELLS, dtype=np.float64) + 0.5
+        px, py = np.meshgrid((tx * _CLEAR_TILE_CELLS + k) * _CLEAR_CELL_M, (ty * _CLEAR_TILE_CELLS + k) * _CLEAR_CELL_M)
+        px, py = px.reshape(-1, 1), py.reshape(-1, 1)  # row iy, column ix
+        rx, ry = px - ax, py - ay
+        t = np.minimum(np.maximum((rx * sx + ry * sy) / l2, 0.0), 1.0)
+        ex, ey = rx - sx * t, ry - sy * t
+        d = np.sqrt((ex * ex + ey * ey).min(axis=1))
+        # a point of the cell is at most half its diagonal from the centre; the margin covers the rounding
+        # of these distances and of locating a point's cell
+        lb = d - (_CLEAR_CELL_M * math.sqrt(0.5) + 1e-6 * (1.0 + np.abs(px[:, 0]) + np.abs(py[:, 0])))
+        return np.minimum(np.maximum(lb, 0.0), _CLEAR_CAP_M).tolist()
+
+    def min_turn_cos(self) -> float:
+        """The smallest cosine of the turn between consecutive segments (1.0 for one segment), less a margin."""
+        if self._min_turn_cos is None:
+            ln = np.sqrt(self._l2)
+            ux, uy = self._sx / ln, self._sy / ln
+            dots = ux[:-1] * ux[1:] + uy[:-1] * uy[1:]
+            self._min_turn_cos = float(dots.min()) - 1e-9 if len(dots) else 1.0
+        return self._min_turn_cos
+
+    def surely_off(self, x_m: float, y_m: float, hint_m: float, after_m: float, reach_m: float,
+                   window_m: float = 30.0) -> bool:
+        """True where ``project(x_m, y_m, hint_m, window_m)`` is certain to give a lateral offset of at least
+        ``reach_m`` in magnitude or a station of at most ``after_m`` (``after_m`` at or past the window's
+        start); False where it cannot tell, not where the projection would say otherwise.
+
+        Why it holds: the projection's lateral offset is the distance to the line of its (nearest) segment.
+        Where the point's foot on that segment lies inside it, that is the distance to the path, at least
+        :meth:`clearance_lb_m`; where the foot is an end shared with the window's next (or previous)
+        segment, the point lies in the wedge between the two segments' normals there, and the offset is at
+        least the distance times the cosine of the turn. Left are the window's own ends: a point past the
+        last segment's end is not certified, a point before the first segment's start projects to that
+        start's station, at most ``after_m``. The cheap part of an ego-lead check that is mostly a miss.
+        """
+        n = len(self.points)
+        if n <= 2:
+            return False
+        cos_turn = self.min_turn_cos()
+        if not cos_turn > 0.0 or not self.clearance_lb_m(x_m, y_m) * cos_turn > reach_m + _CLEAR_MARGIN_M:
+            return False
+        cum = self.cum_list
+        lo = max(bisect.bisect_left(cum, hint_m - window_m) - 1, 0)
+        hi = min(bisect.bisect_left(cum, hint_m + window_m) + 1, n - 1)
+        if hi <= lo or hi - lo > _PATH_SCALAR_MAX:
+            return False
+        rows = self._rows()
+        ax, ay, sx, sy, l2 = rows[hi - 1]
+        if ((x_m - ax) * sx + (y_m - ay) * sy) / l2 > 1.0:  # past the window's end (``project``'s foot parameter)
+            return False
+        ax, ay, sx, sy, l2 = rows[lo]
+        return not (((x_m - ax) * sx + (y_m - ay) * sy) / l2 < 0.0 and not cum[lo] <= after_m)
 
     def _rows(self) -> list[tuple[float, float, float, float, float]]:
         rows = self._seg_rows

@@ -718,9 +718,15 @@ class TrafficManager:
                 # the lane round a bend): a leader where its own path ahead passes the ego
                 if lon * lon + lat * lat < _BEND_REACH_M * _BEND_REACH_M:
                     path = self.vehicles[i].path
-                    s_e, lat_path = path.project(ex, ey, hint_m=s_l[i] + math.hypot(lon, lat))
+                    hint = s_l[i] + math.hypot(lon, lat)
+                    reach = wi / 2 + across_e + 0.3
+                    # most egos near an NPC are well off its path (a crossing road): that is certain without
+                    # the projection, which is then no lead either (``surely_off``)
+                    if path.surely_off(ex, ey, hint, s_l[i], reach):
+                        continue
+                    s_e, lat_path = path.project(ex, ey, hint_m=hint)
                     g = s_e - s_l[i] - li / 2 - elen / 2
-                    if s_e > s_l[i] and abs(lat_path) < wi / 2 + across_e + 0.3 and g < gap[i]:
+                    if s_e > s_l[i] and abs(lat_path) < reach and g < gap[i]:
                         gap[i] = g
                         lead_v[i] = max(ego.speed_mps * math.cos(eyaw - hi), 0.0)
                 continue
