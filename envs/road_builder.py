@@ -201,8 +201,8 @@ class GraphLane(AbstractLane):
             assert chunks is not None
             order = self._chunk_orders = []
             for _, _, ax, ay, ar in chunks:
-                seps = [(math.hypot(bx - ax, by - ay) - ar - br - 1e-6, c) for c, (_, _, bx, by, br) in enumerate(chunks)]
-                order.append(sorted(seps))
+                order.append(sorted((math.hypot(bx - ax, by - ay) - ar - br - 1e-6, c)
+                                    for c, (_, _, bx, by, br) in enumerate(chunks)))
         return order
 
     @classmethod

@@ -320,8 +320,10 @@ class EpisodeJudge:
         picked = _ttc_candidates(f, p.ttc_horizon_s, direction, changing, self._contact)
         if not picked:
             return
-        k = np.array(picked, dtype=np.int64)
         steps = self._ttc_steps
+        if not _may_come_near(f, picked, signed_speed, float(steps[0]), float(steps[-1])):
+            return  # no object's circumcircle meets the ego's at any step: the array test below finds none
+        k = np.array(picked, dtype=np.int64)
         ex = f.x_m + signed_speed * math.cos(f.yaw_rad) * steps
         ey = f.y_m + signed_speed * math.sin(f.yaw_rad) * steps
         vx = f.ov[k] * np.cos(f.oyaw[k])
@@ -615,6 +617,36 @@ def _ttc_candidates(f: darpa.FrameView, horizon_s: float, direction: float, chan
             continue
         out.append(k)
     return out
+
+
+_NEAR_REL_MARGIN = 1e-7  # far above the rounding of the array form's squared distances (~1e-15 relative)
+_NEAR_ABS_MARGIN_M2 = 1e-6
+
+
+def _may_come_near(f: darpa.FrameView, picked: list[int], signed_speed: float, t_lo_s: float, t_hi_s: float) -> bool:
+    """Whether any picked object may come within the circumcircle reach of :meth:`EpisodeJudge._ttc` at a step.
+
+    Constant velocities make the squared distance a quadratic in time, so its minimum over
+    ``[t_lo_s, t_hi_s]`` bounds every step's value from below; only where that minimum is beyond the
+    reach by far more than rounding is the answer False (most frames: the array test is skipped).
+    """
+    vx_e = signed_speed * math.cos(f.yaw_rad)
+    vy_e = signed_speed * math.sin(f.yaw_rad)
+    r_ego = math.hypot(f.length_m, f.width_m) / 2.0
+    ox, oy, ov, oyaw = f.ox.tolist(), f.oy.tolist(), f.ov.tolist(), f.oyaw.tolist()
+    olen, owid = f.olen.tolist(), f.owid.tolist()
+    for k in picked:
+        px, py = ox[k] - f.x_m, oy[k] - f.y_m
+        qx, qy = ov[k] * math.cos(oyaw[k]) - vx_e, ov[k] * math.sin(oyaw[k]) - vy_e
+        q2 = qx * qx + qy * qy
+        t = -(px * qx + py * qy) / q2 if q2 > 0.0 else t_lo_s
+        t = t_lo_s if t < t_lo_s else (t_hi_s if t > t_hi_s else t)
+        dx, dy = px + qx * t, py + qy * t
+        reach = r_ego + math.hypot(olen[k], owid[k]) / 2.0 + 1e-6
+        reach2 = reach * reach
+        if dx * dx + dy * dy <= reach2 * (1.0 + _NEAR_REL_MARGIN) + _NEAR_ABS_MARGIN_M2:
+            return True
+    return False
 
 
 def _within_reach(x: float, y: float, length: float, width: float, ox: FloatArray, oy: FloatArray,

@@ -137,3 +137,55 @@ def test_ttc_candidates_are_the_array_selection(seed: int) -> None:
         sel = (np.hypot(lon, lat) < reach) & ((lon * direction > 0.0) | lateral)
         sel &= ~np.array([("obj", int(i)) in contact for i in f.ids], dtype=bool)
         assert _ttc_candidates(f, 3.0, direction, changing, contact) == np.flatnonzero(sel).tolist()  # type: ignore[arg-type]
+
+
+def _ttc_near_array(f: object, k: np.ndarray, signed_speed: float, steps: np.ndarray) -> np.ndarray:
+    """The circumcircle test of ``EpisodeJudge._ttc`` at every step (before its TTC-so-far cut), as arrays."""
+    from types import SimpleNamespace
+
+    assert isinstance(f, SimpleNamespace)
+    ex = f.x_m + signed_speed * math.cos(f.yaw_rad) * steps
+    ey = f.y_m + signed_speed * math.sin(f.yaw_rad) * steps
+    vx, vy = f.ov[k] * np.cos(f.oyaw[k]), f.ov[k] * np.sin(f.oyaw[k])
+    ox = f.ox[k][None] + vx[None] * steps[:, None]
+    oy = f.oy[k][None] + vy[None] * steps[:, None]
+    reach2 = (math.hypot(f.length_m, f.width_m) / 2.0 + np.hypot(f.olen[k], f.owid[k]) / 2.0 + 1e-6) ** 2
+    return np.asarray((ox - ex[:, None]) ** 2 + (oy - ey[:, None]) ** 2 <= reach2[None])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_ttc_skip_only_where_no_step_comes_near(seed: int) -> None:
+    """``_may_come_near`` says no only where the array test finds no (step, object) pair within reach: objects
+    passing close, grazing the reach at one step, standing, and at the horizon's ends."""
+    from types import SimpleNamespace
+
+    from envs.judge.core import _may_come_near
+
+    rng = np.random.default_rng(seed)
+    steps = np.arange(1, 51) * 0.1
+    said_no = said_yes = 0
+    for _ in range(3000):
+        m = int(rng.integers(1, 6))
+        f = SimpleNamespace(x_m=float(rng.uniform(-50, 50)), y_m=float(rng.uniform(-50, 50)),
+                            yaw_rad=float(rng.uniform(-math.pi, math.pi)), length_m=5.0, width_m=2.0,
+                            ox=rng.uniform(-80, 80, m), oy=rng.uniform(-80, 80, m),
+                            oyaw=rng.uniform(-math.pi, math.pi, m), ov=rng.choice([0.0, 5.0, 10.0], m),
+                            olen=rng.uniform(4.3, 5.0, m), owid=rng.uniform(1.8, 2.0, m))
+        speed = float(rng.choice([0.0, 3.0, 9.0, -2.0]))
+        if rng.random() < 0.3:  # an object whose path grazes the ego's at some step
+            t = float(rng.choice(steps))
+            reach = math.hypot(5.0, 2.0) / 2.0 + math.hypot(f.olen[0], f.owid[0]) / 2.0
+            ang = float(rng.uniform(-math.pi, math.pi))
+            scale = reach * float(rng.choice([0.999, 1.0, 1.001]))
+            gx = f.x_m + speed * math.cos(f.yaw_rad) * t + scale * math.cos(ang)
+            gy = f.y_m + speed * math.sin(f.yaw_rad) * t + scale * math.sin(ang)
+            f.ox[0] = gx - f.ov[0] * math.cos(f.oyaw[0]) * t
+            f.oy[0] = gy - f.ov[0] * math.sin(f.oyaw[0]) * t
+        picked = sorted(rng.choice(m, int(rng.integers(1, m + 1)), replace=False).tolist())
+        near = _ttc_near_array(f, np.array(picked), speed, steps)
+        if _may_come_near(f, picked, speed, float(steps[0]), float(steps[-1])):  # type: ignore[arg-type]
+            said_yes += 1
+        else:
+            said_no += 1
+            assert not near.any()
+    assert said_no > 500 and said_yes > 500

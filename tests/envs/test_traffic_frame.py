@@ -283,3 +283,98 @@ def test_an_ego_standing_across_the_lane_round_a_bend_leads_the_npc() -> None:
     gap, lead_v = [1e6], [0.0]
     tm._ego_leads(gap, lead_v, ego)
     assert gap[0] == pytest.approx(14.0 - 2.4 - 2.5, abs=0.5) and lead_v[0] == 0.0
+
+
+def _synthetic_paths(seed: int) -> list[RoutePath]:
+    """Intersection routes, plus a route that doubles back on itself (sharp turns at its vertices)."""
+    tm = _manager(6, seed)
+    paths = [veh.path for veh in tm.vehicles]
+    env = IntersectionEnv(config={"vehicles_count": 0, "judge": False})
+    env.reset(seed=seed)
+    g = env.graph
+    out_and_back = [e.index for e in g.edges if e.kind.name == "LANE"][:1]
+    rev = [e.index for e in g.edges if e.kind.name == "LANE" and e.src == g.edges[out_and_back[0]].dst]
+    if rev:
+        paths.append(RoutePath(g, out_and_back + rev[:1]))
+    return paths
+
+
+def _distance_to_path(path: RoutePath, x: float, y: float) -> float:
+    rx, ry = x - path._ax, y - path._ay
+    t = np.clip((rx * path._sx + ry * path._sy) / path._l2, 0.0, 1.0)
+    return float(np.sqrt(((rx - path._sx * t) ** 2 + (ry - path._sy * t) ** 2).min()))
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_clearance_bound_is_below_the_distance_to_the_path(seed: int) -> None:
+    """``clearance_lb_m`` never exceeds the distance to the path, and is close to it (within a cell) below the cap:
+    on the path, beside it, far away, on cell borders."""
+    rng = np.random.default_rng(seed)
+    for path in _synthetic_paths(seed):
+        for _ in range(300):
+            x, y, h = path.pose_at(float(rng.uniform(-5.0, path.length_m + 5.0)))
+            off = float(rng.choice([0.0, rng.uniform(-3.0, 3.0), rng.uniform(-30.0, 30.0)]))
+            px, py = x - math.sin(h) * off, y + math.cos(h) * off
+            if rng.random() < 0.2:
+                px, py = float(np.round(px * 2.0) / 2.0), float(np.round(py * 2.0) / 2.0)  # on cell borders
+            d = _distance_to_path(path, px, py)
+            lb = path.clearance_lb_m(px, py)
+            assert 0.0 <= lb <= d
+            assert lb >= min(d, 8.0) - 0.71
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_surely_off_agrees_with_the_projection(seed: int) -> None:
+    """Where ``surely_off`` says so, the hinted projection has a lateral offset of at least the reach or a station of
+    at most ``after_m``: beside the paths, round their turns, past their ends, and where they double back."""
+    rng = np.random.default_rng(seed)
+    certified = 0
+    for path in _synthetic_paths(seed):
+        for _ in range(400):
+            s = float(rng.uniform(-5.0, path.length_m + 5.0))
+            x, y, h = path.pose_at(s)
+            off = float(rng.choice([rng.uniform(-3.0, 3.0), rng.uniform(-8.0, 8.0), rng.uniform(-25.0, 25.0)]))
+            along = float(rng.uniform(-10.0, 10.0)) if rng.random() < 0.3 else 0.0
+            px, py = x - math.sin(h) * off + math.cos(h) * along, y + math.cos(h) * off + math.sin(h) * along
+            after = min(max(s + float(rng.uniform(-25.0, 5.0)), 0.0), path.length_m)
+            hint = after + float(rng.uniform(0.0, 25.0))
+            reach = float(rng.uniform(1.5, 4.5))
+            if path.surely_off(px, py, hint, after, reach):
+                certified += 1
+                s_e, lat = path.project(px, py, hint_m=hint)
+                assert abs(lat) >= reach or s_e <= after
+    assert certified > 300
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_ego_leads_with_the_clearance_bound_are_the_projections(seed: int) -> None:
+    """The ego-lead check with egos beside the NPCs' paths (where the clearance bound passes over the projection)
+    gives the leads of the form that always projects."""
+    tm = _manager(10, seed)
+    tm._s_l, tm._v_l = tm.s.tolist(), tm.v.tolist()
+    rng = np.random.default_rng(10 + seed)
+    skipped = [0]
+    for veh in tm.vehicles:
+        path = veh.path
+        original = path.surely_off
+
+        def counting(*args: float, _f: object = original) -> bool:
+            out = _f(*args)  # type: ignore[operator]
+            skipped[0] += bool(out)
+            return bool(out)
+
+        path.surely_off = counting  # type: ignore[method-assign]
+    for _ in range(400):
+        i = int(rng.integers(len(tm.vehicles)))
+        path = tm.vehicles[i].path
+        s = min(tm._s_l[i] + float(rng.uniform(-5.0, 30.0)), path.length_m + 3.0)
+        x, y, h = path.pose_at(s)
+        off = float(rng.choice([rng.uniform(-8.0, 8.0), rng.uniform(2.0, 5.0), -rng.uniform(2.0, 5.0)]))
+        yaw = h + float(rng.choice([0.0, math.pi / 2, rng.normal(0.0, 0.5)]))
+        ego = EgoView(x - math.sin(h) * off, y + math.cos(h) * off, yaw, float(rng.uniform(0, 10)), 5.0, 2.0, None, 0.0)
+        gap0 = [float(rng.choice([1e6, rng.uniform(0.0, 30.0)])) for _ in tm.vehicles]
+        gap_a, lv_a, gap_b, lv_b = list(gap0), [0.0] * len(gap0), list(gap0), [0.0] * len(gap0)
+        tm._ego_leads(gap_a, lv_a, ego)
+        _ego_leads_reference(tm, gap_b, lv_b, ego)
+        assert (gap_a, lv_a) == (gap_b, lv_b)
+    assert skipped[0] > 100
