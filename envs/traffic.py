@@ -525,6 +525,7 @@ class TrafficManager:
         # change only its own crossing and cursor, which are all its test reads
         crossings, cursor, vehicles = self.crossings, self.cursor, self.vehicles
         lookahead = LOOKAHEAD_M
+        time_s, comfort_l = self.time_s, self._b_l
         for i in range(n):
             k = cursor[i]
             cr_list = crossings[i]
@@ -532,10 +533,26 @@ class TrafficManager:
                 continue
             cr = cr_list[k]
             si = s_l[i]
-            if cr.state == GO or not cr.s_entry_m - si - half_l[i] > lookahead:
-                line = self._rules(i, vehicles[i], si, lead_s[i], ego)
-                if line is not None:
-                    stop_gap[i] = line - si - half_l[i]
+            # the frames in which ``_rules`` changes nothing are decided here, as it decides them (most
+            # frames of most vehicles: on the way to a line, standing out the wait, inside the box)
+            if cr.state == GO:
+                if si - half_l[i] > cr.s_exit_m:
+                    self._rules(i, vehicles[i], si, lead_s[i], ego)  # leaves the intersection: no stop line
+                continue
+            to_line = cr.s_entry_m - si - half_l[i]
+            if to_line > lookahead:
+                continue
+            vi = v_l[i]
+            if cr.stop:
+                if (cr.state == APPROACH and not (vi < 0.1 and to_line < 1.0)) or (
+                        cr.state == WAITING and not time_s - cr.arrival_s >= vehicles[i].idm.stop_wait_s):
+                    stop_gap[i] = cr.s_entry_m - si - half_l[i]
+                    continue
+            elif to_line > vi * vi / (2.0 * comfort_l[i]) + 6.0:
+                continue  # a priority entry beyond braking reach: not decided yet
+            line = self._rules(i, vehicles[i], si, lead_s[i], ego)
+            if line is not None:
+                stop_gap[i] = line - si - half_l[i]
         self._corridor(gap, lead_v, ego)
         s_new, v_new = self._integrate(s_l, v_l, gap, lead_v, v0, stop_gap, speed_cap_accel, dt_s)
         self._set_state(s_new, v_new)
@@ -560,6 +577,10 @@ class TrafficManager:
         """
         s_new, v_out = [], []
         xs, ys, hs, cs, sns = [], [], [], [], []
+        # bound methods and the braking limit as locals: this loop runs per NPC per frame
+        s_add, v_add, x_add, y_add, h_add, c_add, sn_add = (s_new.append, v_out.append, xs.append, ys.append,
+                                                            hs.append, cs.append, sns.append)
+        neg_max = -MAX_DECEL_MPS2
         bisect_right = bisect.bisect_right
         for vi, v0i, gi, lvi, sgi, cap, si, row in zip(v, v0, gap, lead_v, stop_gap, speed_cap_accel, s,
                                                         self._idm_rows, strict=True):
@@ -582,31 +603,31 @@ class TrafficManager:
             else:
                 line = 0.0
             acc = free - inter - line
-            floor = -MAX_DECEL_MPS2 if -MAX_DECEL_MPS2 > cap else cap
+            floor = neg_max if neg_max > cap else cap
             acc = floor if floor < acc else acc
             # hold at a stop line once (almost) stopped there, so IDM's asymptote does not creep
             if sgi < 1.0 and vi < 0.5:
                 acc = -vi / dt_s
-            acc = -MAX_DECEL_MPS2 if -MAX_DECEL_MPS2 > acc else acc
+            acc = neg_max if neg_max > acc else acc
             vn = vi + acc * dt_s
             if vn < 0.0:
                 ds = vi * vi / (2.0 * (1e-9 if 1e-9 > -acc else -acc))
             else:
                 ds = 0.5 * (vi + vn) * dt_s
             sn = si + (0.0 if 0.0 > ds else ds)
-            s_new.append(sn)
-            v_out.append(0.0 if 0.0 > vn else vn)
+            s_add(sn)
+            v_add(0.0 if 0.0 > vn else vn)
             clamped = 0.0 if 0.0 > sn else sn
             g = off + (length if length < clamped else clamped)
             k = bisect_right(cum_b, g) - 1
             k = 0 if 0 > k else k
             k = hi if hi < k else k
             d = g - cum_b[k]
-            xs.append(px[k] + pc[k] * d)
-            ys.append(py[k] + ps[k] * d)
-            hs.append(ph[k])
-            cs.append(pc[k])
-            sns.append(ps[k])
+            x_add(px[k] + pc[k] * d)
+            y_add(py[k] + ps[k] * d)
+            h_add(ph[k])
+            c_add(pc[k])
+            sn_add(ps[k])
         self._x, self._y, self._h, self._cos, self._sin = xs, ys, hs, cs, sns
         self._xy_arr = self._heading_arr = None
         return s_new, v_out
