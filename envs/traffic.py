@@ -518,11 +518,30 @@ class TrafficManager:
                     if d < 40.0:
                         speed_cap_accel[i] = (nxt * nxt - vi * vi) / (2.0 * max(d, 0.5))
             i += 1
-        # intersection rules, in vehicle order (a go reserves lanes for the vehicles after it); only
-        # vehicles with a crossing in reach or under way can change any rule state this frame
+        stop_gap = self._rule_stops(s_l, v_l, lead_s, ego)
+        self._corridor(gap, lead_v, ego)
+        s_new, v_new = self._integrate(s_l, v_l, gap, lead_v, v0, stop_gap, speed_cap_accel, dt_s)
+        self._set_state(s_new, v_new)
+        self._pose_of = self._s_version  # ``_integrate`` set the poses at these stations
+        done = [i for i, (si, li) in enumerate(zip(s_new, self._len_l, strict=True)) if si >= li - 0.5]
+        ego_hits = self._collisions(ego)
+        # what the env records of a contact, taken before an NPC that ends its route this frame is removed
+        index = {self.vehicles[i].vehicle_id: i for i in range(n)} if ego_hits else {}
+        self.hit_states = {vid: (v_new[index[vid]], self._x[index[vid]], self._y[index[vid]]) for vid in ego_hits}
+        if done:
+            self.remove(done)
+            self._positions()
+        return ego_hits
+
+    def _rule_stops(self, s_l: list[float], v_l: list[float], lead_s: list[float], ego: EgoView | None
+                    ) -> list[float]:
+        """Each NPC's distance to the stop line its intersection rules hold it at (1e6 where none)."""
+        # in vehicle order (a go reserves lanes for the vehicles after it); only vehicles with a crossing in
+        # reach or under way can change any rule state this frame, and a vehicle's rules change only its own
+        # crossing and cursor, which are all the tests below read
+        n = len(s_l)
+        half_l = self._half_l
         stop_gap = [1e6] * n
-        # the candidates of ``_rule_candidates``, each tested just before its rules run: a vehicle's rules
-        # change only its own crossing and cursor, which are all its test reads
         crossings, cursor, vehicles = self.crossings, self.cursor, self.vehicles
         lookahead = LOOKAHEAD_M
         time_s, comfort_l = self.time_s, self._b_l
@@ -553,19 +572,7 @@ class TrafficManager:
             line = self._rules(i, vehicles[i], si, lead_s[i], ego)
             if line is not None:
                 stop_gap[i] = line - si - half_l[i]
-        self._corridor(gap, lead_v, ego)
-        s_new, v_new = self._integrate(s_l, v_l, gap, lead_v, v0, stop_gap, speed_cap_accel, dt_s)
-        self._set_state(s_new, v_new)
-        self._pose_of = self._s_version  # ``_integrate`` set the poses at these stations
-        done = [i for i, (si, li) in enumerate(zip(s_new, self._len_l, strict=True)) if si >= li - 0.5]
-        ego_hits = self._collisions(ego)
-        # what the env records of a contact, taken before an NPC that ends its route this frame is removed
-        index = {self.vehicles[i].vehicle_id: i for i in range(n)} if ego_hits else {}
-        self.hit_states = {vid: (v_new[index[vid]], self._x[index[vid]], self._y[index[vid]]) for vid in ego_hits}
-        if done:
-            self.remove(done)
-            self._positions()
-        return ego_hits
+        return stop_gap
 
     def _integrate(self, s: list[float], v: list[float], gap: list[float], lead_v: list[float], v0: list[float],
                    stop_gap: list[float], speed_cap_accel: list[float], dt_s: float) -> tuple[list[float], list[float]]:
@@ -575,8 +582,13 @@ class TrafficManager:
 
         The same IEEE operations as the array form (the power is libm's ``pow`` either way).
         """
-        s_new, v_out = [], []
-        xs, ys, hs, cs, sns = [], [], [], [], []
+        s_new: list[float] = []
+        v_out: list[float] = []
+        xs: list[float] = []
+        ys: list[float] = []
+        hs: list[float] = []
+        cs: list[float] = []
+        sns: list[float] = []
         # bound methods and the braking limit as locals: this loop runs per NPC per frame
         s_add, v_add, x_add, y_add, h_add, c_add, sn_add = (s_new.append, v_out.append, xs.append, ys.append,
                                                             hs.append, cs.append, sns.append)

@@ -5,6 +5,7 @@ Everything is numpy over arrays of boxes so that a frame costs O(objects) array 
 
 from __future__ import annotations
 
+import bisect
 import math
 
 import numpy as np
@@ -50,7 +51,8 @@ def ego_frame(x_m: float, y_m: float, yaw_rad: float, px: FloatArray, py: FloatA
 class Polyline:
     """A polyline with its arc lengths, projecting many points at once."""
 
-    __slots__ = ("_rows", "a", "ax", "ay", "cum", "length_m", "points", "seg", "seg_len", "seg_len2", "sx", "sy")
+    __slots__ = ("_cum_l", "_rows", "_turn_cos", "a", "ax", "ay", "cum", "length_m", "points", "seg", "seg_len",
+                 "seg_len2", "sx", "sy")
 
     def __init__(self, points: FloatArray) -> None:
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
@@ -66,6 +68,26 @@ class Polyline:
         self.ax, self.ay = self.a[:, 0].copy(), self.a[:, 1].copy()
         self.sx, self.sy = self.seg[:, 0].copy(), self.seg[:, 1].copy()
         self._rows: list[tuple[float, float, float, float, float]] | None = None
+        self._turn_cos: float | None = None
+        self._cum_l: list[float] | None = None
+
+    def min_turn_cos(self) -> float:
+        """The smallest cosine of the turn between consecutive segments (1.0 for one segment), less a margin."""
+        if self._turn_cos is None:
+            ux, uy = self.sx / self.seg_len, self.sy / self.seg_len
+            dots = ux[:-1] * ux[1:] + uy[:-1] * uy[1:]
+            self._turn_cos = float(dots.min()) - 1e-9 if len(dots) else 1.0
+        return self._turn_cos
+
+    def point_at(self, station_m: float) -> tuple[float, float]:
+        """The point at an arc length along the line, the first segment extended before its start (a bound's
+        reference point, not a value any result is made of)."""
+        cum = self._cum_l
+        if cum is None:
+            cum = self._cum_l = self.cum.tolist()
+        i = min(max(bisect.bisect_right(cum, station_m) - 1, 0), len(cum) - 2)
+        f = (station_m - cum[i]) / float(self.seg_len[i])
+        return float(self.ax[i]) + f * float(self.sx[i]), float(self.ay[i]) + f * float(self.sy[i])
 
     def project_points(self, px: list[float], py: list[float]) -> tuple[list[float], list[float]]:
         """(stations, offsets) of :meth:`project` for a few points, on Python floats.

@@ -701,11 +701,57 @@ def _objects(snap: WorldSnapshot) -> tuple[np.ndarray, FloatArray, FloatArray, F
     return ids, arr[:, 0], arr[:, 1], yaw, arr[:, 3], arr[:, 4], arr[:, 5], veh
 
 
+_LEAD_PIECE_M = 10.0  # station pieces of the corridor ahead that :func:`_lead_candidates` tests objects against
+_LEAD_MARGIN_M = 1e-4  # far above the rounding of stations and offsets on map coordinates (~1e-12 m)
+
+
+def _lead_candidates(corridor: Corridor, ego_s: float, ego_len: float, ox: list[float], oy: list[float],
+                     olen: list[float], range_m: float) -> list[int] | None:
+    """The objects (indices, in order) that :func:`_lead` may pick; ``None`` where the line turns too sharply to tell.
+
+    A lead's station is in ``(ego_s, ego_s + range + half lengths]`` (and on the line), so the foot of its
+    projection is on that part of the line, at most half a piece from the point at its piece's middle station
+    (arc length bounds distance); the object is within the half width of its foot where the foot is inside a
+    segment or on the first segment's extension, and within the half width over the cosine of the turn where
+    the foot is a vertex between two segments. Objects farther from every piece's middle are not leads: most
+    frames none is near, and the projection of all objects on the corridor is skipped.
+    """
+    line = corridor.line
+    cos_turn = line.min_turn_cos()
+    if not cos_turn > 0.1:
+        return None
+    if not ego_s < line.length_m:
+        return []  # no station can be both past the ego and on the line
+    end = min(ego_s + range_m + (ego_len + max(olen)) / 2.0 + _LEAD_MARGIN_M, line.length_m)
+    side = corridor.half_width_m / cos_turn + _LEAD_MARGIN_M
+    pieces = []
+    a = ego_s
+    while a < end:
+        b = min(a + _LEAD_PIECE_M, end)
+        px, py = line.point_at(0.5 * (a + b))
+        r = side + 0.5 * (b - a) + _LEAD_MARGIN_M
+        pieces.append((px, py, r * r))
+        a = b
+    return [j for j, (x, y) in enumerate(zip(ox, oy, strict=True))
+            if any((x - px) * (x - px) + (y - py) * (y - py) <= r2 for px, py, r2 in pieces)]
+
+
 def _lead(corridor: Corridor, ego_s: float, ego_len: float, ids: np.ndarray, ox: FloatArray, oy: FloatArray,
           oyaw: FloatArray, ov: FloatArray, olen: FloatArray, range_m: float) -> darpa.Lead | None:
-    """The nearest object ahead in the corridor (centre within half a lane width), standing or driving along it."""
+    """The nearest object ahead in the corridor (centre within half a lane width), standing or driving along it.
+
+    Only the objects :func:`_lead_candidates` leaves are projected (each object's values do not depend on the
+    others, and the pick is the first nearest in order either way).
+    """
     if not len(ids):
         return None
+    near = _lead_candidates(corridor, ego_s, ego_len, ox.tolist(), oy.tolist(), olen.tolist(), range_m)
+    if near is not None:
+        if not near:
+            return None
+        if len(near) < len(ids):
+            sub = np.array(near, dtype=np.int64)
+            ids, ox, oy, oyaw, ov, olen = ids[sub], ox[sub], oy[sub], oyaw[sub], ov[sub], olen[sub]
     s, o, h = corridor.line.project(ox, oy)
     gap = s - ego_s - (ego_len + olen) / 2.0
     same = (np.abs(wrap(oyaw - h)) < math.radians(45)) | (ov < 0.5)

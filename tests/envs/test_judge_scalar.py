@@ -189,3 +189,61 @@ def test_ttc_skip_only_where_no_step_comes_near(seed: int) -> None:
             said_no += 1
             assert not near.any()
     assert said_no > 500 and said_yes > 500
+
+
+def _lead_all(corridor: object, ego_s: float, ego_len: float, ids: np.ndarray, ox: np.ndarray, oy: np.ndarray,
+              oyaw: np.ndarray, ov: np.ndarray, olen: np.ndarray, range_m: float) -> object:
+    """``_lead`` before the candidate filter: every object projected on the corridor."""
+    from envs.judge import darpa
+
+    line = corridor.line  # type: ignore[attr-defined]
+    s, o, h = line.project(ox, oy)
+    gap = s - ego_s - (ego_len + olen) / 2.0
+    same = (np.abs(wrap(oyaw - h)) < math.radians(45)) | (ov < 0.5)
+    ok = (np.abs(o) <= corridor.half_width_m) & (s > ego_s) & (gap <= range_m) & same & (s <= line.length_m)  # type: ignore[attr-defined]
+    if not ok.any():
+        return None
+    k = int(np.flatnonzero(ok)[np.argmin(gap[ok])])
+    return darpa.Lead(int(ids[k]), float(gap[k]), float(ov[k]), float(olen[k]), float(s[k]))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_lead_with_candidates_is_the_full_projection(seed: int) -> None:
+    """The lead picked from the candidate objects is the one picked from all: straight, curved, kinked and
+    doubling-back corridors, objects on and beside them, at the range's end, before and past the line's ends."""
+    from envs.judge._map import Corridor
+    from envs.judge.core import _lead
+
+    rng = np.random.default_rng(seed)
+    found = 0
+    for shape in range(60):
+        n = int(rng.integers(2, 60))
+        u = np.linspace(0.0, 1.0, n)
+        if shape % 4 == 0:
+            pts = np.column_stack([u * rng.uniform(20, 150), np.zeros(n)])
+        elif shape % 4 == 1:
+            a = rng.uniform(0.5, 4.0) * u
+            r = rng.uniform(8, 40)
+            pts = np.column_stack([r * np.sin(a), r * (1 - np.cos(a))])
+        elif shape % 4 == 2:
+            pts = np.cumsum(rng.normal(0, 1, (n, 2)) + np.array([3.0, 0.0]), axis=0)
+        else:
+            half = n // 2 + 1
+            pts = np.column_stack([np.concatenate([np.arange(half), np.arange(n - half)[::-1]]) * 2.0, np.zeros(n)])
+        line = Polyline(pts.astype(float))
+        corridor = Corridor(line, 0, float(rng.uniform(1.5, 2.5)))
+        for _ in range(30):
+            m = int(rng.integers(1, 9))
+            st = rng.uniform(-10.0, line.length_m + 10.0, m)
+            xy = np.array([line.point_at(float(v)) for v in st])
+            side = rng.choice([0.0, 1.0, 2.5, 10.0], m) * rng.uniform(-1, 1, m)
+            heading = rng.uniform(-math.pi, math.pi, m)
+            ox = xy[:, 0] - np.sin(heading) * side + rng.normal(0, 0.3, m)
+            oy = xy[:, 1] + np.cos(heading) * side + rng.normal(0, 0.3, m)
+            args = (corridor, float(rng.uniform(-2.0, line.length_m)), 5.0, np.arange(m, dtype=np.int64) + 1, ox, oy,
+                    rng.uniform(-math.pi, math.pi, m), rng.choice([0.0, 5.0], m), rng.uniform(4.3, 5.0, m),
+                    float(rng.choice([10.0, 60.0])))
+            want = _lead_all(*args)
+            assert _lead(*args) == want
+            found += want is not None
+    assert found > 100
