@@ -40,10 +40,12 @@ class _GraphCaches:
     candidates), shared by every episode on the same graph object: an env keeps its graph across
     resets, and each episode's judge would otherwise build the same bundles again."""
 
-    __slots__ = ("bundles", "candidates", "graph_ref", "lines")
+    __slots__ = ("areas", "bundles", "candidates", "graph_ref", "lines")
 
     def __init__(self, graph: RoadGraph) -> None:
         self.graph_ref = weakref.ref(graph)
+        # drivable tolerance -> (the union of areas, the zone polygons), see ``MapIndex._build_areas``
+        self.areas: dict[float, tuple[Any, dict[int, Polygon]]] = {}
         self.lines: dict[int, Polyline] = {}
         self.bundles: dict[tuple[int, ...], tuple[PolylineBundle, FloatArray]] = {}
         self.candidates: dict[int, tuple[int, ...]] = {}
@@ -320,14 +322,25 @@ class MapIndex:
 
     # --- drivable area --------------------------------------------------------------------------
     def _build_areas(self) -> None:
+        """The drivable areas besides lanes (zones, spots, intersection boxes, zone connections), united, and the
+        zone polygons: from the graph and the tolerance alone, so built once per graph and tolerance (the
+        union costs more than many frames) and shared read-only by every episode's index."""
+        shared = _caches_of(self.graph).areas
+        key = float(self.p.drivable_tolerance_m)
+        cached = shared.get(key)
+        if cached is None:
+            cached = shared[key] = self._union_areas()
+        self.area, self.zone_polys = cached
+
+    def _union_areas(self) -> tuple[Any, dict[int, Polygon]]:
         g = self.graph
         tol = self.p.drivable_tolerance_m
         polys: list[Polygon] = []
-        self.zone_polys: dict[int, Polygon] = {}
+        zone_polys: dict[int, Polygon] = {}
         for zone in g.zones.values():
             if len(zone.perimeter_xy_m) >= 3:
                 poly = Polygon(zone.perimeter_xy_m).buffer(0)
-                self.zone_polys[zone.zone_id] = poly
+                zone_polys[zone.zone_id] = poly
                 polys.append(poly)
             for n, (a, b) in zone.spots.items():
                 pa, pb = np.array(g.nodes[a].xy), np.array(g.nodes[b].xy)
@@ -349,11 +362,12 @@ class MapIndex:
         for e in g.edges:  # the way from a lane to a zone's perimeter point and back out is road too
             if e.kind is EdgeKind.ZONE and {e.src, e.dst} & lane_nodes:
                 polys.append(LineString(e.polyline).buffer(2 * DEFAULT_HALF_WIDTH_M))
-        self.area = shapely.union_all([p.buffer(tol) for p in polys]) if polys else None
-        if self.area is not None:
-            shapely.prepare(self.area)
-        for poly in self.zone_polys.values():
+        area = shapely.union_all([p.buffer(tol) for p in polys]) if polys else None
+        if area is not None:
+            shapely.prepare(area)
+        for poly in zone_polys.values():
             shapely.prepare(poly)
+        return area, zone_polys
 
     def in_areas(self, xs: FloatArray, ys: FloatArray) -> np.ndarray:
         if self.area is None:

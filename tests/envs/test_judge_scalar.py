@@ -247,3 +247,20 @@ def test_lead_with_candidates_is_the_full_projection(seed: int) -> None:
             assert _lead(*args) == want
             found += want is not None
     assert found > 100
+
+
+def test_drivable_areas_are_built_once_per_graph_and_tolerance() -> None:
+    """Every episode's index on one graph shares the united areas (a fresh union is the same shape); another
+    tolerance gets its own."""
+    import dataclasses
+
+    g = sample_graph()
+    a = MapIndex(g, sample_mission((1,)), None, JudgeParams())
+    b = MapIndex(g, sample_mission((1,)), None, JudgeParams())
+    assert a.area is b.area and a.zone_polys is b.zone_polys
+    fresh, zones = a._union_areas()
+    assert fresh is not None and a.area is not None and fresh.equals(a.area)
+    assert zones.keys() == a.zone_polys.keys()
+    wider = dataclasses.replace(JudgeParams(), drivable_tolerance_m=JudgeParams().drivable_tolerance_m + 1.0)
+    c = MapIndex(g, sample_mission((1,)), None, wider)
+    assert c.area is not a.area and c.area is not None and c.area.area > a.area.area
