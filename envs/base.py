@@ -284,8 +284,11 @@ class AnnieAbstractEnv(AbstractEnv):
         if action is not None:
             self.action_type.act(action)
         ego = self.vehicle
+        # the per-frame hooks that most frames have nothing for are guarded here, by the same tests they
+        # begin with (a method call per hook per frame is a measurable part of a frame)
         for _ in range(frames):
-            self._process_events()
+            if self._events:
+                self._process_events()
             if self.paused or ego.crashed:
                 cmd = ego.brake_command()
             else:
@@ -294,12 +297,16 @@ class AnnieAbstractEnv(AbstractEnv):
             self.sim_time_s += dt
             view = self.ego_view()
             hits = self.traffic.step(dt, view)
-            self._register_hits(hits)
-            self._obstacle_hits()
+            if hits:
+                self._register_hits(hits)
+            if self.parked or self.obstacles:
+                self._obstacle_hits()
             self._spawn(dt)
-            self._track_checkpoints()
+            if self.checkpoint_index < len(self._checkpoint_xy):
+                self._track_checkpoints()
             self.steps += 1
-            self._automatic_rendering()
+            if self.viewer is not None:
+                self._automatic_rendering()
         self.enable_auto_render = False
 
     def ego_view(self) -> EgoView:

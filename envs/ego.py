@@ -63,9 +63,10 @@ class EgoVehicle(Vehicle):
         self.apply(self.last_command, dt)
 
     def state(self) -> EgoState:
-        s = self.plant.ego_state()
-        return EgoState(pose=s.pose, speed_mps=s.speed_mps, accel_mps2=s.accel_mps2, yaw_rate_rps=s.yaw_rate_rps,
-                        gear=s.gear, length_m=self.LENGTH, width_m=self.WIDTH)
+        # ``plant.ego_state()`` with this footprint, built once (the controller asks every control period)
+        p = self.plant
+        return EgoState(pose=p.pose, speed_mps=p.speed_mps, accel_mps2=p.accel_x_mps2, yaw_rate_rps=p.yaw_rate_rps,
+                        gear=p.gear, length_m=self.LENGTH, width_m=self.WIDTH)
 
     @property
     def pose(self) -> Pose2D:
