@@ -501,23 +501,7 @@ class TrafficManager:
         self._update_ego_registry(ego)
         s_l, v_l = self._s_list, self._v_list  # replaced, never changed in place, at the end of the frame
         self._s_l, self._v_l = s_l, v_l
-        half_l = self._half_l
-        gap, lead_v, lead_s = self._route_leaders(ego, s_l, v_l)
-        # speed: the edge's limit, slower through turns, braking ahead of a slower edge (the caps of
-        # every route edge are fixed at spawn, see ``_caps``)
-        v0 = []
-        speed_cap_accel = [math.inf] * n
-        i = 0
-        for k0, caps, v0s, starts in zip(self._edge_k_list, self._caps, self._v0_l, self._starts_l, strict=True):
-            v0.append(v0s[k0])
-            if k0 + 1 < len(caps):
-                nxt = caps[k0 + 1]
-                vi = v_l[i]
-                if vi > nxt:
-                    d = starts[k0 + 1] - s_l[i] - half_l[i]
-                    if d < 40.0:
-                        speed_cap_accel[i] = (nxt * nxt - vi * vi) / (2.0 * max(d, 0.5))
-            i += 1
+        gap, lead_v, lead_s, v0, speed_cap_accel = self._route_leaders(ego, s_l, v_l)
         stop_gap = self._rule_stops(s_l, v_l, lead_s, ego)
         self._corridor(gap, lead_v, ego)
         s_new, v_new = self._integrate(s_l, v_l, gap, lead_v, v0, stop_gap, speed_cap_accel, dt_s)
@@ -644,9 +628,44 @@ class TrafficManager:
         self._xy_arr = self._heading_arr = None
         return s_new, v_out
 
+    def _on_routes(self, s: list[float], v: list[float]
+                   ) -> tuple[list[int], dict[int, list[tuple[int, float, float, float]]], float, list[float],
+                              list[float]]:
+        """Each NPC on its route: (position of its edge in the route, edge -> [(NPC, station on the edge, speed,
+        length)], the lowest station on an edge (0 or below), desired speed, speed-cap acceleration)."""
+        lengths, halves = self._length_l, self._half_l
+        edge_k = []
+        occ: dict[int, list[tuple[int, float, float, float]]] = {}
+        low = 0.0  # the lowest station on its edge of any candidate, for the leaders' cut-off
+        bisect_right = bisect.bisect_right
+        v0: list[float] = []
+        speed_cap_accel = [math.inf] * len(s)
+        i = 0
+        for starts, edges, si, vi, li, hi, caps, v0s in zip(self._starts_l, self._edges_l, s, v, lengths, halves,
+                                                            self._caps, self._v0_l, strict=True):
+            k = bisect_right(starts, si) - 1 if len(starts) > 1 else 0
+            k = 0 if 0 > k else k  # max(k, 0)
+            edge_k.append(k)
+            on_edge = si - starts[k]
+            low = on_edge if on_edge < low else low  # min(low, on_edge)
+            occ.setdefault(edges[k], []).append((i, on_edge, vi, li))
+            v0.append(v0s[k])
+            if k + 1 < len(caps):
+                nxt = caps[k + 1]
+                if vi > nxt:  # braking ahead of a slower edge
+                    d = starts[k + 1] - si - hi
+                    if d < 40.0:
+                        speed_cap_accel[i] = (nxt * nxt - vi * vi) / (2.0 * max(d, 0.5))
+            i += 1
+        return edge_k, occ, low, v0, speed_cap_accel
+
     def _route_leaders(self, ego: EgoView | None, s: list[float], v: list[float]
-                       ) -> tuple[list[float], list[float], list[float]]:
-        """(gap, leader speed, leader rear station) of every NPC from the edges it is about to drive.
+                       ) -> tuple[list[float], list[float], list[float], list[float], list[float]]:
+        """(gap, leader speed, leader rear station, desired speed, speed-cap acceleration) of every NPC: the
+        leaders from the edges it is about to drive, the speeds from the edge it is on (found in the same pass).
+
+        Desired speed: the edge's limit, slower through turns (the caps of every route edge are fixed at
+        spawn, see ``_caps``); the cap acceleration brakes ahead of a slower next edge (``inf`` for none).
 
         Candidates are the other NPCs and the ego on those edges, and blockades on them; the first
         strictly nearest wins. A scan over Python floats: with tens of NPCs this beats an
@@ -655,20 +674,8 @@ class TrafficManager:
         lengths = self._length_l
         halves = self._half_l
         n = len(s)
-        edge_k = []
-        occ: dict[int, list[tuple[int, float, float, float]]] = {}
-        low = 0.0  # the lowest station on its edge of any candidate, for the cut-off below
-        bisect_right = bisect.bisect_right
+        edge_k, occ, low, v0, speed_cap_accel = self._on_routes(s, v)
         all_starts, all_edges = self._starts_l, self._edges_l
-        i = 0
-        for starts, edges, si, vi, li in zip(all_starts, all_edges, s, v, lengths, strict=True):
-            k = bisect_right(starts, si) - 1 if len(starts) > 1 else 0
-            k = 0 if 0 > k else k  # max(k, 0)
-            edge_k.append(k)
-            on_edge = si - starts[k]
-            low = on_edge if on_edge < low else low  # min(low, on_edge)
-            occ.setdefault(edges[k], []).append((i, on_edge, vi, li))
-            i += 1
         longest = max(lengths)
         if ego is not None and ego.edge is not None:
             occ.setdefault(ego.edge, []).append((-1, ego.station_m, max(ego.speed_mps, 0.0), ego.length_m))
@@ -677,7 +684,6 @@ class TrafficManager:
         for spans in blockades.values():
             low = min([low, *(a for a, _b in spans)])
         half_longest = longest / 2
-        self._edge_k_list = edge_k
         gap = [1e6] * n
         lead_v = [0.0] * n
         inf = math.inf
@@ -711,7 +717,7 @@ class TrafficManager:
                             g, lv, ls = st - si - hi, 0.0, st
             gap[i], lead_v[i], lead_s[i] = g, lv, ls
             i += 1
-        return gap, lead_v, lead_s
+        return gap, lead_v, lead_s, v0, speed_cap_accel
 
     def _cap(self, edge: int, idm: IDMParams) -> float:
         e = self.graph.edges[edge]
