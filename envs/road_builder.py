@@ -414,10 +414,11 @@ class RoutePath:
     def _clearance_tile(self, tx: int, ty: int) -> list[float]:
         """The lower bounds of one tile's cells, row by row (see :meth:`clearance_lb_m`), capped at
         ``_CLEAR_CAP_M`` (a smaller bound is still a bound): only runs of segments whose bounding circle
-        comes within the cap (plus the tile's and the circle's radii) of the tile's centre can matter."""
+        comes within the cap (plus the tile's, a cell's and the circle's radii) of the tile's centre can
+        matter; every other segment is farther than the cap from every point of the tile."""
         side_m = _CLEAR_TILE_CELLS * _CLEAR_CELL_M
         tcx, tcy = (tx + 0.5) * side_m, (ty + 0.5) * side_m
-        reach_m = _CLEAR_CAP_M + side_m * math.sqrt(0.5)
+        reach_m = _CLEAR_CAP_M + (side_m + _CLEAR_CELL_M) * math.sqrt(0.5) + 1e-6
         rows = self._rows()
         chunks = self._chunks
         if chunks is None:

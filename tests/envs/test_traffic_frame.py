@@ -321,6 +321,11 @@ def test_clearance_bound_is_below_the_distance_to_the_path(seed: int) -> None:
             lb = path.clearance_lb_m(px, py)
             assert 0.0 <= lb <= d
             assert lb >= min(d, 8.0) - 0.71
+        for _ in range(300):  # about the cap away, where the tiles leave distant runs of segments out
+            x, y, h = path.pose_at(float(rng.uniform(0.0, path.length_m)))
+            off = float(rng.choice([-1.0, 1.0]) * rng.uniform(7.0, 10.0))
+            px, py = x - math.sin(h) * off, y + math.cos(h) * off
+            assert path.clearance_lb_m(px, py) <= _distance_to_path(path, px, py)
 
 
 @pytest.mark.parametrize("seed", range(3))
