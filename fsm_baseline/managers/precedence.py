@@ -17,6 +17,7 @@ from annieway_gym.world.geometry import wrap_angle
 from annieway_gym.world.road_graph import Intersection, RoadGraph
 
 ARRIVAL_MARGIN_S = 0.3  # arrivals this close to the ego's count as later (ties go to the ego's caution)
+FACING_IN_RAD = math.radians(50)  # a vehicle at a line heading within this of the lane's heading waits there
 
 
 @dataclass(slots=True)
@@ -29,6 +30,8 @@ class PrecedenceRegistry:
     register_radius_m: float = 4.0
     stopped_speed_mps: float = 0.5
     waiting: dict[int, int] = field(default_factory=dict)  # object id -> stop node it waits at
+    _lines: list[tuple[int, float, float, float]] | None = field(default=None, init=False, repr=False)
+    _bounds: tuple[float, float, float, float] = field(default=(0.0, 0.0, 0.0, 0.0), init=False, repr=False)
 
     def register(self, objects: Sequence[TrackedObject], arrivals_s: dict[int, float] | None = None,
                  ego_arrival_s: float | None = None) -> None:
@@ -66,15 +69,36 @@ class PrecedenceRegistry:
 
     def stop_line_of(self, obj: TrackedObject) -> int | None:
         """The stop node of this intersection ``obj`` waits at (front near the line, facing in)."""
-        for node_index in self.intersection.stop_entries:
-            node = self.graph.nodes[node_index]
-            fx = obj.pose.x_m + 0.5 * obj.length_m * math.cos(obj.pose.yaw_rad)
-            fy = obj.pose.y_m + 0.5 * obj.length_m * math.sin(obj.pose.yaw_rad)
-            if math.hypot(fx - node.x_m, fy - node.y_m) > self.register_radius_m:
+        lines = self._stop_lines
+        if not lines:
+            return None
+        fx = obj.pose.x_m + 0.5 * obj.length_m * math.cos(obj.pose.yaw_rad)
+        fy = obj.pose.y_m + 0.5 * obj.length_m * math.sin(obj.pose.yaw_rad)
+        r = self.register_radius_m
+        x_lo, y_lo, x_hi, y_hi = self._bounds
+        far = r + 1e-6  # (a margin far above the rounding of these sums)
+        if fx < x_lo - far or fx > x_hi + far or fy < y_lo - far or fy > y_hi + far:
+            return None  # farther than the radius from every line along x or y
+        for node_index, x_m, y_m, heading_rad in lines:
+            dx, dy = fx - x_m, fy - y_m
+            # math.hypot is at least the larger leg: a leg over the radius needs no hypot
+            if abs(dx) > r or abs(dy) > r or math.hypot(dx, dy) > r:
                 continue
-            if abs(wrap_angle(obj.pose.yaw_rad - node.heading_rad)) < math.radians(50):
+            if abs(wrap_angle(obj.pose.yaw_rad - heading_rad)) < FACING_IN_RAD:
                 return node_index
         return None
+
+    @property
+    def _stop_lines(self) -> list[tuple[int, float, float, float]]:
+        """(node, x, y, heading) of each stop entry, in the intersection's order (made once)."""
+        lines = self._lines
+        if lines is None:
+            nodes = self.graph.nodes
+            lines = self._lines = [(n, nodes[n].x_m, nodes[n].y_m, nodes[n].heading_rad)
+                                   for n in self.intersection.stop_entries]
+            xs, ys = [x for _, x, _, _ in lines], [y for _, _, y, _ in lines]
+            self._bounds = (min(xs), min(ys), max(xs), max(ys)) if lines else (0.0, 0.0, 0.0, 0.0)
+        return lines
 
     def update(self, objects: Sequence[TrackedObject]) -> None:
         """Drop registered vehicles that have left their stop line (or are no longer seen)."""

@@ -13,6 +13,7 @@ gap of 10 s plus the crossing time: in dense traffic DARPA's excess-delay rule t
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import math
 import weakref
@@ -102,7 +103,9 @@ class _LaneIndex:
         self.edge_dst = [e.dst for e in graph.edges]
         self.edge_length = [e.length_m for e in graph.edges]
         self._joins: dict[tuple[int, int], bool] = {}
+        self._station_lists: dict[int, list[float]] = {}
         self._near_memo: tuple[tuple[tuple[int, ...], bytes, float], set[int]] | None = None
+        self._segments_memo: tuple[tuple[tuple[int, ...], bytes, float], _NearSegments] | None = None
 
     def best_match(self, pose: Pose2D, max_distance_m: float, heading_weight_m_per_rad: float
                    ) -> tuple[int, float, float] | None:
@@ -186,6 +189,16 @@ class _LaneIndex:
             out[n] = (e, st, er)
         return out
 
+    def first_vertex_at(self, edge: int, station_m: float) -> int:
+        """The first vertex of ``edge`` at or past ``station_m`` (``np.searchsorted``'s left side; a
+        bisection on the stations as floats: numpy's per-call overhead, measured in bench_planner)."""
+        stations = self._station_lists.get(edge)
+        if stations is None:
+            s0 = self.stations.get(edge)
+            s0 = cumulative_length(self.graph.edges[edge].polyline) if s0 is None else s0
+            stations = self._station_lists[edge] = s0.tolist()
+        return bisect.bisect_left(stations, station_m)
+
     def successors(self, node: int) -> list[int]:
         """The lane and connector edges out of ``node``, in the graph's order."""
         out = self._successors.get(node)
@@ -193,6 +206,14 @@ class _LaneIndex:
             out = self._successors[node] = [e for e in self.graph.out_edges[node]
                                             if self.graph.edges[e].kind in (EdgeKind.LANE, EdgeKind.VIRTUAL)]
         return out
+
+    def near_segments(self, ego_path: FloatArray, reach_m: float) -> _NearSegments:
+        """The lane segments near ``ego_path`` (:class:`_NearSegments`), the same as last time for the
+        same path."""
+        key = (ego_path.shape, ego_path.tobytes(), reach_m)
+        if self._segments_memo is None or self._segments_memo[0] != key:
+            self._segments_memo = (key, _NearSegments(self, ego_path.copy(), reach_m))
+        return self._segments_memo[1]
 
     def edges_near(self, points: FloatArray, radius_m: float) -> set[int]:
         """Every edge with a point within ``radius_m`` of one of ``points`` (and possibly a few more).
@@ -271,52 +292,91 @@ def _lane_index(graph: RoadGraph) -> _LaneIndex:
 class _Branch:
     """One predicted path before it is resampled.
 
-    Its vertices: the object's position ``xy``, the vertices of its edge ``edges[0]`` from index
+    Its vertices: the object's position ``xy_m``, the vertices of its edge ``edges[0]`` from index
     ``first_vertex`` on, then each further edge's polyline without its first vertex. ``raw`` marks
-    the off-map line (``xy`` and a point along the object's heading), which is used as it is.
+    the off-map line (``xy_m`` and a point along the object's heading), which is used as it is.
     """
 
-    xy: FloatArray
+    xy_m: tuple[float, float]
     edges: tuple[int, ...]
     first_vertex: int = 0
     raw: FloatArray | None = None
 
+    def vertices(self, graph: RoadGraph) -> FloatArray:
+        """The path's vertices before resampling (the off-map line as it is)."""
+        if self.raw is not None:
+            return self.raw
+        return np.concatenate(self.parts(graph))
+
+    def parts(self, graph: RoadGraph) -> list[FloatArray]:
+        """The vertex arrays that make up :meth:`vertices` (not for the off-map line)."""
+        polylines = [graph.edges[e].polyline for e in self.edges]
+        return [np.array([self.xy_m]), polylines[0][self.first_vertex:], *(line[1:] for line in polylines[1:])]
+
     def line(self, graph: RoadGraph, step_m: float) -> FloatArray:
         if self.raw is not None:
             return self.raw
-        polylines = [graph.edges[e].polyline for e in self.edges]
-        parts = [self.xy[None, :], polylines[0][self.first_vertex:], *(line[1:] for line in polylines[1:])]
-        return resample_polyline(np.vstack(parts), step_m)
+        return resample(np.concatenate(self.parts(graph)), step_m)
+
+
+def resample(points: FloatArray, step_m: float) -> FloatArray:
+    """``resample_polyline``'s points, bit for bit, in fewer numpy calls.
+
+    The same arithmetic element by element: the arc lengths are the sequential sums of ``np.hypot``
+    of the vertex differences, the stations ``linspace``'s ``k * (length / n)`` with the last one
+    the length, the coordinates ``np.interp``'s. ``resample_polyline`` spends most of its time in
+    numpy's per-call overhead on lines of a few dozen vertices (``linspace``, ``column_stack``,
+    measured in bench_planner); a predicted path is resampled once per lane search.
+    """
+    if len(points) < 2:
+        return points.copy()
+    d = points[1:] - points[:-1]
+    s = np.concatenate(([0.0], np.cumsum(np.hypot(d[:, 0], d[:, 1]))))
+    total = s[-1]
+    if total <= 0:
+        return points.copy()
+    n = max(math.ceil(total / step_m), 1)
+    step = total / n
+    if not step > 0.0:
+        return resample_polyline(points, step_m)  # (linspace's other arithmetic for a vanishing step)
+    stations = np.arange(n + 1) * step
+    stations[-1] = total
+    out = np.empty((n + 1, 2))
+    out[:, 0] = np.interp(stations, s, points[:, 0])
+    out[:, 1] = np.interp(stations, s, points[:, 1])
+    return out
 
 
 def _branches(graph: RoadGraph, index: _LaneIndex, obj: TrackedObject, match: tuple[int, float, float] | None,
               horizon_m: float, step_m: float, max_branches: int, first_only: bool) -> list[_Branch]:
     """The paths of :func:`predicted_paths`, in its order, not yet resampled (``match``: the object's
     :meth:`_LaneIndex.best_match` with 4 m and 4 m/rad)."""
-    p0 = np.array([obj.pose.x_m, obj.pose.y_m])
-    if match is None or match[2] > math.radians(60):
+    xy = (obj.pose.x_m, obj.pose.y_m)
+    if match is None or match[2] > MATCH_HEADING_RAD:
+        p0 = np.array(xy)
         d = np.array([math.cos(obj.pose.yaw_rad), math.sin(obj.pose.yaw_rad)])
-        return [_Branch(p0, (), raw=np.vstack([p0, p0 + d * max(horizon_m, step_m)]))]  # its last motion
+        return [_Branch(xy, (), raw=np.vstack([p0, p0 + d * max(horizon_m, step_m)]))]  # its last motion
     edge_id, station, _ = match
     start = graph.edges[edge_id]
-    s0 = index.stations.get(edge_id)
-    s0 = cumulative_length(start.polyline) if s0 is None else s0
-    k = int(np.searchsorted(s0, station, side="left"))  # the vertices at or past the station (s0 ascends)
-    edge_length = index.edge_length
+    k = index.first_vertex_at(edge_id, station)
+    edge_length, edge_dst, successors_of = index.edge_length, index.edge_dst, index.successors
     out: list[_Branch] = []
     stack: list[tuple[tuple[int, ...], float]] = [((edge_id,), float(start.length_m - station))]
     while stack and len(out) < max_branches:
         edges, length = stack.pop()
-        successors = index.successors(index.edge_dst[edges[-1]])
+        successors = successors_of(edge_dst[edges[-1]])
         if length >= horizon_m or not successors:
-            out.append(_Branch(p0, edges, k))
+            out.append(_Branch(xy, edges, k))
             if first_only:
                 return out
             continue
         for e in successors:
             stack.append(((*edges, e), length + edge_length[e]))
-    out.extend(_Branch(p0, edges, k) for edges, _ in stack)
+    out.extend(_Branch(xy, edges, k) for edges, _ in stack)
     return out
+
+
+MATCH_HEADING_RAD = math.radians(60)  # an object more across its best lane than this is off the map
 
 
 def _predicted_lines(graph: RoadGraph, obj: TrackedObject, horizon_m: float, step_m: float,
@@ -360,16 +420,15 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
     vehicle must stop there first (who goes first then is the precedence rule's business).
 
     The result is that of measuring every predicted path (:func:`predicted_paths`) against the
-    ego path. Only a path that can come within the conflict radius is resampled and measured: one
-    whose edges all lie farther from every ego vertex (by the lane index's samples) and whose
-    first segment, from the object to its lane, does too, has no point that close.
+    ego path. Only a path that can come within the conflict radius is measured: one whose edges
+    all lie farther from every ego vertex (by the lane index's samples) and whose first segment,
+    from the object to its lane, does too, has no point that close. The others are measured
+    together (:func:`_first_conflicts`).
     """
-    out: list[Conflict] = []
     stops = np.zeros((0, 2)) if stop_lines_xy_m is None else np.asarray(stop_lines_xy_m, dtype=float).reshape(-1, 2)
     todo = [obj for obj in objects if not (exclude and obj.object_id in exclude)]
     if not todo or not len(ego_path):
-        return out  # (no ego vertex: no distance under any radius)
-    ego_s = cumulative_length(ego_path)
+        return []  # (no ego vertex: no distance under any radius)
     index = _lane_index(graph)
     matches = index.best_matches([obj.pose for obj in todo], 4.0, 4.0)
     reach_m = conflict_radius_m + 0.5 * max(obj.width_m for obj in todo) + NEAR_SLACK_M
@@ -379,7 +438,31 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
         speed = max(obj.speed_mps, 0.0)
         reach = max(speed * horizon_s, 2.0 * conflict_radius_m)
         branches.append(_branches(graph, index, obj, match, reach, 2.0, 8, False))
-    # the first segment of each object's paths (shared by all of them): exactly how near it comes
+    head_near = _heads_near(graph, ego_path, branches, reach_m)
+    jobs: list[_Job] = []
+    for n, obj in enumerate(todo):
+        for branch in branches[n]:
+            if branch.raw is not None or head_near.get(n, True) or index.may_come_near(branch.edges, near_edges):
+                jobs.append(_Job(obj, branch, head_near.get(n), conflict_radius_m + 0.5 * obj.width_m))
+    found = _first_conflicts(graph, index, ego_path, jobs, reach_m, stops)
+    ego_s = cumulative_length(ego_path)
+    out: list[Conflict] = []
+    for job, hit in zip(jobs, found, strict=True):
+        if hit is None:
+            continue
+        i, other_s = hit
+        obj = job.obj
+        speed = max(obj.speed_mps, 0.0)
+        dist = max(other_s - 0.5 * obj.length_m, 0.0)
+        arrival = dist / speed if speed > 0.1 else (0.0 if dist <= conflict_radius_m else math.inf)
+        out.append(Conflict(obj.object_id, float(ego_s[i]), dist, arrival, float(ego_clear_time[i])))
+    return out
+
+
+def _heads_near(graph: RoadGraph, ego_path: FloatArray, branches: list[list[_Branch]], reach_m: float
+                ) -> dict[int, bool]:
+    """Per object (its index in ``branches``): does the first segment of its paths, from it to its
+    lane (shared by all of them), come within ``reach_m`` of an ego vertex? Absent: no such segment."""
     heads, ends = [], []
     for n, bs in enumerate(branches):
         b = bs[0]
@@ -387,29 +470,240 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
         if b.raw is None and line is not None and b.first_vertex < len(line):
             heads.append(n)
             ends.append(line[b.first_vertex])
-    head_near: dict[int, bool] = {}
-    if heads:
-        starts = np.array([branches[n][0].xy for n in heads])
-        gap = _segment_distances(starts, np.array(ends), ego_path).min(axis=1)
-        head_near = dict(zip(heads, (gap < reach_m).tolist(), strict=True))
-    for n, obj in enumerate(todo):
-        speed = max(obj.speed_mps, 0.0)
-        for branch in branches[n]:
-            if not (branch.raw is not None or head_near.get(n, True) or index.may_come_near(branch.edges, near_edges)):
-                continue
-            path = branch.line(graph, 2.0)
-            d = np.hypot(ego_path[:, None, 0] - path[None, :, 0], ego_path[:, None, 1] - path[None, :, 1])
-            close = d < conflict_radius_m + 0.5 * obj.width_m
-            if not close.any():
-                continue
-            i, j = np.argwhere(close)[0]  # the first conflict along the ego path
-            path_s = cumulative_length(path)
-            if len(stops) and _stops_first(path, j, stops, obj, path_s):
-                continue
-            other_s = path_s[j]
-            dist = max(float(other_s) - 0.5 * obj.length_m, 0.0)
-            arrival = dist / speed if speed > 0.1 else (0.0 if dist <= conflict_radius_m else math.inf)
-            out.append(Conflict(obj.object_id, float(ego_s[i]), dist, arrival, float(ego_clear_time[i])))
+    if not heads:
+        return {}
+    starts = np.array([branches[n][0].xy_m for n in heads])
+    gap = _segment_distances(starts, np.array(ends), ego_path).min(axis=1)
+    return dict(zip(heads, (gap < reach_m).tolist(), strict=True))
+
+
+@dataclass(slots=True)
+class _Job:
+    """One predicted path to measure against the ego path."""
+
+    obj: TrackedObject
+    branch: _Branch
+    head_near: bool | None  # its first segment within the prefilter's reach (None: not known)
+    radius_m: float  # closer than this to an ego vertex is a conflict
+
+
+def _first_conflict_of(ego_path: FloatArray, path: FloatArray, job: _Job, stops: FloatArray
+                       ) -> tuple[int, float] | None:
+    """(ego vertex, the other's distance along its path) of the first conflict along the ego path on
+    one resampled path, or None (none, or the vehicle stops at a line first): the plain measurement."""
+    d = np.hypot(ego_path[:, None, 0] - path[None, :, 0], ego_path[:, None, 1] - path[None, :, 1])
+    close = d < job.radius_m
+    if not close.any():
+        return None
+    i, j = np.argwhere(close)[0]
+    path_s = cumulative_length(path)
+    if len(stops) and _stops_first(path, j, stops, job.obj, path_s):
+        return None
+    return int(i), float(path_s[j])
+
+
+def _together(graph: RoadGraph, job: _Job) -> bool:
+    """Can :func:`_first_conflicts` measure this path with the others (a lane path whose every
+    segment it knows)? The rest, e.g. the off-map line, are measured alone."""
+    b = job.branch
+    if b.raw is not None or job.head_near is None or not b.edges:
+        return False
+    if b.first_vertex >= len(graph.edges[b.edges[0]].polyline):
+        return False
+    return all(len(graph.edges[e].polyline) >= 2 for e in b.edges)
+
+
+def _first_conflicts(graph: RoadGraph, index: _LaneIndex, ego_path: FloatArray, jobs: list[_Job],
+                     reach_m: float, stops: FloatArray) -> list[tuple[int, float] | None]:
+    """:func:`_first_conflict_of` of each job's resampled path, the paths measured in one pass.
+
+    A path's points are those of ``_Branch.line`` (the same arithmetic element by element, see
+    :class:`_Resampled`), but only where a conflict can be: a resampled point lies on a segment of
+    its unresampled line, so one on a segment farther than ``reach_m`` from every ego vertex
+    (:class:`_NearSegments`) is closer to none than its radius and is not computed. Only a path
+    with a conflict gets all its points up to the conflict, for the distance along it and the stop
+    lines before it. Measured alone, a path cost a dozen numpy calls on a few dozen points
+    (numpy's per-call overhead, measured in bench_planner); here most calls serve all paths.
+    """
+    out: list[tuple[int, float] | None] = [None] * len(jobs)
+    fast = []
+    for k, job in enumerate(jobs):
+        if _together(graph, job):
+            fast.append(k)
+        else:
+            out[k] = _first_conflict_of(ego_path, job.branch.line(graph, 2.0), job, stops)
+    if not fast:
+        return out
+    near = index.near_segments(ego_path, reach_m)
+    parts: list[FloatArray] = []
+    flags: list[np.ndarray] = []
+    sizes = []
+    for k in fast:
+        b = jobs[k].branch
+        p = b.parts(graph)
+        parts.extend(p)
+        flags.extend(near.vertex_flags(b, bool(jobs[k].head_near)))
+        sizes.append(sum(len(q) for q in p))
+    lines = _Resampled(np.concatenate(parts), np.array(sizes), 2.0)
+    seg_near = np.concatenate(flags)[lines.segment]
+    bad = lines.bad.tolist()
+    if any(bad):
+        seg_near &= ~lines.bad[lines.row]
+    radius = np.array([jobs[k].radius_m for k in fast])
+    cand = np.flatnonzero(seg_near)
+    firsts: dict[int, tuple[int, int]] = {}  # job (in fast) -> (ego vertex, path point) of its first conflict
+    if len(cand):
+        px, py = lines.points(cand)
+        d = np.hypot(ego_path[None, :, 0] - px[:, None], ego_path[None, :, 1] - py[:, None])
+        rows, cols = np.nonzero(d < radius[lines.row[cand]][:, None])
+        if len(rows):
+            who, m = lines.row[cand[rows]], lines.m[cand[rows]]
+            order = np.lexsort((m, cols, who))  # per path the least (ego vertex, point)
+            w = who[order]
+            first = order[np.concatenate(([True], w[1:] != w[:-1]))]
+            firsts = {int(r): (int(i), int(j)) for r, i, j in
+                      zip(who[first].tolist(), cols[first].tolist(), m[first].tolist(), strict=True)}
+    for r, path_s, near_stop in _prefixes(lines, firsts, stops):
+        k = fast[r]
+        if not (len(stops) and _stops_first_by(path_s, near_stop, jobs[k].obj)):
+            out[k] = (firsts[r][0], path_s[-1])
+    for r, k in enumerate(fast):
+        if bad[r]:
+            out[k] = _first_conflict_of(ego_path, jobs[k].branch.line(graph, 2.0), jobs[k], stops)
+    return out
+
+
+class _Resampled:
+    """Unresampled lines laid end to end, and their resampled points (:func:`resample`'s), made on demand.
+
+    Line ``r`` has ``sizes[r]`` vertices from ``offset[r]`` in ``xy``. Its arc lengths ``s`` are
+    ``cumulative_length``'s (the sequential sums of ``np.hypot`` of the vertex differences), summed
+    per line along the rows of a zero-padded array. Its resampled points are at the stations
+    ``m * (length / n)``, the last one the length (``linspace``'s). Point ``p`` of the batch is
+    number ``m[p]`` of line ``row[p]``, at station ``x[p]``; ``vertex[p]`` is the last vertex at or
+    before the station (np.interp's search), ``segment[p]`` the segment the point lies on (both
+    indices into ``xy``).
+    """
+
+    def __init__(self, xy: FloatArray, sizes: np.ndarray, step_m: float) -> None:
+        self.xy = xy
+        n_lines = len(sizes)
+        offset = np.zeros(n_lines, dtype=np.intp)
+        offset[1:] = np.cumsum(sizes)[:-1]
+        d = xy[1:] - xy[:-1]
+        h = np.empty(len(xy))
+        h[1:] = np.hypot(d[:, 0], d[:, 1])
+        h[offset] = 0.0  # (no segment before a line's first vertex)
+        vrow = np.repeat(np.arange(n_lines), sizes)
+        local = np.arange(len(xy)) - offset[vrow]
+        pad = np.zeros((n_lines, int(sizes.max())))
+        pad[vrow, local] = h
+        s = self.s = np.cumsum(pad, axis=1)[vrow, local]
+        last = self.last_vertex = offset + sizes - 1
+        length = s[last]
+        n = np.maximum(np.ceil(length / step_m), 1.0).astype(np.intp)
+        step = length / n
+        self.bad = ~(step > 0.0)  # no length: resample keeps the vertices (measured alone)
+        counts = n + 1
+        start = self.start = np.zeros(n_lines, dtype=np.intp)
+        start[1:] = np.cumsum(counts)[:-1]
+        row = self.row = np.repeat(np.arange(n_lines), counts)
+        m = self.m = np.arange(int(counts.sum())) - start[row]
+        x = self.x = m * step[row]
+        x[start + n] = length
+        vertex = self.vertex = np.empty(len(x), dtype=np.intp)
+        for o, size, a, c in zip(offset.tolist(), sizes.tolist(), start.tolist(), counts.tolist(), strict=True):
+            vertex[a:a + c] = np.searchsorted(s[o:o + size], x[a:a + c], side="right") + (o - 1)
+        self.segment = np.minimum(vertex, last[row] - 1)
+
+    def points(self, p: np.ndarray) -> tuple[FloatArray, FloatArray]:
+        """The coordinates of points ``p``: np.interp's ``slope * (x - s[j]) + f[j]``, or ``f[j]``
+        at a vertex and at the line's end."""
+        j, x, s = self.vertex[p], self.x[p], self.s
+        at_vertex = (j == self.last_vertex[self.row[p]]) | (s[j] == x)
+        j0 = np.minimum(j, self.last_vertex[self.row[p]] - 1)
+        ds, dx = s[j0 + 1] - s[j0], x - s[j0]
+        out = []
+        for f in (self.xy[:, 0], self.xy[:, 1]):
+            slope = np.divide(f[j0 + 1] - f[j0], ds, out=np.zeros(len(p)), where=~at_vertex)
+            out.append(np.where(at_vertex, f[j], slope * dx + f[j0]))
+        return out[0], out[1]
+
+
+_YES, _NO = np.array([True]), np.array([False])
+
+
+class _NearSegments:
+    """Which segments of the lanes come within ``reach_m`` of one ego path's vertices.
+
+    A segment's flag is its exact distance to the nearest ego vertex (``_segment_distances``) under
+    ``reach_m``; an edge the lane index does not find near the path (``edges_near``, a superset of
+    the edges that come that close) has none. Worked out per edge and per joint between edges as
+    paths ask for them, and kept while the ego path stays the same (the ego waiting at its line).
+    """
+
+    def __init__(self, index: _LaneIndex, ego_path: FloatArray, reach_m: float) -> None:
+        self.graph = index.graph
+        self.indexed = index.stations
+        self.ego_path = ego_path
+        self.reach_m = reach_m
+        self.near_edges = index.edges_near(ego_path, reach_m)
+        self._edge: dict[int, np.ndarray] = {}
+        self._join: dict[tuple[int, int], np.ndarray] = {}
+
+    def edge(self, e: int) -> np.ndarray:
+        """Per segment of edge ``e``: near?"""
+        flags = self._edge.get(e)
+        if flags is None:
+            line = self.graph.edges[e].polyline
+            if e in self.near_edges or e not in self.indexed:
+                flags = self._near(line[:-1], line[1:])
+            else:
+                flags = np.zeros(len(line) - 1, dtype=bool)
+            self._edge[e] = flags
+        return flags
+
+    def join(self, prev: int, nxt: int) -> np.ndarray:
+        """The segment from ``prev``'s last vertex to ``nxt``'s second one: near? (one flag)"""
+        flag = self._join.get((prev, nxt))
+        if flag is None:
+            a, b = self.graph.edges[prev].polyline, self.graph.edges[nxt].polyline
+            flag = self._join[(prev, nxt)] = _YES if self._near(a[-1:], b[1:2])[0] else _NO
+        return flag
+
+    def _near(self, a: FloatArray, b: FloatArray) -> np.ndarray:
+        return np.asarray(_segment_distances(a, b, self.ego_path).min(axis=1) < self.reach_m)
+
+    def vertex_flags(self, branch: _Branch, head_near: bool) -> list[np.ndarray]:
+        """Per vertex of the branch's unresampled line (its ``parts``): is the segment from it to the
+        next vertex near? (The last vertex starts none: no.)"""
+        out = [_YES if head_near else _NO]
+        edges = branch.edges
+        for m, e in enumerate(edges):
+            out.append(self.edge(e)[branch.first_vertex if m == 0 else 1:])
+            out.append(self.join(e, edges[m + 1]) if m + 1 < len(edges) else _NO)
+        return out
+
+
+def _prefixes(lines: _Resampled, firsts: dict[int, tuple[int, int]], stops: FloatArray
+              ) -> list[tuple[int, list[float], list[float]]]:
+    """Per line ``r`` with a first conflict at its point ``j``: (``r``, the arc lengths of its resampled
+    points up to ``j`` (``cumulative_length``'s), their distances to the nearest stop line (none
+    without stop lines))."""
+    rows = sorted(firsts)
+    if not rows:
+        return []
+    counts = np.array([firsts[r][1] + 1 for r in rows])
+    offs = np.cumsum(counts) - counts
+    p = np.repeat(lines.start[rows] - offs, counts) + np.arange(int(counts.sum()))
+    x, y = lines.points(p)
+    h = np.hypot(x[1:] - x[:-1], y[1:] - y[:-1]).tolist()
+    near: list[float] = []
+    if len(stops):
+        near = np.hypot(x[:, None] - stops[None, :, 0], y[:, None] - stops[None, :, 1]).min(axis=1).tolist()
+    out = []
+    for r, o, c in zip(rows, offs.tolist(), counts.tolist(), strict=True):
+        out.append((r, [0.0, *itertools.accumulate(h[o:o + c - 1])], near[o:o + c]))
     return out
 
 
@@ -442,6 +736,21 @@ def _stops_first(path: FloatArray, conflict_index: int, stops: FloatArray, obj: 
         return False
     closest = int(k[np.argmin(near[k])])  # where the path crosses the line
     ahead_m = float((cumulative_length(path) if path_s is None else path_s)[closest]) - 0.5 * obj.length_m
+    return _would_stop(ahead_m, obj)
+
+
+def _stops_first_by(path_s_m: list[float], near_stop_m: list[float], obj: TrackedObject) -> bool:
+    """:func:`_stops_first` from the path's arc lengths and each point's distance to the nearest
+    stop line, for the points up to the conflict."""
+    k = [t for t, d in enumerate(near_stop_m) if d < STOP_LINE_RADIUS_M]
+    if not k:
+        return False
+    closest = min(k, key=near_stop_m.__getitem__)  # the first of equals, as np.argmin
+    return _would_stop(path_s_m[closest] - 0.5 * obj.length_m, obj)
+
+
+def _would_stop(ahead_m: float, obj: TrackedObject) -> bool:
+    """Will ``obj``, its front ``ahead_m`` before a stop line, stop there?"""
     v = max(obj.speed_mps, 0.0)
     if v < 0.5:
         return True
