@@ -104,8 +104,8 @@ class _LaneIndex:
         self.edge_length = [e.length_m for e in graph.edges]
         self._joins: dict[tuple[int, int], bool] = {}
         self._station_lists: dict[int, list[float]] = {}
+        self._cells: dict[tuple[int, int, float], np.ndarray] = {}
         self._near_memo: tuple[tuple[tuple[int, ...], bytes, float], set[int]] | None = None
-        self._segments_memo: tuple[tuple[tuple[int, ...], bytes, float], _NearSegments] | None = None
 
     def best_match(self, pose: Pose2D, max_distance_m: float, heading_weight_m_per_rad: float
                    ) -> tuple[int, float, float] | None:
@@ -113,10 +113,9 @@ class _LaneIndex:
         if self.single:  # one-point edges: leave the odd map to the graph's own search
             matches = self.graph.nearest_edges(pose, max_distance_m, heading_weight_m_per_rad)
             return (matches[0].edge, matches[0].station_m, matches[0].heading_error_rad) if matches else None
-        idx = self.tree.query_ball_point([pose.x_m, pose.y_m], r=max_distance_m + 0.5 + 1e-6)
-        if not idx:
+        segs = self.cell_segments(pose.x_m, pose.y_m, max_distance_m)
+        if not len(segs):
             return None
-        segs = _sorted_unique(self.tree_seg[idx])
         p = np.array([pose.x_m, pose.y_m])
         a, seg, seg_len2 = self.a[segs], self.seg[segs], self.seg_len2[segs]
         t = np.minimum(np.maximum(np.einsum("ij,ij->i", p - a, seg) / seg_len2, 0.0), 1.0)  # np.clip's values
@@ -153,16 +152,12 @@ class _LaneIndex:
                 matches = self.graph.nearest_edges(pose, max_distance_m, heading_weight_m_per_rad)
                 out[n] = (matches[0].edge, matches[0].station_m, matches[0].heading_error_rad) if matches else None
             return out
-        xy = np.array([[pose.x_m, pose.y_m] for pose in poses])
-        found = self.tree.query_ball_point(xy, r=max_distance_m + 0.5 + 1e-6)
+        found = [self.cell_segments(pose.x_m, pose.y_m, max_distance_m) for pose in poses]
         counts = [len(hits) for hits in found]
         if not sum(counts):
             return out
-        n_seg = len(self.a)
-        hit_who = np.repeat(np.arange(len(poses)), counts)
-        hits = np.fromiter(itertools.chain.from_iterable(found), dtype=np.intp, count=sum(counts))
-        keys = _sorted_unique(hit_who * n_seg + self.tree_seg[hits])
-        who, segs = keys // n_seg, keys % n_seg
+        xy = np.array([[pose.x_m, pose.y_m] for pose in poses])
+        who, segs = np.repeat(np.arange(len(poses)), counts), np.concatenate(found)
         p = xy[who]
         a, seg, seg_len2 = self.a[segs], self.seg[segs], self.seg_len2[segs]
         t = np.minimum(np.maximum(np.einsum("ij,ij->i", p - a, seg) / seg_len2, 0.0), 1.0)  # np.clip's values
@@ -189,6 +184,30 @@ class _LaneIndex:
             out[n] = (e, st, er)
         return out
 
+    def cell_segments(self, x_m: float, y_m: float, max_distance_m: float) -> np.ndarray:
+        """The segments that may lie within ``max_distance_m`` of a point at (x, y), ascending.
+
+        Those of every point of the same ``CELL_M`` square, from one sample search per square and
+        distance: the segments with a sample within ``max_distance_m`` + 0.5 m (a segment within
+        the distance has one, see ``edges_near``) of some point of the square have one within that
+        plus half the square's diagonal of its centre. More candidates than a search per point
+        finds, but the nearest of each edge within the distance among them is the same; a search
+        per point and cycle cost more than the matching itself (measured in bench_planner).
+        """
+        if not (math.isfinite(x_m) and math.isfinite(y_m)):  # (no square: the point's own search)
+            idx = self.tree.query_ball_point([x_m, y_m], r=max_distance_m + 0.5 + 1e-6)
+            return _sorted_unique(self.tree_seg[idx]) if idx else np.zeros(0, dtype=np.intp)
+        key = (math.floor(x_m / CELL_M), math.floor(y_m / CELL_M), max_distance_m)
+        segs = self._cells.get(key)
+        if segs is None:
+            centre = [(key[0] + 0.5) * CELL_M, (key[1] + 0.5) * CELL_M]
+            idx = self.tree.query_ball_point(centre, r=max_distance_m + 0.5 + CELL_REACH_M)
+            segs = _sorted_unique(self.tree_seg[idx]) if idx else np.zeros(0, dtype=np.intp)
+            if len(self._cells) >= MAX_CELLS:
+                self._cells.clear()
+            self._cells[key] = segs
+        return segs
+
     def first_vertex_at(self, edge: int, station_m: float) -> int:
         """The first vertex of ``edge`` at or past ``station_m`` (``np.searchsorted``'s left side; a
         bisection on the stations as floats: numpy's per-call overhead, measured in bench_planner)."""
@@ -206,14 +225,6 @@ class _LaneIndex:
             out = self._successors[node] = [e for e in self.graph.out_edges[node]
                                             if self.graph.edges[e].kind in (EdgeKind.LANE, EdgeKind.VIRTUAL)]
         return out
-
-    def near_segments(self, ego_path: FloatArray, reach_m: float) -> _NearSegments:
-        """The lane segments near ``ego_path`` (:class:`_NearSegments`), the same as last time for the
-        same path."""
-        key = (ego_path.shape, ego_path.tobytes(), reach_m)
-        if self._segments_memo is None or self._segments_memo[0] != key:
-            self._segments_memo = (key, _NearSegments(self, ego_path.copy(), reach_m))
-        return self._segments_memo[1]
 
     def edges_near(self, points: FloatArray, radius_m: float) -> set[int]:
         """Every edge with a point within ``radius_m`` of one of ``points`` (and possibly a few more).
@@ -266,6 +277,11 @@ class _LaneIndex:
             a, b = self.graph.edges[prev].polyline, self.graph.edges[nxt].polyline
             same = self._joins[key] = bool(len(a) and len(b) and np.array_equal(a[-1], b[0]) and nxt in self.stations)
         return same
+
+
+CELL_M = 4.0  # the squares whose points share their lane-match candidates
+CELL_REACH_M = 0.5 * math.sqrt(2.0) * CELL_M + 1e-6  # a point of a square is this close to its centre, at most
+MAX_CELLS = 50_000  # squares remembered per graph (then forgotten all at once)
 
 
 def _sorted_unique(values: np.ndarray) -> np.ndarray:
@@ -444,7 +460,7 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
         for branch in branches[n]:
             if branch.raw is not None or head_near.get(n, True) or index.may_come_near(branch.edges, near_edges):
                 jobs.append(_Job(obj, branch, head_near.get(n), conflict_radius_m + 0.5 * obj.width_m))
-    found = _first_conflicts(graph, index, ego_path, jobs, reach_m, stops)
+    found = _first_conflicts(graph, ego_path, jobs, reach_m, stops)
     ego_s = cumulative_length(ego_path)
     out: list[Conflict] = []
     for job, hit in zip(jobs, found, strict=True):
@@ -462,19 +478,31 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
 def _heads_near(graph: RoadGraph, ego_path: FloatArray, branches: list[list[_Branch]], reach_m: float
                 ) -> dict[int, bool]:
     """Per object (its index in ``branches``): does the first segment of its paths, from it to its
-    lane (shared by all of them), come within ``reach_m`` of an ego vertex? Absent: no such segment."""
+    lane (shared by all of them), come within ``reach_m`` of an ego vertex? Absent: no such segment.
+
+    A segment farther than ``reach_m`` from the ego path's bounding box along x or y is not near
+    (no distance measured); the others are measured exactly.
+    """
+    (x_lo, y_lo), (x_hi, y_hi) = ego_path.min(axis=0).tolist(), ego_path.max(axis=0).tolist()
+    far_m = reach_m + NEAR_SLACK_M  # (a margin far above the rounding of the box sums)
+    out: dict[int, bool] = {}
     heads, ends = [], []
     for n, bs in enumerate(branches):
         b = bs[0]
         line = graph.edges[b.edges[0]].polyline if b.edges else None
         if b.raw is None and line is not None and b.first_vertex < len(line):
+            (x0, y0), (x1, y1) = b.xy_m, line[b.first_vertex].tolist()
+            if (max(x0, x1) < x_lo - far_m or min(x0, x1) > x_hi + far_m or max(y0, y1) < y_lo - far_m
+                    or min(y0, y1) > y_hi + far_m):
+                out[n] = False
+                continue
             heads.append(n)
-            ends.append(line[b.first_vertex])
-    if not heads:
-        return {}
-    starts = np.array([branches[n][0].xy_m for n in heads])
-    gap = _segment_distances(starts, np.array(ends), ego_path).min(axis=1)
-    return dict(zip(heads, (gap < reach_m).tolist(), strict=True))
+            ends.append((x1, y1))
+    if heads:
+        starts = np.array([branches[n][0].xy_m for n in heads])
+        gap = _segment_distances(starts, np.array(ends), ego_path).min(axis=1)
+        out.update(zip(heads, (gap < reach_m).tolist(), strict=True))
+    return out
 
 
 @dataclass(slots=True)
@@ -513,17 +541,15 @@ def _together(graph: RoadGraph, job: _Job) -> bool:
     return all(len(graph.edges[e].polyline) >= 2 for e in b.edges)
 
 
-def _first_conflicts(graph: RoadGraph, index: _LaneIndex, ego_path: FloatArray, jobs: list[_Job],
-                     reach_m: float, stops: FloatArray) -> list[tuple[int, float] | None]:
+def _first_conflicts(graph: RoadGraph, ego_path: FloatArray, jobs: list[_Job], reach_m: float, stops: FloatArray
+                     ) -> list[tuple[int, float] | None]:
     """:func:`_first_conflict_of` of each job's resampled path, the paths measured in one pass.
 
-    A path's points are those of ``_Branch.line`` (the same arithmetic element by element, see
-    :class:`_Resampled`), but only where a conflict can be: a resampled point lies on a segment of
-    its unresampled line, so one on a segment farther than ``reach_m`` from every ego vertex
-    (:class:`_NearSegments`) is closer to none than its radius and is not computed. Only a path
-    with a conflict gets all its points up to the conflict, for the distance along it and the stop
-    lines before it. Measured alone, a path cost a dozen numpy calls on a few dozen points
-    (numpy's per-call overhead, measured in bench_planner); here most calls serve all paths.
+    The paths' points are those of ``_Branch.line``, made for all paths at once
+    (:class:`_Resampled`). Only the points within ``reach_m`` of the ego path's bounding box can be
+    that close to an ego vertex: only those are measured. Measured alone, a path cost a dozen numpy
+    calls on a few dozen points (numpy's per-call overhead, measured in bench_planner); here the
+    calls serve all paths.
     """
     out: list[tuple[int, float] | None] = [None] * len(jobs)
     fast = []
@@ -534,177 +560,97 @@ def _first_conflicts(graph: RoadGraph, index: _LaneIndex, ego_path: FloatArray, 
             out[k] = _first_conflict_of(ego_path, job.branch.line(graph, 2.0), job, stops)
     if not fast:
         return out
-    near = index.near_segments(ego_path, reach_m)
     parts: list[FloatArray] = []
-    flags: list[np.ndarray] = []
     sizes = []
     for k in fast:
-        b = jobs[k].branch
-        p = b.parts(graph)
+        p = jobs[k].branch.parts(graph)
         parts.extend(p)
-        flags.extend(near.vertex_flags(b, bool(jobs[k].head_near)))
         sizes.append(sum(len(q) for q in p))
-    lines = _Resampled(np.concatenate(parts), np.array(sizes), 2.0)
-    seg_near = np.concatenate(flags)[lines.segment]
-    bad = lines.bad.tolist()
-    if any(bad):
-        seg_near &= ~lines.bad[lines.row]
-    radius = np.array([jobs[k].radius_m for k in fast])
-    cand = np.flatnonzero(seg_near)
-    firsts: dict[int, tuple[int, int]] = {}  # job (in fast) -> (ego vertex, path point) of its first conflict
+    lines = _Resampled(np.concatenate(parts), sizes, 2.0)
+    pts = lines.points
+    (x_lo, y_lo), (x_hi, y_hi) = ego_path.min(axis=0).tolist(), ego_path.max(axis=0).tolist()
+    px, py = pts[:, 0], pts[:, 1]
+    cand = np.flatnonzero((px >= x_lo - reach_m) & (px <= x_hi + reach_m) & (py >= y_lo - reach_m)
+                          & (py <= y_hi + reach_m))
+    firsts: dict[int, tuple[int, int]] = {}  # line -> (ego vertex, path point) of its first conflict
     if len(cand):
-        px, py = lines.points(cand)
-        d = np.hypot(ego_path[None, :, 0] - px[:, None], ego_path[None, :, 1] - py[:, None])
+        radius = np.array([jobs[k].radius_m for k in fast])
+        d = np.hypot(ego_path[None, :, 0] - px[cand, None], ego_path[None, :, 1] - py[cand, None])
         rows, cols = np.nonzero(d < radius[lines.row[cand]][:, None])
         if len(rows):
             who, m = lines.row[cand[rows]], lines.m[cand[rows]]
-            order = np.lexsort((m, cols, who))  # per path the least (ego vertex, point)
+            order = np.lexsort((m, cols, who))  # per line the least (ego vertex, point)
             w = who[order]
             first = order[np.concatenate(([True], w[1:] != w[:-1]))]
-            firsts = {int(r): (int(i), int(j)) for r, i, j in
-                      zip(who[first].tolist(), cols[first].tolist(), m[first].tolist(), strict=True)}
-    for r, path_s, near_stop in _prefixes(lines, firsts, stops):
-        k = fast[r]
-        if not (len(stops) and _stops_first_by(path_s, near_stop, jobs[k].obj)):
-            out[k] = (firsts[r][0], path_s[-1])
+            firsts = {r: (i, j) for r, i, j in zip(who[first].tolist(), cols[first].tolist(), m[first].tolist(),
+                                                   strict=True)}
+    if firsts:
+        d = pts[1:] - pts[:-1]
+        h = np.hypot(d[:, 0], d[:, 1]).tolist()  # (between two lines: unused)
+        near_stop = np.hypot(px[:, None] - stops[None, :, 0], py[:, None] - stops[None, :, 1]).min(axis=1).tolist() \
+            if len(stops) else []
+        for r, (i, j) in firsts.items():
+            if lines.bad[r]:
+                continue
+            a = lines.start[r]
+            path_s = [0.0, *itertools.accumulate(h[a:a + j])]  # cumulative_length's, up to the conflict
+            if not (len(stops) and _stops_first_by(path_s, near_stop[a:a + j + 1], jobs[fast[r]].obj)):
+                out[fast[r]] = (i, path_s[-1])
     for r, k in enumerate(fast):
-        if bad[r]:
+        if lines.bad[r]:
             out[k] = _first_conflict_of(ego_path, jobs[k].branch.line(graph, 2.0), jobs[k], stops)
     return out
 
 
 class _Resampled:
-    """Unresampled lines laid end to end, and their resampled points (:func:`resample`'s), made on demand.
+    """The resampled points (:func:`resample`'s) of unresampled lines laid end to end.
 
     Line ``r`` has ``sizes[r]`` vertices from ``offset[r]`` in ``xy``. Its arc lengths ``s`` are
     ``cumulative_length``'s (the sequential sums of ``np.hypot`` of the vertex differences), summed
     per line along the rows of a zero-padded array. Its resampled points are at the stations
-    ``m * (length / n)``, the last one the length (``linspace``'s). Point ``p`` of the batch is
-    number ``m[p]`` of line ``row[p]``, at station ``x[p]``; ``vertex[p]`` is the last vertex at or
-    before the station (np.interp's search), ``segment[p]`` the segment the point lies on (both
-    indices into ``xy``).
+    ``m * (length / n)``, the last one the length (``linspace``'s), from ``start[r]`` in ``points``;
+    point ``p`` is number ``m[p]`` of line ``row[p]``. The coordinates are np.interp's:
+    ``slope * (x - s[j]) + f[j]`` with ``j`` the last vertex at or before the station, or ``f[j]``
+    at a vertex and at the line's end. ``bad[r]``: the line has no length (resample keeps its
+    vertices; not made here).
     """
 
-    def __init__(self, xy: FloatArray, sizes: np.ndarray, step_m: float) -> None:
-        self.xy = xy
+    def __init__(self, xy: FloatArray, sizes: list[int], step_m: float) -> None:
         n_lines = len(sizes)
-        offset = np.zeros(n_lines, dtype=np.intp)
-        offset[1:] = np.cumsum(sizes)[:-1]
+        offset = np.array([0, *itertools.accumulate(sizes)][:-1])
+        size = np.array(sizes)
         d = xy[1:] - xy[:-1]
         h = np.empty(len(xy))
         h[1:] = np.hypot(d[:, 0], d[:, 1])
         h[offset] = 0.0  # (no segment before a line's first vertex)
-        vrow = np.repeat(np.arange(n_lines), sizes)
+        vrow = np.repeat(np.arange(n_lines), size)
         local = np.arange(len(xy)) - offset[vrow]
-        pad = np.zeros((n_lines, int(sizes.max())))
+        pad = np.zeros((n_lines, max(sizes)))
         pad[vrow, local] = h
-        s = self.s = np.cumsum(pad, axis=1)[vrow, local]
-        last = self.last_vertex = offset + sizes - 1
+        s = np.cumsum(pad, axis=1)[vrow, local]
+        last = offset + size - 1
         length = s[last]
         n = np.maximum(np.ceil(length / step_m), 1.0).astype(np.intp)
         step = length / n
-        self.bad = ~(step > 0.0)  # no length: resample keeps the vertices (measured alone)
-        counts = n + 1
-        start = self.start = np.zeros(n_lines, dtype=np.intp)
-        start[1:] = np.cumsum(counts)[:-1]
+        self.bad = (~(step > 0.0)).tolist()
+        counts = (n + 1).tolist()
+        self.start = [0, *itertools.accumulate(counts)][:-1]
         row = self.row = np.repeat(np.arange(n_lines), counts)
-        m = self.m = np.arange(int(counts.sum())) - start[row]
-        x = self.x = m * step[row]
-        x[start + n] = length
-        vertex = self.vertex = np.empty(len(x), dtype=np.intp)
-        for o, size, a, c in zip(offset.tolist(), sizes.tolist(), start.tolist(), counts.tolist(), strict=True):
-            vertex[a:a + c] = np.searchsorted(s[o:o + size], x[a:a + c], side="right") + (o - 1)
-        self.segment = np.minimum(vertex, last[row] - 1)
-
-    def points(self, p: np.ndarray) -> tuple[FloatArray, FloatArray]:
-        """The coordinates of points ``p``: np.interp's ``slope * (x - s[j]) + f[j]``, or ``f[j]``
-        at a vertex and at the line's end."""
-        j, x, s = self.vertex[p], self.x[p], self.s
-        at_vertex = (j == self.last_vertex[self.row[p]]) | (s[j] == x)
-        j0 = np.minimum(j, self.last_vertex[self.row[p]] - 1)
-        ds, dx = s[j0 + 1] - s[j0], x - s[j0]
-        out = []
-        for f in (self.xy[:, 0], self.xy[:, 1]):
-            slope = np.divide(f[j0 + 1] - f[j0], ds, out=np.zeros(len(p)), where=~at_vertex)
-            out.append(np.where(at_vertex, f[j], slope * dx + f[j0]))
-        return out[0], out[1]
-
-
-_YES, _NO = np.array([True]), np.array([False])
-
-
-class _NearSegments:
-    """Which segments of the lanes come within ``reach_m`` of one ego path's vertices.
-
-    A segment's flag is its exact distance to the nearest ego vertex (``_segment_distances``) under
-    ``reach_m``; an edge the lane index does not find near the path (``edges_near``, a superset of
-    the edges that come that close) has none. Worked out per edge and per joint between edges as
-    paths ask for them, and kept while the ego path stays the same (the ego waiting at its line).
-    """
-
-    def __init__(self, index: _LaneIndex, ego_path: FloatArray, reach_m: float) -> None:
-        self.graph = index.graph
-        self.indexed = index.stations
-        self.ego_path = ego_path
-        self.reach_m = reach_m
-        self.near_edges = index.edges_near(ego_path, reach_m)
-        self._edge: dict[int, np.ndarray] = {}
-        self._join: dict[tuple[int, int], np.ndarray] = {}
-
-    def edge(self, e: int) -> np.ndarray:
-        """Per segment of edge ``e``: near?"""
-        flags = self._edge.get(e)
-        if flags is None:
-            line = self.graph.edges[e].polyline
-            if e in self.near_edges or e not in self.indexed:
-                flags = self._near(line[:-1], line[1:])
-            else:
-                flags = np.zeros(len(line) - 1, dtype=bool)
-            self._edge[e] = flags
-        return flags
-
-    def join(self, prev: int, nxt: int) -> np.ndarray:
-        """The segment from ``prev``'s last vertex to ``nxt``'s second one: near? (one flag)"""
-        flag = self._join.get((prev, nxt))
-        if flag is None:
-            a, b = self.graph.edges[prev].polyline, self.graph.edges[nxt].polyline
-            flag = self._join[(prev, nxt)] = _YES if self._near(a[-1:], b[1:2])[0] else _NO
-        return flag
-
-    def _near(self, a: FloatArray, b: FloatArray) -> np.ndarray:
-        return np.asarray(_segment_distances(a, b, self.ego_path).min(axis=1) < self.reach_m)
-
-    def vertex_flags(self, branch: _Branch, head_near: bool) -> list[np.ndarray]:
-        """Per vertex of the branch's unresampled line (its ``parts``): is the segment from it to the
-        next vertex near? (The last vertex starts none: no.)"""
-        out = [_YES if head_near else _NO]
-        edges = branch.edges
-        for m, e in enumerate(edges):
-            out.append(self.edge(e)[branch.first_vertex if m == 0 else 1:])
-            out.append(self.join(e, edges[m + 1]) if m + 1 < len(edges) else _NO)
-        return out
-
-
-def _prefixes(lines: _Resampled, firsts: dict[int, tuple[int, int]], stops: FloatArray
-              ) -> list[tuple[int, list[float], list[float]]]:
-    """Per line ``r`` with a first conflict at its point ``j``: (``r``, the arc lengths of its resampled
-    points up to ``j`` (``cumulative_length``'s), their distances to the nearest stop line (none
-    without stop lines))."""
-    rows = sorted(firsts)
-    if not rows:
-        return []
-    counts = np.array([firsts[r][1] + 1 for r in rows])
-    offs = np.cumsum(counts) - counts
-    p = np.repeat(lines.start[rows] - offs, counts) + np.arange(int(counts.sum()))
-    x, y = lines.points(p)
-    h = np.hypot(x[1:] - x[:-1], y[1:] - y[:-1]).tolist()
-    near: list[float] = []
-    if len(stops):
-        near = np.hypot(x[:, None] - stops[None, :, 0], y[:, None] - stops[None, :, 1]).min(axis=1).tolist()
-    out = []
-    for r, o, c in zip(rows, offs.tolist(), counts.tolist(), strict=True):
-        out.append((r, [0.0, *itertools.accumulate(h[o:o + c - 1])], near[o:o + c]))
-    return out
+        m = self.m = np.arange(len(row)) - np.repeat(self.start, counts)
+        x = m * step[row]
+        ends = np.array(self.start) + n
+        x[ends] = length
+        j = np.empty(len(x), dtype=np.intp)
+        for o, k, a, c in zip(offset.tolist(), sizes, self.start, counts, strict=True):  # np.interp's search
+            j[a:a + c] = np.searchsorted(s[o:o + k], x[a:a + c], side="right") + (o - 1)
+        j[ends] = last  # (the end: np.interp's last vertex, duplicates or not)
+        at_vertex = s[j] == x
+        at_vertex[ends] = True
+        j0 = np.minimum(j, last[row] - 1)
+        ds = np.where(at_vertex, 1.0, s[j0 + 1] - s[j0])  # (at a vertex the slope is not used)
+        f0 = xy[j0]
+        slope = (xy[j0 + 1] - f0) / ds[:, None]
+        self.points = np.where(at_vertex[:, None], xy[j], slope * (x - s[j0])[:, None] + f0)
 
 
 def ego_clear_times(path_stations_m: FloatArray, v0_mps: float, accel_mps2: float, cruise_mps: float,
