@@ -19,6 +19,7 @@ import math
 import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -105,6 +106,7 @@ class _LaneIndex:
         self._joins: dict[tuple[int, int], bool] = {}
         self._station_lists: dict[int, list[float]] = {}
         self._cells: dict[tuple[int, int, float], np.ndarray] = {}
+        self._chains: dict[tuple[int, ...], _Chain] = {}
         self._near_memo: tuple[tuple[tuple[int, ...], bytes, float], set[int]] | None = None
 
     def best_match(self, pose: Pose2D, max_distance_m: float, heading_weight_m_per_rad: float
@@ -208,6 +210,20 @@ class _LaneIndex:
             self._cells[key] = segs
         return segs
 
+    def chain(self, edges: tuple[int, ...]) -> _Chain:
+        """The vertices of ``edges`` as a path joins them, and their segment lengths (:class:`_Chain`),
+        made once per chain of edges: an object keeps its predicted chains for many cycles."""
+        chain = self._chains.get(edges)
+        if chain is None:
+            lines = [self.graph.edges[e].polyline for e in edges]
+            xy = np.concatenate([lines[0], *(line[1:] for line in lines[1:])])
+            d = xy[1:] - xy[:-1]
+            chain = _Chain(xy, xy.tolist(), np.hypot(d[:, 0], d[:, 1]))
+            if len(self._chains) >= MAX_CHAINS:
+                self._chains.clear()
+            self._chains[edges] = chain
+        return chain
+
     def first_vertex_at(self, edge: int, station_m: float) -> int:
         """The first vertex of ``edge`` at or past ``station_m`` (``np.searchsorted``'s left side; a
         bisection on the stations as floats: numpy's per-call overhead, measured in bench_planner)."""
@@ -279,9 +295,11 @@ class _LaneIndex:
         return same
 
 
+_NO_LENGTH = np.zeros(1)  # (before a line's first vertex)
 CELL_M = 4.0  # the squares whose points share their lane-match candidates
 CELL_REACH_M = 0.5 * math.sqrt(2.0) * CELL_M + 1e-6  # a point of a square is this close to its centre, at most
 MAX_CELLS = 50_000  # squares remembered per graph (then forgotten all at once)
+MAX_CHAINS = 20_000  # chains of edges remembered per graph (likewise)
 
 
 def _sorted_unique(values: np.ndarray) -> np.ndarray:
@@ -318,21 +336,28 @@ class _Branch:
     first_vertex: int = 0
     raw: FloatArray | None = None
 
-    def vertices(self, graph: RoadGraph) -> FloatArray:
-        """The path's vertices before resampling (the off-map line as it is)."""
-        if self.raw is not None:
-            return self.raw
-        return np.concatenate(self.parts(graph))
-
-    def parts(self, graph: RoadGraph) -> list[FloatArray]:
-        """The vertex arrays that make up :meth:`vertices` (not for the off-map line)."""
-        polylines = [graph.edges[e].polyline for e in self.edges]
-        return [np.array([self.xy_m]), polylines[0][self.first_vertex:], *(line[1:] for line in polylines[1:])]
-
     def line(self, graph: RoadGraph, step_m: float) -> FloatArray:
+        """The path resampled every ``step_m`` (``resample_polyline``'s points); the off-map line as it is."""
         if self.raw is not None:
             return self.raw
-        return resample(np.concatenate(self.parts(graph)), step_m)
+        chain = _lane_index(graph).chain(self.edges)
+        points = np.concatenate((np.array([self.xy_m]), chain.xy[self.first_vertex:]))
+        if len(points) < 2:
+            return points.copy()
+        d = points[1] - points[0]
+        s = np.concatenate(((0.0, np.hypot(d[0], d[1])), chain.h[self.first_vertex:])).cumsum()
+        return _resample_at(points, s, step_m)
+
+
+@dataclass(frozen=True, slots=True)
+class _Chain:
+    """The vertices of successive edges as a path joins them (the first edge's, then each further
+    edge's without its first vertex), and the length of each segment between them (``np.hypot``
+    of the difference, as ``cumulative_length`` measures it)."""
+
+    xy: FloatArray
+    rows: list[list[float]]  # (xy as floats)
+    h: FloatArray
 
 
 def resample(points: FloatArray, step_m: float) -> FloatArray:
@@ -347,7 +372,11 @@ def resample(points: FloatArray, step_m: float) -> FloatArray:
     if len(points) < 2:
         return points.copy()
     d = points[1:] - points[:-1]
-    s = np.concatenate(([0.0], np.cumsum(np.hypot(d[:, 0], d[:, 1]))))
+    return _resample_at(points, np.concatenate(([0.0], np.cumsum(np.hypot(d[:, 0], d[:, 1])))), step_m)
+
+
+def _resample_at(points: FloatArray, s: FloatArray, step_m: float) -> FloatArray:
+    """:func:`resample` of ``points`` (two or more) with their arc lengths ``s``."""
     total = s[-1]
     if total <= 0:
         return points.copy()
@@ -454,13 +483,14 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
         speed = max(obj.speed_mps, 0.0)
         reach = max(speed * horizon_s, 2.0 * conflict_radius_m)
         branches.append(_branches(graph, index, obj, match, reach, 2.0, 8, False))
-    head_near = _heads_near(graph, ego_path, branches, reach_m)
+    box = _Box.of(ego_path)
+    head_near = _heads_near(graph, ego_path, box, branches, reach_m)
     jobs: list[_Job] = []
     for n, obj in enumerate(todo):
         for branch in branches[n]:
             if branch.raw is not None or head_near.get(n, True) or index.may_come_near(branch.edges, near_edges):
-                jobs.append(_Job(obj, branch, head_near.get(n), conflict_radius_m + 0.5 * obj.width_m))
-    found = _first_conflicts(graph, ego_path, jobs, reach_m, stops)
+                jobs.append(_Job(obj, branch, conflict_radius_m + 0.5 * obj.width_m))
+    found = _first_conflicts(graph, ego_path, box, jobs, reach_m, stops)
     ego_s = cumulative_length(ego_path)
     out: list[Conflict] = []
     for job, hit in zip(jobs, found, strict=True):
@@ -475,7 +505,7 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
     return out
 
 
-def _heads_near(graph: RoadGraph, ego_path: FloatArray, branches: list[list[_Branch]], reach_m: float
+def _heads_near(graph: RoadGraph, ego_path: FloatArray, box: _Box, branches: list[list[_Branch]], reach_m: float
                 ) -> dict[int, bool]:
     """Per object (its index in ``branches``): does the first segment of its paths, from it to its
     lane (shared by all of them), come within ``reach_m`` of an ego vertex? Absent: no such segment.
@@ -483,7 +513,7 @@ def _heads_near(graph: RoadGraph, ego_path: FloatArray, branches: list[list[_Bra
     A segment farther than ``reach_m`` from the ego path's bounding box along x or y is not near
     (no distance measured); the others are measured exactly.
     """
-    (x_lo, y_lo), (x_hi, y_hi) = ego_path.min(axis=0).tolist(), ego_path.max(axis=0).tolist()
+    x_lo, y_lo, x_hi, y_hi = box
     far_m = reach_m + NEAR_SLACK_M  # (a margin far above the rounding of the box sums)
     out: dict[int, bool] = {}
     heads, ends = [], []
@@ -505,13 +535,26 @@ def _heads_near(graph: RoadGraph, ego_path: FloatArray, branches: list[list[_Bra
     return out
 
 
+class _Box(NamedTuple):
+    """The bounding box of a path's vertices."""
+
+    x_lo: float
+    y_lo: float
+    x_hi: float
+    y_hi: float
+
+    @classmethod
+    def of(cls, points: FloatArray) -> _Box:
+        (x_lo, y_lo), (x_hi, y_hi) = points.min(axis=0).tolist(), points.max(axis=0).tolist()
+        return cls(x_lo, y_lo, x_hi, y_hi)
+
+
 @dataclass(slots=True)
 class _Job:
     """One predicted path to measure against the ego path."""
 
     obj: TrackedObject
     branch: _Branch
-    head_near: bool | None  # its first segment within the prefilter's reach (None: not known)
     radius_m: float  # closer than this to an ego vertex is a conflict
 
 
@@ -530,19 +573,15 @@ def _first_conflict_of(ego_path: FloatArray, path: FloatArray, job: _Job, stops:
     return int(i), float(path_s[j])
 
 
-def _together(graph: RoadGraph, job: _Job) -> bool:
-    """Can :func:`_first_conflicts` measure this path with the others (a lane path whose every
-    segment it knows)? The rest, e.g. the off-map line, are measured alone."""
+def _together(index: _LaneIndex, job: _Job) -> bool:
+    """Can :func:`_first_conflicts` measure this path with the others (a lane path with a vertex
+    after the object's)? The off-map line is measured alone."""
     b = job.branch
-    if b.raw is not None or job.head_near is None or not b.edges:
-        return False
-    if b.first_vertex >= len(graph.edges[b.edges[0]].polyline):
-        return False
-    return all(len(graph.edges[e].polyline) >= 2 for e in b.edges)
+    return b.raw is None and bool(b.edges) and b.first_vertex < len(index.chain(b.edges).rows)
 
 
-def _first_conflicts(graph: RoadGraph, ego_path: FloatArray, jobs: list[_Job], reach_m: float, stops: FloatArray
-                     ) -> list[tuple[int, float] | None]:
+def _first_conflicts(graph: RoadGraph, ego_path: FloatArray, box: _Box, jobs: list[_Job], reach_m: float,
+                     stops: FloatArray) -> list[tuple[int, float] | None]:
     """:func:`_first_conflict_of` of each job's resampled path, the paths measured in one pass.
 
     The paths' points are those of ``_Branch.line``, made for all paths at once
@@ -552,23 +591,30 @@ def _first_conflicts(graph: RoadGraph, ego_path: FloatArray, jobs: list[_Job], r
     calls serve all paths.
     """
     out: list[tuple[int, float] | None] = [None] * len(jobs)
+    index = _lane_index(graph)
     fast = []
     for k, job in enumerate(jobs):
-        if _together(graph, job):
+        if _together(index, job):
             fast.append(k)
         else:
             out[k] = _first_conflict_of(ego_path, job.branch.line(graph, 2.0), job, stops)
     if not fast:
         return out
+    chains = [index.chain(jobs[k].branch.edges) for k in fast]
+    firsts_v = [jobs[k].branch.first_vertex for k in fast]
+    starts = np.array([jobs[k].branch.xy_m for k in fast])
+    d = np.array([c.rows[v] for c, v in zip(chains, firsts_v, strict=True)]) - starts
+    head_m = np.hypot(d[:, 0], d[:, 1])  # each path's first segment, from the object to its lane
     parts: list[FloatArray] = []
+    lengths: list[FloatArray] = []
     sizes = []
-    for k in fast:
-        p = jobs[k].branch.parts(graph)
-        parts.extend(p)
-        sizes.append(sum(len(q) for q in p))
-    lines = _Resampled(np.concatenate(parts), sizes, 2.0)
+    for r, (c, v) in enumerate(zip(chains, firsts_v, strict=True)):
+        parts += (starts[r:r + 1], c.xy[v:])
+        lengths += (_NO_LENGTH, head_m[r:r + 1], c.h[v:])
+        sizes.append(len(c.rows) - v + 1)
+    lines = _Resampled(np.concatenate(parts), np.concatenate(lengths), sizes, 2.0)
     pts = lines.points
-    (x_lo, y_lo), (x_hi, y_hi) = ego_path.min(axis=0).tolist(), ego_path.max(axis=0).tolist()
+    x_lo, y_lo, x_hi, y_hi = box
     px, py = pts[:, 0], pts[:, 1]
     cand = np.flatnonzero((px >= x_lo - reach_m) & (px <= x_hi + reach_m) & (py >= y_lo - reach_m)
                           & (py <= y_hi + reach_m))
@@ -615,20 +661,14 @@ class _Resampled:
     vertices; not made here).
     """
 
-    def __init__(self, xy: FloatArray, sizes: list[int], step_m: float) -> None:
+    def __init__(self, xy: FloatArray, h: FloatArray, sizes: list[int], step_m: float) -> None:
+        """``h[v]``: the length of the segment that ends at vertex ``v`` (``np.hypot`` of the
+        difference), 0 at each line's first vertex."""
         n_lines = len(sizes)
-        offset = np.array([0, *itertools.accumulate(sizes)][:-1])
-        size = np.array(sizes)
-        d = xy[1:] - xy[:-1]
-        h = np.empty(len(xy))
-        h[1:] = np.hypot(d[:, 0], d[:, 1])
-        h[offset] = 0.0  # (no segment before a line's first vertex)
-        vrow = np.repeat(np.arange(n_lines), size)
-        local = np.arange(len(xy)) - offset[vrow]
-        pad = np.zeros((n_lines, max(sizes)))
-        pad[vrow, local] = h
-        s = np.cumsum(pad, axis=1)[vrow, local]
-        last = offset + size - 1
+        offset = [0, *itertools.accumulate(sizes)][:-1]
+        lines_s = [h[o:o + k].cumsum() for o, k in zip(offset, sizes, strict=True)]  # (sequential sums)
+        s = np.concatenate(lines_s)
+        last = np.array(offset) + np.array(sizes) - 1
         length = s[last]
         n = np.maximum(np.ceil(length / step_m), 1.0).astype(np.intp)
         step = length / n
@@ -640,9 +680,9 @@ class _Resampled:
         x = m * step[row]
         ends = np.array(self.start) + n
         x[ends] = length
-        j = np.empty(len(x), dtype=np.intp)
-        for o, k, a, c in zip(offset.tolist(), sizes, self.start, counts, strict=True):  # np.interp's search
-            j[a:a + c] = np.searchsorted(s[o:o + k], x[a:a + c], side="right") + (o - 1)
+        # np.interp's search, per line: the last vertex at or before each station
+        j = np.concatenate([line_s.searchsorted(x[a:a + c], "right") + (o - 1) for line_s, o, a, c in
+                            zip(lines_s, offset, self.start, counts, strict=True)])
         j[ends] = last  # (the end: np.interp's last vertex, duplicates or not)
         at_vertex = s[j] == x
         at_vertex[ends] = True
