@@ -76,6 +76,8 @@ class _LaneIndex:
         self.seg = np.vstack(vecs)
         self.seg_len2 = np.maximum(np.einsum("ij,ij->i", self.seg, self.seg), 1e-12)
         self.owner = np.concatenate(owner)
+        # the candidate runs of _least_per_run need each edge's segments together and the edges in order
+        assert not len(self.owner) or bool(np.all(np.diff(self.owner) >= 0)), "edges out of order"
         self.local = np.concatenate(local)
         self.cum0 = np.concatenate(cum0)
         # sample points every metre along each segment, each naming its segment
@@ -124,9 +126,7 @@ class _LaneIndex:
         closest = a + seg * t[:, None]
         dist = np.hypot(*(p - closest).T)
         # per edge its nearest segment, the first of equals (as the edge's own projection picks)
-        order = np.lexsort((self.local[segs], dist, self.owner[segs]))
-        owners = self.owner[segs][order]
-        first = order[np.concatenate([[True], owners[1:] != owners[:-1]])]
+        first = _least_per_run(self.owner[segs], dist)
         best: tuple[float, int, float, float] | None = None
         for k in first.tolist():
             d = float(dist[k])
@@ -167,9 +167,7 @@ class _LaneIndex:
         dist = np.hypot(*(p - closest).T)
         # per pose and edge its nearest segment, the first of equals (as the edge's own projection picks)
         owner = self.owner[segs]
-        order = np.lexsort((self.local[segs], dist, owner, who))
-        pair = who[order] * self.n_edges + owner[order]
-        first = order[np.concatenate([[True], pair[1:] != pair[:-1]])]
+        first = _least_per_run(who * self.n_edges + owner, dist)
         first = first[dist[first] <= max_distance_m]
         if not len(first):
             return out
@@ -196,7 +194,7 @@ class _LaneIndex:
         finds, but the nearest of each edge within the distance among them is the same; a search
         per point and cycle cost more than the matching itself (measured in bench_planner).
         """
-        if not (math.isfinite(x_m) and math.isfinite(y_m)):  # (no square: the point's own search)
+        if not (math.isfinite(x_m) and math.isfinite(y_m)):  # (no square: the point's own search, which refuses)
             idx = self.tree.query_ball_point([x_m, y_m], r=max_distance_m + 0.5 + 1e-6)
             return _sorted_unique(self.tree_seg[idx]) if idx else np.zeros(0, dtype=np.intp)
         key = (math.floor(x_m / CELL_M), math.floor(y_m / CELL_M), max_distance_m)
@@ -300,6 +298,21 @@ CELL_M = 4.0  # the squares whose points share their lane-match candidates
 CELL_REACH_M = 0.5 * math.sqrt(2.0) * CELL_M + 1e-6  # a point of a square is this close to its centre, at most
 MAX_CELLS = 50_000  # squares remembered per graph (then forgotten all at once)
 MAX_CHAINS = 20_000  # chains of edges remembered per graph (likewise)
+
+
+def _least_per_run(group: np.ndarray, value: FloatArray) -> np.ndarray:
+    """Per run of equal ``group`` values (``group`` never decreases), the index of its least
+    ``value``, the first of equals: what a stable sort by group and value puts first in each run.
+
+    A candidate segment's group is its pose and edge; the segments of an edge are stored in order,
+    so the first of equals is the edge's own projection's pick. (np.lexsort on four keys cost more
+    than the rest of the matching, measured in bench_planner.)
+    """
+    starts = np.flatnonzero(np.concatenate(([True], group[1:] != group[:-1])))
+    least = np.minimum.reduceat(value, starts)
+    at = np.flatnonzero(value == np.repeat(least, np.diff(np.append(starts, len(value)))))
+    g = group[at]
+    return at[np.concatenate(([True], g[1:] != g[:-1]))]
 
 
 def _sorted_unique(values: np.ndarray) -> np.ndarray:
@@ -702,6 +715,18 @@ def ego_clear_times(path_stations_m: FloatArray, v0_mps: float, accel_mps2: floa
     during = (-v0_mps + np.sqrt(np.maximum(v0_mps * v0_mps + 2.0 * accel_mps2 * s, 0.0))) / accel_mps2
     after = t_acc + (s - s_acc) / max(cruise_mps, 0.1)
     return np.where(s <= s_acc, during, after)
+
+
+def ego_clear_time(path_station_m: float, v0_mps: float, accel_mps2: float, cruise_mps: float,
+                   ego_length_m: float) -> float:
+    """:func:`ego_clear_times` of one station, in the same arithmetic (numpy's per-call overhead on a
+    one-element array, measured in bench_planner)."""
+    s = path_station_m + ego_length_m
+    t_acc = max(cruise_mps - v0_mps, 0.0) / accel_mps2
+    s_acc = v0_mps * t_acc + 0.5 * accel_mps2 * t_acc * t_acc
+    if s <= s_acc:
+        return (-v0_mps + math.sqrt(max(v0_mps * v0_mps + 2.0 * accel_mps2 * s, 0.0))) / accel_mps2
+    return t_acc + (s - s_acc) / max(cruise_mps, 0.1)
 
 
 STOP_LINE_RADIUS_M = 3.0  # a predicted path this close to a stop line passes it

@@ -17,13 +17,13 @@ import numpy as np
 
 from annieway_gym.types import EgoState, Gear, Maneuver, TrackedObject, Trajectory, TurnSignal
 from annieway_gym.world.geometry import FloatArray, cumulative_length, wrap_angle
-from annieway_gym.world.road_graph import EdgeKind
+from annieway_gym.world.road_graph import EdgeKind, RoadGraph
 from annieway_gym.world.road_graph import Intersection as IntersectionInfo
 from fsm_baseline.hsm.engine import Result, reacts
 from fsm_baseline.hsm.events import EvProcess
 from fsm_baseline.managers.precedence import PrecedenceRegistry
 from fsm_baseline.managers.progress import ProgressMonitor
-from fsm_baseline.managers.traffic import MovingTrafficCheck, MtcResult, ego_clear_times
+from fsm_baseline.managers.traffic import MovingTrafficCheck, MtcResult, ego_clear_time, ego_clear_times
 from fsm_baseline.motion.paths import trajectory_along
 from fsm_baseline.motion.profile import SpeedPlan, integrate_profile, stopping_distance_m
 from fsm_baseline.scene.route_tracker import EventKind
@@ -100,6 +100,7 @@ class Intersection(PlannerState):
         self.ego_arrival_s: float | None = None
         self.observer = PrecedenceRegistry(graph, info, edge.src, p.stopline_register_radius_m) \
             if info is not None and self.crossing.has_stop else None
+        self._stops_xy: FloatArray | None = None
 
     @reacts(EvProcess, targets=(("IntersectionRecover", "no progress"), ("Drive", "through the intersection"),
                                 ("Drive", "no intersection ahead"), ("LaneChange", "lane blocked before the entry")))
@@ -147,38 +148,50 @@ class Intersection(PlannerState):
         clear = ego_clear_times(stations, abs(scene.speed_mps), 0.7 * p.max_accel_mps2, p.turn_speed_mps,
                                 scene.ego.length_m)
         exclude = same_lane_vehicles(ctx, scene)
-        info = crossing.info
-        stops = None
-        if info is not None:
-            stops = np.array([[graph.nodes[n].x_m, graph.nodes[n].y_m] for n in info.stop_entries
-                              if n != crossing.entry_node]).reshape(-1, 2)
+        stops = self._other_stop_lines(graph)
         # the centre enters the connector after driving d_entry plus half a car length
-        # (ego_clear_times measures the rear: ego length further than its argument)
+        # (ego_clear_time measures the rear: ego length further than its argument)
         d_centre = max(d_entry, 0.0) if math.isfinite(d_entry) else 0.0
-        entry = float(ego_clear_times(np.array([d_centre - 0.5 * scene.ego.length_m]), abs(scene.speed_mps),
-                                      0.7 * p.max_accel_mps2, p.turn_speed_mps, scene.ego.length_m)[0])
+        entry = ego_clear_time(d_centre - 0.5 * scene.ego.length_m, abs(scene.speed_mps), 0.7 * p.max_accel_mps2,
+                               p.turn_speed_mps, scene.ego.length_m)
         return self.mtc.check(ctx.time_s, graph, path, clear, ctx.snapshot.objects if ctx.snapshot else (),
                               exclude, stops, ego_entry_s=entry + p.mtc_gap_margin_s)
+
+
+    def _other_stop_lines(self, graph: RoadGraph) -> FloatArray | None:
+        """The stop lines of the crossing's intersection but the ego's own (made once per crossing)."""
+        crossing = self.crossing
+        assert crossing is not None
+        if crossing.info is None:
+            return None
+        if self._stops_xy is None:
+            self._stops_xy = np.array([[graph.nodes[n].x_m, graph.nodes[n].y_m] for n in crossing.info.stop_entries
+                                       if n != crossing.entry_node]).reshape(-1, 2)
+        return self._stops_xy
 
 
 def same_lane_vehicles(ctx: object, scene: Scene) -> set[int]:
     """Vehicles ahead of or behind the ego in its own lane, moving its way: not cross traffic."""
     out = set()
     for o in scene.objects:
-        aligned = abs(wrap_angle(o.heading_error_rad)) < math.radians(35)
-        if o.in_lane and aligned and (o.gap_m > 0 or o.gap_m < -scene.ego.length_m):
+        if o.in_lane and abs(wrap_angle(o.heading_error_rad)) < SAME_WAY_RAD \
+                and (o.gap_m > 0 or o.gap_m < -scene.ego.length_m):
             out.add(o.obj.object_id)
     snap = getattr(ctx, "snapshot", None)
     if snap is not None:
         ego = scene.ego.pose
-        c, s = math.cos(ego.yaw_rad), math.sin(ego.yaw_rad)
+        x0, y0, yaw0 = ego.x_m, ego.y_m, ego.yaw_rad
+        c, s = math.cos(yaw0), math.sin(yaw0)
+        half_lane = 0.5 * scene.lane_width_m
         for obj in snap.objects:  # directly behind on the approach lane
-            dx, dy = obj.pose.x_m - ego.x_m, obj.pose.y_m - ego.y_m
-            along, across = dx * c + dy * s, -dx * s + dy * c
-            if along < 0 and abs(across) < 0.5 * scene.lane_width_m and \
-                    abs(wrap_angle(obj.pose.yaw_rad - ego.yaw_rad)) < math.radians(35):
+            dx, dy = obj.pose.x_m - x0, obj.pose.y_m - y0
+            if dx * c + dy * s < 0 and abs(-dx * s + dy * c) < half_lane and \
+                    abs(wrap_angle(obj.pose.yaw_rad - yaw0)) < SAME_WAY_RAD:
                 out.add(obj.object_id)
     return out
+
+
+SAME_WAY_RAD = math.radians(35)  # a vehicle heading within this of the ego's lane moves its way
 
 
 class _InIntersection(PlannerState):
