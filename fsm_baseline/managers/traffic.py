@@ -109,6 +109,7 @@ class _LaneIndex:
         self._station_lists: dict[int, list[float]] = {}
         self._cells: dict[tuple[int, int, float], np.ndarray] = {}
         self._chains: dict[tuple[int, ...], _Chain] = {}
+        self._come_near: tuple[set[int] | None, dict[tuple[int, ...], bool]] = (None, {})
         self._near_memo: tuple[tuple[tuple[int, ...], bytes, float], set[int]] | None = None
 
     def best_match(self, pose: Pose2D, max_distance_m: float, heading_weight_m_per_rad: float
@@ -277,12 +278,17 @@ class _LaneIndex:
 
         A path joins successive edges by its last vertex and the next edge's second one: where
         that is not the next edge's own first segment (the edges do not meet exactly), that
-        joining segment is no edge's, and the answer is yes.
+        joining segment is no edge's, and the answer is yes. Remembered per chain while ``near``
+        is the same set (``edges_near``'s answer for the same path): objects keep their chains.
         """
-        for k, e in enumerate(edges):
-            if e in near or (k and not self._seamless(edges[k - 1], e)):
-                return True
-        return False
+        if self._come_near[0] is not near:
+            self._come_near = (near, {})
+        known = self._come_near[1]
+        answer = known.get(edges)
+        if answer is None:
+            answer = known[edges] = any(e in near or (k and not self._seamless(edges[k - 1], e))
+                                        for k, e in enumerate(edges))
+        return answer
 
     def _seamless(self, prev: int, nxt: int) -> bool:
         key = (prev, nxt)
@@ -410,28 +416,42 @@ def _branches(graph: RoadGraph, index: _LaneIndex, obj: TrackedObject, match: tu
     """The paths of :func:`predicted_paths`, in its order, not yet resampled (``match``: the object's
     :meth:`_LaneIndex.best_match` with 4 m and 4 m/rad)."""
     xy = (obj.pose.x_m, obj.pose.y_m)
+    chains = _lane_chains(graph, index, match, horizon_m, max_branches, first_only)
+    if chains is None:
+        return [_off_map(obj, horizon_m, step_m)]
+    k, edge_chains = chains
+    return [_Branch(xy, edges, k) for edges in edge_chains]
+
+
+def _off_map(obj: TrackedObject, horizon_m: float, step_m: float) -> _Branch:
+    """The path of an object on no lane: its last motion."""
+    p0 = np.array([obj.pose.x_m, obj.pose.y_m])
+    d = np.array([math.cos(obj.pose.yaw_rad), math.sin(obj.pose.yaw_rad)])
+    return _Branch((obj.pose.x_m, obj.pose.y_m), (), raw=np.vstack([p0, p0 + d * max(horizon_m, step_m)]))
+
+
+def _lane_chains(graph: RoadGraph, index: _LaneIndex, match: tuple[int, float, float] | None, horizon_m: float,
+                 max_branches: int, first_only: bool) -> tuple[int, list[tuple[int, ...]]] | None:
+    """The first vertex and the edge chains of :func:`_branches`'s lane paths, or None off the map."""
     if match is None or match[2] > MATCH_HEADING_RAD:
-        p0 = np.array(xy)
-        d = np.array([math.cos(obj.pose.yaw_rad), math.sin(obj.pose.yaw_rad)])
-        return [_Branch(xy, (), raw=np.vstack([p0, p0 + d * max(horizon_m, step_m)]))]  # its last motion
+        return None
     edge_id, station, _ = match
-    start = graph.edges[edge_id]
     k = index.first_vertex_at(edge_id, station)
     edge_length, edge_dst, successors_of = index.edge_length, index.edge_dst, index.successors
-    out: list[_Branch] = []
-    stack: list[tuple[tuple[int, ...], float]] = [((edge_id,), float(start.length_m - station))]
+    out: list[tuple[int, ...]] = []
+    stack: list[tuple[tuple[int, ...], float]] = [((edge_id,), float(graph.edges[edge_id].length_m - station))]
     while stack and len(out) < max_branches:
         edges, length = stack.pop()
         successors = successors_of(edge_dst[edges[-1]])
         if length >= horizon_m or not successors:
-            out.append(_Branch(xy, edges, k))
+            out.append(edges)
             if first_only:
-                return out
+                return k, out
             continue
         for e in successors:
             stack.append(((*edges, e), length + edge_length[e]))
-    out.extend(_Branch(xy, edges, k) for edges, _ in stack)
-    return out
+    out.extend(edges for edges, _ in stack)
+    return k, out
 
 
 MATCH_HEADING_RAD = math.radians(60)  # an object more across its best lane than this is off the map
@@ -491,18 +511,25 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
     matches = index.best_matches([obj.pose for obj in todo], 4.0, 4.0)
     reach_m = conflict_radius_m + 0.5 * max(obj.width_m for obj in todo) + NEAR_SLACK_M
     near_edges = index.edges_near(ego_path, reach_m)
-    branches = []
+    chains = []
     for obj, match in zip(todo, matches, strict=True):
         speed = max(obj.speed_mps, 0.0)
-        reach = max(speed * horizon_s, 2.0 * conflict_radius_m)
-        branches.append(_branches(graph, index, obj, match, reach, 2.0, 8, False))
+        chains.append(_lane_chains(graph, index, match, max(speed * horizon_s, 2.0 * conflict_radius_m), 8, False))
     box = _Box.of(ego_path)
-    head_near = _heads_near(graph, ego_path, box, branches, reach_m)
+    head_near = _heads_near(graph, ego_path, box, todo, chains, reach_m)
     jobs: list[_Job] = []
     for n, obj in enumerate(todo):
-        for branch in branches[n]:
-            if branch.raw is not None or head_near.get(n, True) or index.may_come_near(branch.edges, near_edges):
-                jobs.append(_Job(obj, branch, conflict_radius_m + 0.5 * obj.width_m))
+        radius_m = conflict_radius_m + 0.5 * obj.width_m
+        lane = chains[n]
+        if lane is None:  # (on no lane: its straight line, always measured)
+            speed = max(obj.speed_mps, 0.0)
+            jobs.append(_Job(obj, _off_map(obj, max(speed * horizon_s, 2.0 * conflict_radius_m), 2.0), radius_m))
+            continue
+        k, edge_chains = lane
+        head = head_near.get(n, True)
+        for edges in edge_chains:
+            if head or index.may_come_near(edges, near_edges):
+                jobs.append(_Job(obj, _Branch((obj.pose.x_m, obj.pose.y_m), edges, k), radius_m))
     found = _first_conflicts(graph, ego_path, box, jobs, reach_m, stops)
     ego_s = cumulative_length(ego_path)
     out: list[Conflict] = []
@@ -518,10 +545,10 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
     return out
 
 
-def _heads_near(graph: RoadGraph, ego_path: FloatArray, box: _Box, branches: list[list[_Branch]], reach_m: float
-                ) -> dict[int, bool]:
-    """Per object (its index in ``branches``): does the first segment of its paths, from it to its
-    lane (shared by all of them), come within ``reach_m`` of an ego vertex? Absent: no such segment.
+def _heads_near(graph: RoadGraph, ego_path: FloatArray, box: _Box, objects: list[TrackedObject],
+                chains: list[tuple[int, list[tuple[int, ...]]] | None], reach_m: float) -> dict[int, bool]:
+    """Per object (its index in ``objects``): does the first segment of its lane paths, from it to
+    its lane (shared by all of them), come within ``reach_m`` of an ego vertex? Absent: no such segment.
 
     A segment farther than ``reach_m`` from the ego path's bounding box along x or y is not near
     (no distance measured); the others are measured exactly.
@@ -529,21 +556,24 @@ def _heads_near(graph: RoadGraph, ego_path: FloatArray, box: _Box, branches: lis
     x_lo, y_lo, x_hi, y_hi = box
     far_m = reach_m + NEAR_SLACK_M  # (a margin far above the rounding of the box sums)
     out: dict[int, bool] = {}
-    heads, ends = [], []
-    for n, bs in enumerate(branches):
-        b = bs[0]
-        line = graph.edges[b.edges[0]].polyline if b.edges else None
-        if b.raw is None and line is not None and b.first_vertex < len(line):
-            (x0, y0), (x1, y1) = b.xy_m, line[b.first_vertex].tolist()
+    heads, starts, ends = [], [], []
+    for n, lane in enumerate(chains):
+        if lane is None:
+            continue
+        k, edge_chains = lane
+        line = graph.edges[edge_chains[0][0]].polyline
+        if k < len(line):
+            x0, y0 = objects[n].pose.x_m, objects[n].pose.y_m
+            x1, y1 = line[k].tolist()
             if (max(x0, x1) < x_lo - far_m or min(x0, x1) > x_hi + far_m or max(y0, y1) < y_lo - far_m
                     or min(y0, y1) > y_hi + far_m):
                 out[n] = False
                 continue
             heads.append(n)
+            starts.append((x0, y0))
             ends.append((x1, y1))
     if heads:
-        starts = np.array([branches[n][0].xy_m for n in heads])
-        gap = _segment_distances(starts, np.array(ends), ego_path).min(axis=1)
+        gap = _segment_distances(np.array(starts), np.array(ends), ego_path).min(axis=1)
         out.update(zip(heads, (gap < reach_m).tolist(), strict=True))
     return out
 
