@@ -110,11 +110,45 @@ class _LaneIndex:
         self._cells: dict[tuple[int, int, float], np.ndarray] = {}
         self._chains: dict[tuple[int, ...], _Chain] = {}
         self._come_near: tuple[set[int] | None, dict[tuple[int, ...], bool]] = (None, {})
+        self._recent: dict[tuple[float, float, float, float, float], tuple[int, float, float] | None] = {}
+        self._facts_memo: tuple[tuple[tuple[int, ...], str, bytes], _Box, FloatArray] | None = None
         self._near_memo: tuple[tuple[tuple[int, ...], bytes, float], set[int]] | None = None
 
     def best_match(self, pose: Pose2D, max_distance_m: float, heading_weight_m_per_rad: float
                    ) -> tuple[int, float, float] | None:
-        """(edge, station, |heading error|) of the best-scoring edge, or None if none is near."""
+        """(edge, station, |heading error|) of the best-scoring edge, or None if none is near.
+
+        A pose asked for again (a vehicle standing still, or the same vehicle for the moving traffic
+        check and the collision check in one cycle) gets the answer worked out before.
+        """
+        key = (pose.x_m, pose.y_m, pose.yaw_rad, max_distance_m, heading_weight_m_per_rad)
+        known = self._recent.get(key, _UNKNOWN)
+        if known is _UNKNOWN:
+            known = self._best_match_of(pose, max_distance_m, heading_weight_m_per_rad)
+            self._remember(key, known)
+        return known  # type: ignore[return-value]
+
+    def best_matches(self, poses: Sequence[Pose2D], max_distance_m: float, heading_weight_m_per_rad: float
+                     ) -> list[tuple[int, float, float] | None]:
+        """:meth:`best_match` of each pose, those not asked for before measured in one pass."""
+        keys = [(pose.x_m, pose.y_m, pose.yaw_rad, max_distance_m, heading_weight_m_per_rad) for pose in poses]
+        out = [self._recent.get(key, _UNKNOWN) for key in keys]
+        todo = [n for n, m in enumerate(out) if m is _UNKNOWN]
+        if todo:
+            found = self._best_matches_of([poses[n] for n in todo], max_distance_m, heading_weight_m_per_rad)
+            for n, match in zip(todo, found, strict=True):
+                out[n] = match
+                self._remember(keys[n], match)
+        return out  # type: ignore[return-value]
+
+    def _remember(self, key: tuple[float, float, float, float, float], match: tuple[int, float, float] | None
+                  ) -> None:
+        if len(self._recent) >= MAX_RECENT_MATCHES:
+            self._recent.clear()
+        self._recent[key] = match
+
+    def _best_match_of(self, pose: Pose2D, max_distance_m: float, heading_weight_m_per_rad: float
+                       ) -> tuple[int, float, float] | None:
         if self.single:  # one-point edges: leave the odd map to the graph's own search
             matches = self.graph.nearest_edges(pose, max_distance_m, heading_weight_m_per_rad)
             return (matches[0].edge, matches[0].station_m, matches[0].heading_error_rad) if matches else None
@@ -140,8 +174,8 @@ class _LaneIndex:
                 best = (score, edge, float(self.cum0[segs[k]] + t[k] * math.sqrt(seg_len2[k])), err)
         return None if best is None else (best[1], best[2], best[3])
 
-    def best_matches(self, poses: Sequence[Pose2D], max_distance_m: float, heading_weight_m_per_rad: float
-                     ) -> list[tuple[int, float, float] | None]:
+    def _best_matches_of(self, poses: Sequence[Pose2D], max_distance_m: float, heading_weight_m_per_rad: float
+                         ) -> list[tuple[int, float, float] | None]:
         """:meth:`best_match` of each pose, the segments of all of them measured in one pass.
 
         The arithmetic per pose and segment is the single-pose one, element by element, so each
@@ -241,6 +275,14 @@ class _LaneIndex:
                                             if self.graph.edges[e].kind in (EdgeKind.LANE, EdgeKind.VIRTUAL)]
         return out
 
+    def path_facts(self, path: FloatArray) -> tuple[_Box, FloatArray]:
+        """The bounding box and the arc lengths (``cumulative_length``) of ``path``, the same as last
+        time for the same path (the ego waiting at its line)."""
+        key = (path.shape, path.dtype.str, path.tobytes())
+        if self._facts_memo is None or self._facts_memo[0] != key:
+            self._facts_memo = (key, _Box.of(path), cumulative_length(path))
+        return self._facts_memo[1], self._facts_memo[2]
+
     def edges_near(self, points: FloatArray, radius_m: float) -> set[int]:
         """Every edge with a point within ``radius_m`` of one of ``points`` (and possibly a few more).
 
@@ -304,6 +346,8 @@ CELL_M = 4.0  # the squares whose points share their lane-match candidates
 CELL_REACH_M = 0.5 * math.sqrt(2.0) * CELL_M + 1e-6  # a point of a square is this close to its centre, at most
 MAX_CELLS = 50_000  # squares remembered per graph (then forgotten all at once)
 MAX_CHAINS = 20_000  # chains of edges remembered per graph (likewise)
+MAX_RECENT_MATCHES = 512  # lane matches remembered per graph (likewise)
+_UNKNOWN = object()
 
 
 def _least_per_run(group: np.ndarray, value: FloatArray) -> np.ndarray:
@@ -515,7 +559,7 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
     for obj, match in zip(todo, matches, strict=True):
         speed = max(obj.speed_mps, 0.0)
         chains.append(_lane_chains(graph, index, match, max(speed * horizon_s, 2.0 * conflict_radius_m), 8, False))
-    box = _Box.of(ego_path)
+    box, ego_s = index.path_facts(ego_path)
     head_near = _heads_near(graph, ego_path, box, todo, chains, reach_m)
     jobs: list[_Job] = []
     for n, obj in enumerate(todo):
@@ -531,7 +575,6 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
             if head or index.may_come_near(edges, near_edges):
                 jobs.append(_Job(obj, _Branch((obj.pose.x_m, obj.pose.y_m), edges, k), radius_m))
     found = _first_conflicts(graph, ego_path, box, jobs, reach_m, stops)
-    ego_s = cumulative_length(ego_path)
     out: list[Conflict] = []
     for job, hit in zip(jobs, found, strict=True):
         if hit is None:

@@ -101,6 +101,7 @@ class Intersection(PlannerState):
         self.observer = PrecedenceRegistry(graph, info, edge.src, p.stopline_register_radius_m) \
             if info is not None and self.crossing.has_stop else None
         self._stops_xy: FloatArray | None = None
+        self._clear_memo: tuple[tuple[object, ...], FloatArray] | None = None
 
     @reacts(EvProcess, targets=(("IntersectionRecover", "no progress"), ("Drive", "through the intersection"),
                                 ("Drive", "no intersection ahead"), ("LaneChange", "lane blocked before the entry")))
@@ -144,9 +145,7 @@ class Intersection(PlannerState):
         path = scene.ahead.polyline[keep]
         if len(path) < 2:
             path = scene.ahead.polyline[-2:]
-        stations = cumulative_length(path) + max(d_entry, 0.0) if math.isfinite(d_entry) else cumulative_length(path)
-        clear = ego_clear_times(stations, abs(scene.speed_mps), 0.7 * p.max_accel_mps2, p.turn_speed_mps,
-                                scene.ego.length_m)
+        clear = self._clear_times(path, d_entry, abs(scene.speed_mps), scene.ego.length_m)
         exclude = same_lane_vehicles(ctx, scene)
         stops = self._other_stop_lines(graph)
         # the centre enters the connector after driving d_entry plus half a car length
@@ -157,6 +156,18 @@ class Intersection(PlannerState):
         return self.mtc.check(ctx.time_s, graph, path, clear, ctx.snapshot.objects if ctx.snapshot else (),
                               exclude, stops, ego_entry_s=entry + p.mtc_gap_margin_s)
 
+    def _clear_times(self, path: FloatArray, d_entry_m: float, speed_mps: float, ego_length_m: float) -> FloatArray:
+        """When the ego's rear passes each vertex of ``path`` (``ego_clear_times``); the same array as
+        last time for the same path, entry distance and speed (the ego waiting at its line)."""
+        p = self.ctx.params
+        accel_mps2, cruise_mps = 0.7 * p.max_accel_mps2, p.turn_speed_mps
+        key = (path.shape, path.tobytes(), d_entry_m, speed_mps, ego_length_m, accel_mps2, cruise_mps)
+        if self._clear_memo is None or self._clear_memo[0] != key:
+            s = cumulative_length(path)
+            stations = s + max(d_entry_m, 0.0) if math.isfinite(d_entry_m) else s
+            clear = ego_clear_times(stations, speed_mps, accel_mps2, cruise_mps, ego_length_m)
+            self._clear_memo = (key, clear)
+        return self._clear_memo[1]
 
     def _other_stop_lines(self, graph: RoadGraph) -> FloatArray | None:
         """The stop lines of the crossing's intersection but the ego's own (made once per crossing)."""

@@ -151,9 +151,13 @@ def test_matches_from_the_squares_are_those_of_each_points_own_search(graph: Roa
     poses = lane_poses(graph, rng, 400)
     expected = [ball_match(index, pose, 4.0, 4.0) for pose in poses]
     assert sum(m is not None for m in expected) > 200
-    assert [index.best_match(pose, 4.0, 4.0) for pose in poses] == expected
+    assert [index._best_match_of(pose, 4.0, 4.0) for pose in poses] == expected
     for k in range(0, 400, 23):
-        assert index.best_matches(poses[k:k + 23], 4.0, 4.0) == expected[k:k + 23]
+        assert index._best_matches_of(poses[k:k + 23], 4.0, 4.0) == expected[k:k + 23]
+    # asked again (some of them): the answers remembered
+    assert index.best_matches(poses[:50], 4.0, 4.0) == expected[:50]
+    assert [index.best_match(pose, 4.0, 4.0) for pose in poses[25:80]] == expected[25:80]
+    assert index.best_matches(poses[:100], 4.0, 4.0) == expected[:100]
     with pytest.raises(ValueError, match="finite"):  # as the point's own search
         index.best_match(Pose2D(math.nan, 0.0, 0.0), 4.0, 4.0)
 
