@@ -251,7 +251,7 @@ class _LaneIndex:
             lines = [self.graph.edges[e].polyline for e in edges]
             xy = np.concatenate([lines[0], *(line[1:] for line in lines[1:])])
             d = xy[1:] - xy[:-1]
-            chain = _Chain(xy, xy.tolist(), np.hypot(d[:, 0], d[:, 1]))
+            chain = _Chain(xy, np.hypot(d[:, 0], d[:, 1]))
             if len(self._chains) >= MAX_CHAINS:
                 self._chains.clear()
             self._chains[edges] = chain
@@ -323,7 +323,7 @@ class _LaneIndex:
         joining segment is no edge's, and the answer is yes. Remembered per chain while ``near``
         is the same set (``edges_near``'s answer for the same path): objects keep their chains.
         """
-        if self._come_near[0] is not near:
+        if self._come_near[0] is not near or len(self._come_near[1]) >= MAX_CHAINS:
             self._come_near = (near, {})
         known = self._come_near[1]
         answer = known.get(edges)
@@ -344,8 +344,8 @@ class _LaneIndex:
 _NO_LENGTH = np.zeros(1)  # (before a line's first vertex)
 CELL_M = 4.0  # the squares whose points share their lane-match candidates
 CELL_REACH_M = 0.5 * math.sqrt(2.0) * CELL_M + 1e-6  # a point of a square is this close to its centre, at most
-MAX_CELLS = 50_000  # squares remembered per graph (then forgotten all at once)
-MAX_CHAINS = 20_000  # chains of edges remembered per graph (likewise)
+MAX_CELLS = 20_000  # squares remembered per graph (then forgotten all at once)
+MAX_CHAINS = 2_000  # chains of edges remembered per graph (likewise)
 MAX_RECENT_MATCHES = 512  # lane matches remembered per graph (likewise)
 _UNKNOWN = object()
 
@@ -419,7 +419,6 @@ class _Chain:
     of the difference, as ``cumulative_length`` measures it)."""
 
     xy: FloatArray
-    rows: list[list[float]]  # (xy as floats)
     h: FloatArray
 
 
@@ -663,7 +662,7 @@ def _together(index: _LaneIndex, job: _Job) -> bool:
     """Can :func:`_first_conflicts` measure this path with the others (a lane path with a vertex
     after the object's)? The off-map line is measured alone."""
     b = job.branch
-    return b.raw is None and bool(b.edges) and b.first_vertex < len(index.chain(b.edges).rows)
+    return b.raw is None and bool(b.edges) and b.first_vertex < len(index.chain(b.edges).xy)
 
 
 def _first_conflicts(graph: RoadGraph, ego_path: FloatArray, box: _Box, jobs: list[_Job], reach_m: float,
@@ -689,7 +688,7 @@ def _first_conflicts(graph: RoadGraph, ego_path: FloatArray, box: _Box, jobs: li
     chains = [index.chain(jobs[k].branch.edges) for k in fast]
     firsts_v = [jobs[k].branch.first_vertex for k in fast]
     starts = np.array([jobs[k].branch.xy_m for k in fast])
-    d = np.array([c.rows[v] for c, v in zip(chains, firsts_v, strict=True)]) - starts
+    d = np.concatenate([c.xy[v:v + 1] for c, v in zip(chains, firsts_v, strict=True)]) - starts
     head_m = np.hypot(d[:, 0], d[:, 1])  # each path's first segment, from the object to its lane
     parts: list[FloatArray] = []
     lengths: list[FloatArray] = []
@@ -697,7 +696,7 @@ def _first_conflicts(graph: RoadGraph, ego_path: FloatArray, box: _Box, jobs: li
     for r, (c, v) in enumerate(zip(chains, firsts_v, strict=True)):
         parts += (starts[r:r + 1], c.xy[v:])
         lengths += (_NO_LENGTH, head_m[r:r + 1], c.h[v:])
-        sizes.append(len(c.rows) - v + 1)
+        sizes.append(len(c.xy) - v + 1)
     lines = _Resampled(np.concatenate(parts), np.concatenate(lengths), sizes, 2.0)
     pts = lines.points
     x_lo, y_lo, x_hi, y_hi = box
