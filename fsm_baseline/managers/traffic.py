@@ -737,8 +737,8 @@ class _Resampled:
     """The resampled points (:func:`resample`'s) of unresampled lines laid end to end.
 
     Line ``r`` has ``sizes[r]`` vertices from ``offset[r]`` in ``xy``. Its arc lengths ``s`` are
-    ``cumulative_length``'s (the sequential sums of ``np.hypot`` of the vertex differences), summed
-    per line along the rows of a zero-padded array. Its resampled points are at the stations
+    ``cumulative_length``'s (the sequential sums of ``np.hypot`` of the vertex differences, one
+    cumsum per line). Its resampled points are at the stations
     ``m * (length / n)``, the last one the length (``linspace``'s), from ``start[r]`` in ``points``;
     point ``p`` is number ``m[p]`` of line ``row[p]``. The coordinates are np.interp's:
     ``slope * (x - s[j]) + f[j]`` with ``j`` the last vertex at or before the station, or ``f[j]``
