@@ -30,8 +30,9 @@ class PrecedenceRegistry:
     register_radius_m: float = 4.0
     stopped_speed_mps: float = 0.5
     waiting: dict[int, int] = field(default_factory=dict)  # object id -> stop node it waits at
-    _lines: list[tuple[int, float, float, float]] | None = field(default=None, init=False, repr=False)
-    _bounds: tuple[float, float, float, float] = field(default=(0.0, 0.0, 0.0, 0.0), init=False, repr=False)
+    _lines: list[tuple[int, float, float, float]] | None = field(default=None, init=False, repr=False, compare=False)
+    _bounds: tuple[float, float, float, float] = field(default=(0.0, 0.0, 0.0, 0.0), init=False, repr=False,
+                                                       compare=False)
 
     def register(self, objects: Sequence[TrackedObject], arrivals_s: dict[int, float] | None = None,
                  ego_arrival_s: float | None = None) -> None:
