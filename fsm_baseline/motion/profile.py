@@ -8,6 +8,8 @@ rather than creeping up to it; a moving lead uses the IDM interaction term.
 
 from __future__ import annotations
 
+import bisect
+import functools
 import math
 from dataclasses import dataclass
 
@@ -67,39 +69,82 @@ def curve_speed_limits(curvature_1pm: FloatArray, stations_m: FloatArray, latera
     return np.asarray(vl, dtype=np.float64)
 
 
-def integrate_profile(  # noqa: C901  (one sequential loop: a call per step would cost more than its arithmetic)
+def integrate_profile(
         v0_mps: float, plan: SpeedPlan, limits: ProfileLimits, horizon_s: float, dt_s: float,
         curve_stations_m: FloatArray | None = None, curve_speeds_mps: FloatArray | None = None) -> Profile:
     """Integrate the speed along the path for ``horizon_s`` and sample every ``dt_s``.
 
-    The integration is sequential (the stop and IDM terms depend on the state reached), so the
-    loop runs on Python floats with the constant terms hoisted and ``min``/``max`` written as
-    comparisons: numpy scalars and a call per step would cost more than the arithmetic itself.
-
-    Only the part of the curve limits the car can reach is read: its speed never exceeds
-    ``V = max(v0, target)`` (every term but the cruise term only brakes, and the cruise term
-    closes a fraction ``gain * step < 1`` of the gap to a target at most ``target``), so the
-    stations looked up stay below ``V * (horizon + 0.5 s)``; the curve is cut just beyond that.
-    Once the car stands (no lead, position and speed unchanged by a step) every later step
-    repeats that one, and is filled in without the arithmetic. Both give the same floats as
-    stepping through the whole horizon.
+    The integration is sequential (the stop and IDM terms depend on the state reached), so it
+    runs on Python floats (see :func:`_step`). Only the part of the curve limits the car can
+    reach is read: its speed never exceeds ``V = max(v0, target)`` (every term but the cruise
+    term only brakes, and the cruise term closes a fraction ``gain * step < 1`` of the gap to a
+    target at most ``target``), so the stations looked up stay below ``V * (horizon + 0.5 s)``;
+    the curve is cut just beyond that. Both give the same floats as stepping through the whole
+    horizon with the whole curve.
     """
-    n_out = max(round(horizon_s / dt_s), 1) + 1
-    out_t = np.arange(n_out, dtype=np.float64) * dt_s
-    t = s = 0.0
     v = max(v0_mps, 0.0)
-    lead_gap = plan.lead_gap_m
     stop_at = plan.stop_at_m
     if plan.path_end_m is not None:
         stop_at = plan.path_end_m if stop_at is None else min(stop_at, plan.path_end_m)
     steps = round(horizon_s / SIM_DT_S)
-    target0 = plan.target_speed_mps
-    xp, fp = _reachable_curve(curve_stations_m, curve_speeds_mps, max(v, target0, 0.0), steps, limits)
-    curve = len(xp) > 0
-    ts, ss, vs, as_ = [0.0], [0.0], [v], [0.0]
-    append_t, append_s, append_v, append_a = ts.append, ss.append, vs.append, as_.append
+    xp, fp = _reachable_curve(curve_stations_m, curve_speeds_mps, max(v, plan.target_speed_mps, 0.0), steps,
+                              limits)
+    ss, vs, as_ = _step(v, plan, limits, stop_at, steps, xp, fp)
+    as_[0] = as_[1] if len(as_) > 1 else 0.0
+    out_t = np.arange(max(round(horizon_s / dt_s), 1) + 1, dtype=np.float64) * dt_s
+    tt = _step_times(steps)
+    return Profile(out_t, np.interp(out_t, tt, ss), np.interp(out_t, tt, vs), np.interp(out_t, tt, as_))
+
+
+@functools.lru_cache(maxsize=8)
+def _step_times(steps: int) -> FloatArray:
+    """The time of each of ``steps`` integration steps, summed step by step (read-only, kept)."""
+    ts = [0.0]
+    t = 0.0
+    for _ in range(steps):
+        t += SIM_DT_S
+        ts.append(t)
+    out = np.asarray(ts, dtype=np.float64)
+    out.flags.writeable = False
+    return out
+
+
+def _curve_cell(xp: list[float], fp: list[float], x: float) -> tuple[float, float, bool, float, float, float]:
+    """The stretch of the curve limits that holds ``x``, as ``np.interp`` at one point reads it.
+
+    Returns ``(lo, hi, flat, x0, f0, slope)``: for ``lo <= x < hi`` the limit is ``f0`` where
+    ``flat`` or ``x == x0``, else ``slope * (x - x0) + f0`` (np.interp's arithmetic). Before the
+    first station and from the last one on it is flat; without a curve it is ``inf`` everywhere.
+    """
+    if not xp:
+        return -math.inf, math.inf, True, 0.0, math.inf, 0.0
+    if x < xp[0]:
+        return -math.inf, xp[0], True, 0.0, fp[0], 0.0
+    j = bisect.bisect_right(xp, x) - 1  # the last station <= x
+    if j >= len(xp) - 1:
+        return xp[-1], math.inf, True, 0.0, fp[-1], 0.0
+    return xp[j], xp[j + 1], False, xp[j], fp[j], (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+
+
+def _step(  # noqa: C901  (one sequential loop: a call per step would cost more than its arithmetic)
+        v: float, plan: SpeedPlan, limits: ProfileLimits, stop_at: float | None, steps: int, xp: list[float],
+        fp: list[float]) -> tuple[list[float], list[float], list[float]]:
+    """Station, speed and acceleration at every integration step (index 0: the start).
+
+    The loop runs on Python floats with the constant terms hoisted and ``min``/``max`` written as
+    comparisons: numpy scalars and a call per step would cost more than the arithmetic itself
+    (it is the planner's largest single cost, measured in bench_planner). The curve limit is
+    read from the stretch of the curve that holds the look-up point, found again only when the
+    point leaves it (every few steps). Once the car stands (no lead, position and speed
+    unchanged by a step) every later step repeats that one, and is filled in without the
+    arithmetic.
+    """
+    s = 0.0
+    ss, vs, as_ = [0.0], [v], [0.0]
+    append_s, append_v, append_a = ss.append, vs.append, as_.append
     a = 0.0
     # the terms that do not change along the horizon
+    target0 = plan.target_speed_mps
     gain, lead_speed = limits.speed_gain_1ps, plan.lead_speed_mps
     a_max, d_max = limits.max_accel_mps2, limits.max_decel_mps2
     neg_d_max = -d_max
@@ -108,32 +153,17 @@ def integrate_profile(  # noqa: C901  (one sequential loop: a call per step woul
     v_des = max(plan.target_speed_mps, 0.1)
     brake_at = limits.brake_start_fraction * limits.comfort_decel_mps2
     dt = SIM_DT_S
-    n_xp = len(xp)
-    x_first = xp[0] if curve else 0.0
-    f_first = fp[0] if curve else 0.0
-    j = 0
-    has_lead, has_stop = lead_gap is not None, stop_at is not None
-    gap = lead_gap if lead_gap is not None else 0.0
+    has_lead, has_stop = plan.lead_gap_m is not None, stop_at is not None
+    gap = plan.lead_gap_m if plan.lead_gap_m is not None else 0.0
     stop = stop_at if stop_at is not None else 0.0
+    lo, hi, flat, x0, f0, slope = _curve_cell(xp, fp, v * 0.5)
     for k in range(steps):
         # the acceleration: cruise (or curve) term, IDM lead term, stop term, limits
-        if curve:  # np.interp at one point; j walks to the last station <= x
-            x = s + v * 0.5
-            if x < x_first:
-                c = f_first
-            else:
-                while j + 1 < n_xp and xp[j + 1] <= x:
-                    j += 1
-                while xp[j] > x:
-                    j -= 1
-                if j >= n_xp - 1 or xp[j] == x:
-                    c = fp[j]
-                else:
-                    c = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j]) * (x - xp[j]) + fp[j]
-            target = c if c < target0 else target0
-        else:
-            target = target0
-        a = gain * (target - v)
+        x = s + v * 0.5
+        if x < lo or x >= hi:
+            lo, hi, flat, x0, f0, slope = _curve_cell(xp, fp, x)
+        c = f0 if flat or x == x0 else slope * (x - x0) + f0
+        a = gain * ((c if c < target0 else target0) - v)
         if has_lead:
             s_star = s0_gap + v * time_gap + v * (v - lead_speed) / idm_den
             a_idm = a_max * (1.0 - (v / v_des) ** 4 - ((0.0 if 0.0 > s_star else s_star)
@@ -166,26 +196,19 @@ def integrate_profile(  # noqa: C901  (one sequential loop: a call per step woul
         s_next = s + 0.5 * (v + v_next) * dt
         if has_stop and s_next >= stop and v_next < 0.5:
             s_next, v_next = (s if s > stop else stop), 0.0
-        if has_lead:
-            gap += (lead_speed - 0.5 * (v + v_next)) * dt
-        t += dt
-        append_t(t)
         append_s(s_next)
         append_v(v_next)
         append_a(a)
-        if not has_lead and s_next == s and v_next == v:  # standing: every later step is this one
-            for _ in range(steps - k - 1):
-                t += dt
-                append_t(t)
-                append_s(s)
-                append_v(v)
-                append_a(a)
+        if has_lead:
+            gap += (lead_speed - 0.5 * (v + v_next)) * dt
+        elif s_next == s and v_next == v:  # standing: every later step is this one
+            rest = steps - k - 1
+            ss.extend([s] * rest)
+            vs.extend([v] * rest)
+            as_.extend([a] * rest)
             break
         s, v = s_next, v_next
-    tt = np.asarray(ts)
-    a_arr = np.asarray(as_)
-    a_arr[0] = a_arr[1] if len(a_arr) > 1 else 0.0
-    return Profile(out_t, np.interp(out_t, tt, ss), np.interp(out_t, tt, vs), np.interp(out_t, tt, a_arr))
+    return ss, vs, as_
 
 
 def _reachable_curve(stations_m: FloatArray | None, speeds_mps: FloatArray | None, v_max_mps: float, steps: int,
@@ -202,8 +225,8 @@ def _reachable_curve(stations_m: FloatArray | None, speeds_mps: FloatArray | Non
     cv = np.asarray(speeds_mps, dtype=np.float64)
     if limits.speed_gain_1ps * SIM_DT_S <= 1.0:  # else the cruise term may overshoot: read it all
         reach = v_max_mps * (steps * SIM_DT_S + 0.5) * (1.0 + 1e-9) + 1e-6
-        cut = int(np.searchsorted(cs, reach, side="right")) + 1
-        cs, cv = cs[:cut], cv[:cut]
+        cut = int(cs.searchsorted(reach, side="right")) + 1  # the method: less overhead than np.searchsorted
+        return cs[:cut].tolist(), cv[:cut].tolist()
     return cs.tolist(), cv.tolist()
 
 

@@ -169,3 +169,16 @@ def test_trajectory_along_with_geometry_is_the_same() -> None:
 def test_profile_record_is_a_profile() -> None:
     assert isinstance(integrate_profile(1.0, SpeedPlan(2.0), ProfileLimits(), 1.0, 0.2), Profile)
     assert math.isclose(float(integrate_profile(1.0, SpeedPlan(2.0), ProfileLimits(), 1.0, 0.2).t_s[-1]), 1.0)
+
+
+@pytest.mark.parametrize(("horizon_s", "dt_s"), [(6.0, 0.2), (1.0, 0.2), (0.01, 0.2), (3.3, 0.07), (8.0, 0.05),
+                                                (2.0, 0.5), (0.3, 1.0)])
+def test_profile_sampling_equals_np_interp(horizon_s: float, dt_s: float) -> None:
+    """The profile's samples are np.interp's at every output time (steps hit, missed, past the end)."""
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        v0, plan, limits, stations, speeds = _random_case(rng)
+        ours = integrate_profile(v0, plan, limits, horizon_s, dt_s, stations, speeds)
+        ref = _stepped(v0, plan, limits, horizon_s, dt_s, stations, speeds)
+        for field in ("t_s", "s_m", "v_mps", "a_mps2"):
+            assert getattr(ours, field).tobytes() == getattr(ref, field).tobytes(), field
