@@ -37,27 +37,91 @@ class ObstacleOnRoute:
     in_lane: bool
 
 
+@dataclass(frozen=True, slots=True)
+class _Segments:
+    """What projecting points on a polyline needs of it, as separate x and y arrays.
+
+    ``project_points`` works on the x and y planes of (points x segments) arrays rather than on
+    (points x segments x 2) ones: the same element-wise operations in the same order, without the
+    strided broadcasts that cost more than the arithmetic (measured in bench_planner).
+    """
+
+    line: FloatArray
+    ax: FloatArray  # segment starts
+    ay: FloatArray
+    sx: FloatArray  # segment vectors
+    sy: FloatArray
+    seg_len2: FloatArray  # squared segment lengths, at least 1e-12
+    rows: list[tuple[float, float, float, float]]  # per segment: its vector, the root of seg_len2, its heading
+    lo_x: float  # the bounding box of the vertices
+    lo_y: float
+    hi_x: float
+    hi_y: float
+
+    @classmethod
+    def of(cls, line: FloatArray) -> _Segments:
+        a = line[:-1]
+        seg = line[1:] - a
+        seg_len2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12)
+        lo, hi = line.min(axis=0).tolist(), line.max(axis=0).tolist()
+        rows = list(zip(seg[:, 0].tolist(), seg[:, 1].tolist(), np.sqrt(seg_len2).tolist(),
+                        np.arctan2(seg[:, 1], seg[:, 0]).tolist(), strict=True))
+        return cls(line, a[:, 0].copy(), a[:, 1].copy(), seg[:, 0].copy(), seg[:, 1].copy(), seg_len2, rows,
+                   lo[0], lo[1], hi[0], hi[1])
+
+
+_SEGMENTS: dict[int, _Segments] = {}
+SEGMENTS_CACHE_SIZE = 32
+
+
+def _segments(line: FloatArray) -> _Segments:
+    """:class:`_Segments` of a polyline of two or more vertices; kept for read-only arrays (the
+    route-ahead polylines, the same array for many cycles), computed afresh for any other."""
+    if line.flags.writeable:
+        return _Segments.of(line)
+    hit = _SEGMENTS.get(id(line))
+    if hit is not None and hit.line is line:  # the entry holds the array, so the id is its own
+        return hit
+    segments = _Segments.of(line)
+    if len(_SEGMENTS) >= SEGMENTS_CACHE_SIZE:
+        _SEGMENTS.clear()
+    _SEGMENTS[id(line)] = segments
+    return segments
+
+
 def project_points(ahead: RouteAhead, points: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Stations, signed offsets and segment headings of (N, 2) points on the route polyline."""
     line = ahead.polyline
     if len(line) < 2:
         d = points - line[0]
         return np.zeros(len(points)), np.hypot(d[:, 0], d[:, 1]), np.zeros(len(points))
-    a = line[:-1]
-    seg = line[1:] - a
-    seg_len2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12)
-    rel = points[:, None, :] - a[None, :, :]  # (N, M, 2)
-    t = np.minimum(np.maximum(np.einsum("nmk,mk->nm", rel, seg) / seg_len2, 0.0), 1.0)  # np.clip, less overhead
-    closest = a[None, :, :] + t[:, :, None] * seg[None, :, :]
-    dist = np.hypot(points[:, None, 0] - closest[:, :, 0], points[:, None, 1] - closest[:, :, 1])
-    j = np.argmin(dist, axis=1)
+    station, offset, heading = _project(_segments(line), ahead.stations, points)
+    return np.array(station), np.array(offset), np.array(heading)
+
+
+def _project(g: _Segments, stations: FloatArray, points: FloatArray) -> tuple[list[float], list[float], list[float]]:
+    """:func:`project_points` on a polyline's segments, as lists.
+
+    The closest point on every segment and its distance are array work; what follows for the one
+    nearest segment of each point (the first of equally near ones, as ``argmin`` picks it) is a
+    few Python floats per point, the same operations as on arrays.
+    """
+    px, py = points[:, 0:1], points[:, 1:2]  # (N, 1)
+    dot = (px - g.ax) * g.sx + (py - g.ay) * g.sy  # (N, M)
+    t = np.minimum(np.maximum(dot / g.seg_len2, 0.0), 1.0)  # np.clip, less overhead
+    cx, cy = g.ax + t * g.sx, g.ay + t * g.sy  # the closest point on each segment
+    ex, ey = px - cx, py - cy
+    dist = np.hypot(ex, ey)
+    j = dist.argmin(axis=1)
     rows = np.arange(len(points))
-    seg_j = seg[j]
-    station = ahead.stations[j] + t[rows, j] * np.sqrt(seg_len2[j])
-    cross = seg_j[:, 0] * (points[:, 1] - closest[rows, j, 1]) - seg_j[:, 1] * (points[:, 0] - closest[rows, j, 0])
-    offset = np.copysign(dist[rows, j], cross)
-    heading = np.arctan2(seg_j[:, 1], seg_j[:, 0])
-    return station, offset, heading
+    t_j, ex_j, ey_j, dist_j = t[rows, j].tolist(), ex[rows, j].tolist(), ey[rows, j].tolist(), dist[rows, j].tolist()
+    station, offset, head = [], [], []
+    for k, i in enumerate(j.tolist()):
+        sx, sy, seg_len, heading = g.rows[i]
+        station.append(float(stations[i]) + t_j[k] * seg_len)
+        offset.append(math.copysign(dist_j[k], sx * ey_j[k] - sy * ex_j[k]))
+        head.append(heading)
+    return station, offset, head
 
 
 def objects_on_route(ahead: RouteAhead, objects: Sequence[TrackedObject], lane_width_m: float,
@@ -66,16 +130,31 @@ def objects_on_route(ahead: RouteAhead, objects: Sequence[TrackedObject], lane_w
     """Objects near the route ahead, nearest first, with their gap to the ego's front bumper."""
     if not objects:
         return []
-    pts = np.array([[o.pose.x_m, o.pose.y_m] for o in objects])
+    line = ahead.polyline
+    g = _segments(line) if len(line) >= 2 else None
+    box = (g.lo_x, g.lo_y, g.hi_x, g.hi_y) if g is not None else tuple(line[0].tolist() * 2)
     # an object outside the polyline's bounding box grown by max_offset_m is farther than that
     # from every point of the polyline: its offset would rule it out, so it is not projected
-    line = ahead.polyline
-    lo, hi = line.min(axis=0) - max_offset_m, line.max(axis=0) + max_offset_m
-    inside = np.flatnonzero(~np.any((pts < lo) | (pts > hi), axis=1)).tolist()
+    lo_x, lo_y, hi_x, hi_y = box[0] - max_offset_m, box[1] - max_offset_m, box[2] + max_offset_m, box[3] + max_offset_m
+    inside, xy = [], []
+    for i, o in enumerate(objects):
+        x, y = o.pose.x_m, o.pose.y_m
+        if not (x < lo_x or x > hi_x or y < lo_y or y > hi_y):
+            inside.append(i)
+            xy.append((x, y))
     if not inside:
         return []
-    station_a, offset_a, heading_a = project_points(ahead, pts[inside])
-    stations, offsets, headings = station_a.tolist(), offset_a.tolist(), heading_a.tolist()
+    points = np.array(xy)
+    projected = _project(g, ahead.stations, points) if g is not None else \
+        tuple(a.tolist() for a in project_points(ahead, points))
+    return _objects_near(ahead, objects, lane_width_m, ego_front_station_m, lateral_margin_m, max_offset_m, inside,
+                         *projected)
+
+
+def _objects_near(ahead: RouteAhead, objects: Sequence[TrackedObject], lane_width_m: float,
+                  ego_front_station_m: float, lateral_margin_m: float, max_offset_m: float, inside: list[int],
+                  stations: list[float], offsets: list[float], headings: list[float]) -> list[ObjectOnRoute]:
+    """The projected objects ``inside`` (their stations, offsets, headings) within reach, nearest first."""
     length, half_lane = ahead.length_m, 0.5 * lane_width_m - lateral_margin_m
     out = []
     for k, i in enumerate(inside):
@@ -88,8 +167,12 @@ def objects_on_route(ahead: RouteAhead, objects: Sequence[TrackedObject], lane_w
         along_half = 0.5 * (cos_e * obj.length_m + sin_e * obj.width_m)
         out.append(ObjectOnRoute(obj, station, offset, err, station - along_half - ego_front_station_m,
                                  abs(offset) - half_extent < half_lane, obj.speed_mps * math.cos(err)))
-    out.sort(key=lambda o: o.gap_m)
+    out.sort(key=_gap)
     return out
+
+
+def _gap(o: ObjectOnRoute) -> float:
+    return o.gap_m
 
 
 def obstacles_on_route(ahead: RouteAhead, obstacles: Sequence[StaticObstacle], lane_width_m: float,
