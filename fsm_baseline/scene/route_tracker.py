@@ -22,6 +22,7 @@ from annieway_gym.world.road_graph import EdgeKind, RoadGraph
 GOAL_RUNOUT_M = 8.0  # straight extension past the route's end, so the car can stop over the goal
 JUMP_SLACK_M = 20.0  # route length the car may cover between two locates without a penalty
 JUMP_COST_PER_M = 0.05  # score (metres of lateral distance) per metre of route skipped beyond that
+NEAR_BOX_M = 1.0  # edges whose bounding box is this near the ego are projected first
 
 
 class EventKind(enum.Enum):
@@ -105,14 +106,8 @@ class RouteTracker:
         lo = 0 if global_search else max(self.index - self.window_back, 0)
         hi = len(edges) if global_search else min(self.index + self.window_ahead, len(edges))
         best: tuple[float, int, float, float, float] | None = None
-        for i, (dist, station, heading) in zip(range(lo, hi), self._project(lo, hi, pose), strict=True):
-            err = abs(wrap_angle(pose.yaw_rad - heading))
-            # prefer the earliest good match ahead of the last index (routes revisit places); a match
-            # further along the route than the car can have driven since the last cycle is a later
-            # visit of the same place (a loop back onto this lane), not where the car is
-            skip = float(self._cum[i]) + station - self._travelled_m - JUMP_SLACK_M
-            score = dist + 2.0 * err + (0.2 if i < self.index else 0.0) + 0.01 * (i - self.index) \
-                + (JUMP_COST_PER_M * skip if skip > 0.0 else 0.0)
+        for i, dist, station, heading in self._candidates(lo, hi, pose):
+            score = self._score(i, dist, station, heading, pose)
             if best is None or score < best[0]:
                 best = (score, i, station, dist, heading)
         if best is None:
@@ -129,16 +124,57 @@ class RouteTracker:
         self._travelled_m = float(self._cum[i] + station)
         return RouteProgress(i, station, dist, wrap_angle(pose.yaw_rad - heading), self._travelled_m)
 
-    def _project(self, lo: int, hi: int, pose: Pose2D) -> list[tuple[float, float, float]]:
-        """``project_on_polyline`` of the pose onto route edges ``lo..hi-1``: (distance, station, heading).
+    def _candidates(self, lo: int, hi: int, pose: Pose2D) -> list[tuple[int, float, float, float]]:
+        """``(i, distance, station, heading)`` of the pose projected on the route edges ``i`` in
+        ``lo..hi-1`` that may score best, in route order.
 
-        All the window's segments are measured in one array pass, with the arithmetic of
-        ``project_on_polyline`` and its choice among equally near segments (the first).
+        A score is at least the edge's distance (the other terms are not negative), which is at
+        least the distance to the edge's bounding box; so the edges near the pose are projected
+        first, and an edge whose box is farther than the best of their scores cannot win and is
+        not projected (the route is long and a window holds hundreds of segments, measured in
+        bench_planner). Every edge projected gives what projecting the whole window gives.
         """
         if hi <= lo:
             return []
         if self._segments is None or self._segments.route is not self.route:
             self._segments = _RouteSegments(self.graph, self.route)
+        rs = self._segments
+        x, y = pose.x_m, pose.y_m
+        if any(rs.single[lo:hi]) or not (math.isfinite(x) and math.isfinite(y)):
+            return [(i, *r) for i, r in zip(range(lo, hi), self._project(lo, hi, pose), strict=True)]
+        box_m = [rs.box_distance(i, x, y) for i in range(lo, hi)]
+        near = [lo + k for k, d in enumerate(box_m) if d <= NEAR_BOX_M] or [lo + box_m.index(min(box_m))]
+        first, last = near[0], near[-1] + 1
+        out = [(i, *r) for i, r in zip(range(first, last), self._project(first, last, pose), strict=True)]
+        bound = min(self._score(i, d, st, h, pose) for i, d, st, h in out) + 1e-6
+        before = [lo + k for k, d in enumerate(box_m[:first - lo]) if d <= bound]
+        after = [last + k for k, d in enumerate(box_m[last - lo:]) if d <= bound]
+        if before:
+            out = [(i, *r) for i, r in zip(range(before[0], first), self._project(before[0], first, pose),
+                                           strict=True)] + out
+        if after:
+            out += [(i, *r) for i, r in zip(range(last, after[-1] + 1), self._project(last, after[-1] + 1, pose),
+                                            strict=True)]
+        return out
+
+    def _score(self, i: int, dist: float, station: float, heading: float, pose: Pose2D) -> float:
+        """How well route edge ``i`` matches the pose (lower is better; see :meth:`locate`)."""
+        err = abs(wrap_angle(pose.yaw_rad - heading))
+        # prefer the earliest good match ahead of the last index (routes revisit places); a match
+        # further along the route than the car can have driven since the last cycle is a later
+        # visit of the same place (a loop back onto this lane), not where the car is
+        skip = float(self._cum[i]) + station - self._travelled_m - JUMP_SLACK_M
+        return dist + 2.0 * err + (0.2 if i < self.index else 0.0) + 0.01 * (i - self.index) \
+            + (JUMP_COST_PER_M * skip if skip > 0.0 else 0.0)
+
+    def _project(self, lo: int, hi: int, pose: Pose2D) -> list[tuple[float, float, float]]:
+        """``project_on_polyline`` of the pose onto route edges ``lo..hi-1``: (distance, station, heading).
+
+        All the segments are measured in one array pass, with the arithmetic of
+        ``project_on_polyline`` and its choice among equally near segments (the first); the pick
+        of each edge's nearest segment is Python (a few edges: less than numpy's per-call cost).
+        """
+        assert self._segments is not None
         rs = self._segments
         if any(rs.single[lo:hi]):
             out = []
@@ -147,20 +183,20 @@ class RouteTracker:
                                                                 pose.x_m, pose.y_m)
                 out.append((dist, station, heading))
             return out
-        first, last = int(rs.offsets[lo]), int(rs.offsets[hi])
-        p = np.array([pose.x_m, pose.y_m])
-        a, seg, seg_len2 = rs.a[first:last], rs.seg[first:last], rs.seg_len2[first:last]
-        t = np.clip(np.einsum("ij,ij->i", p - a, seg) / seg_len2, 0.0, 1.0)
-        closest = a + seg * t[:, None]
-        dist = np.hypot(*(p - closest).T)
-        starts = rs.offsets[lo:hi] - first
-        lowest = np.minimum.reduceat(dist, starts)
-        owner = np.repeat(np.arange(hi - lo), np.diff(rs.offsets[lo:hi + 1]))
-        hits = np.flatnonzero(dist == lowest[owner])
-        pick = hits[np.searchsorted(owner[hits], np.arange(hi - lo))]  # the first nearest segment per edge
-        station = rs.cum0[first:last][pick] + t[pick] * np.sqrt(seg_len2[pick])
-        d, st = dist[pick].tolist(), station.tolist()
-        return [(d[k], st[k], math.atan2(seg[j, 1], seg[j, 0])) for k, j in enumerate(pick.tolist())]
+        first, last = rs.offsets_list[lo], rs.offsets_list[hi]
+        x, y = pose.x_m, pose.y_m
+        ax, ay, sx, sy = rs.ax[first:last], rs.ay[first:last], rs.sx[first:last], rs.sy[first:last]
+        t = np.minimum(np.maximum(((x - ax) * sx + (y - ay) * sy) / rs.seg_len2[first:last], 0.0), 1.0)
+        dist = np.hypot(x - (ax + sx * t), y - (ay + sy * t)).tolist()
+        t_l = t.tolist()
+        out = []
+        for i in range(lo, hi):
+            start, end = rs.offsets_list[i] - first, rs.offsets_list[i + 1] - first
+            part = dist[start:end]
+            k = start + part.index(min(part))  # the first nearest segment
+            j = first + k
+            out.append((dist[k], rs.cum0_list[j] + t_l[k] * rs.seg_len[j], rs.heading[j]))
+        return out
 
     def rebase(self, route: Route) -> None:
         """Follow a new route (after a reroute) from its start."""
@@ -268,6 +304,20 @@ class _RouteSegments:
         self.seg = np.vstack([line[1:] - line[:-1] for line in multi]) if multi else np.zeros((0, 2))
         self.seg_len2 = np.maximum(np.einsum("ij,ij->i", self.seg, self.seg), 1e-12)
         self.cum0 = np.concatenate([cumulative_length(line)[:-1] for line in multi]) if multi else np.zeros(0)
+        self.offsets_list: list[int] = self.offsets.tolist()
+        self.ax, self.ay = self.a[:, 0].copy(), self.a[:, 1].copy()
+        self.sx, self.sy = self.seg[:, 0].copy(), self.seg[:, 1].copy()
+        self.cum0_list: list[float] = self.cum0.tolist()
+        self.seg_len: list[float] = np.sqrt(self.seg_len2).tolist()
+        self.heading = [math.atan2(dy, dx) for dx, dy in zip(self.sx.tolist(), self.sy.tolist(), strict=True)]
+        self.boxes = [(*line.min(axis=0).tolist(), *line.max(axis=0).tolist()) for line in lines]
+
+    def box_distance(self, i: int, x_m: float, y_m: float) -> float:
+        """Distance from a point to route edge ``i``'s bounding box (no more than to the edge itself)."""
+        lo_x, lo_y, hi_x, hi_y = self.boxes[i]
+        dx = lo_x - x_m if x_m < lo_x else (x_m - hi_x if x_m > hi_x else 0.0)
+        dy = lo_y - y_m if y_m < lo_y else (y_m - hi_y if y_m > hi_y else 0.0)
+        return math.sqrt(dx * dx + dy * dy) * (1.0 - 1e-9)  # rounded down: a lower bound
 
 
 def heading_at(ahead: RouteAhead, station_m: float) -> float:
