@@ -24,12 +24,18 @@ def path_curvature(points: FloatArray) -> FloatArray:
     if len(points) < 3:
         return np.zeros(len(points))
     d = np.diff(points, axis=0)
-    heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    return _curvature(d, np.unwrap(np.arctan2(d[:, 1], d[:, 0])))
+
+
+def _curvature(d: FloatArray, heading: FloatArray) -> FloatArray:
+    """:func:`path_curvature` from a polyline's (three or more vertices) segment vectors and unwrapped
+    segment headings (which :class:`PathGeometry` computes once for the curvature and the sampling)."""
     ds = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-6)
     k_seg = np.diff(heading) / (0.5 * (ds[1:] + ds[:-1]))
-    k = np.concatenate([[k_seg[0]], k_seg, [k_seg[-1]]])
+    k = np.concatenate([k_seg[:1], k_seg, k_seg[-1:]])
     if len(k) >= 5:  # light smoothing: waypoint splines have small kinks at their knots
-        k = np.convolve(np.pad(k, 2, mode="edge"), np.ones(5) / 5.0, mode="valid")
+        # the edge padding by hand: np.pad(k, 2, mode="edge") costs more than the smoothing
+        k = np.convolve(np.concatenate([k[:1], k[:1], k, k[-1:], k[-1:]]), np.ones(5) / 5.0, mode="valid")
     return k
 
 
@@ -67,11 +73,18 @@ class PathGeometry:
     curvature: FloatArray  # :func:`path_curvature` at each vertex
     seg_heading: FloatArray | None  # unwrapped heading of each segment
     mids: FloatArray | None  # station of each segment's middle
+    x_m: FloatArray  # the points' coordinates as contiguous arrays: np.interp copies a strided column
+    y_m: FloatArray
 
     @classmethod
     def of(cls, points: FloatArray) -> PathGeometry:
         stations = cumulative_length(points)
-        return cls(points, stations, path_curvature(points), *_headings(points, stations))
+        x, y = points[:, 0].copy(), points[:, 1].copy()
+        if len(points) < 3:
+            return cls(points, stations, path_curvature(points), *_headings(points, stations), x, y)
+        d = np.diff(points, axis=0)
+        heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))  # as path_curvature and _headings compute it
+        return cls(points, stations, _curvature(d, heading), heading, 0.5 * (stations[1:] + stations[:-1]), x, y)
 
 
 _GEOMETRY: dict[int, PathGeometry] = {}
@@ -103,8 +116,13 @@ def trajectory_along(points: FloatArray, start_station_m: float, profile: Profil
     g = geometry if geometry is not None and geometry.points is points else path_geometry(points)
     stations = g.stations
     s = start_station_m + profile.s_m
-    x, y, yaw = _sample(points, stations, g.seg_heading, g.mids, s)
-    k = np.interp(np.minimum(np.maximum(s, 0.0), stations[-1]), stations, g.curvature)
+    s_q = np.minimum(np.maximum(s, 0.0), stations[-1])  # np.clip, less overhead
+    x, y = np.interp(s_q, stations, g.x_m), np.interp(s_q, stations, g.y_m)
+    if g.seg_heading is None or g.mids is None:
+        yaw = np.zeros_like(x)
+    else:
+        yaw = np.interp(s_q, g.mids, g.seg_heading) if len(g.mids) > 1 else np.full_like(s_q, g.seg_heading[0])
+    k = np.interp(s_q, stations, g.curvature)
     if gear is Gear.REVERSE:
         yaw = yaw + math.pi  # the car faces against its direction of travel
         k = -k

@@ -182,3 +182,66 @@ def test_profile_sampling_equals_np_interp(horizon_s: float, dt_s: float) -> Non
         ref = _stepped(v0, plan, limits, horizon_s, dt_s, stations, speeds)
         for field in ("t_s", "s_m", "v_mps", "a_mps2"):
             assert getattr(ours, field).tobytes() == getattr(ref, field).tobytes(), field
+
+
+def _curvature_with_pad(points: FloatArray) -> FloatArray:
+    """``path_curvature`` with np.pad: the form it replaces."""
+    if len(points) < 3:
+        return np.zeros(len(points))
+    d = np.diff(points, axis=0)
+    heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    ds = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-6)
+    k_seg = np.diff(heading) / (0.5 * (ds[1:] + ds[:-1]))
+    k = np.concatenate([[k_seg[0]], k_seg, [k_seg[-1]]])
+    if len(k) >= 5:
+        k = np.convolve(np.pad(k, 2, mode="edge"), np.ones(5) / 5.0, mode="valid")
+    return k
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 5, 6, 30, 200])
+def test_path_geometry_equals_its_parts(n: int) -> None:
+    rng = np.random.default_rng(n)
+    for _ in range(20):
+        line = np.cumsum(rng.normal(0, 3, (n, 2)), axis=0)
+        if n > 3 and rng.random() < 0.5:
+            line[1] = line[2]  # a zero-length segment
+        g = PathGeometry.of(line)
+        stations = cumulative_length(line)
+        assert g.curvature.tobytes() == _curvature_with_pad(line).tobytes() == path_curvature(line).tobytes()
+        assert g.stations.tobytes() == stations.tobytes()
+        if n >= 2:
+            d = np.diff(line, axis=0)
+            assert g.seg_heading is not None and g.mids is not None
+            assert g.seg_heading.tobytes() == np.unwrap(np.arctan2(d[:, 1], d[:, 0])).tobytes()
+            assert g.mids.tobytes() == (0.5 * (stations[1:] + stations[:-1])).tobytes()
+        else:
+            assert g.seg_heading is None and g.mids is None
+
+
+def _trajectory_along_sampled(points: FloatArray, start_m: float, profile: Profile, gear: Gear) -> dict[str, bytes]:
+    """``trajectory_along`` with sample_path and path_curvature: the form it replaces."""
+    stations = cumulative_length(points)
+    s = start_m + profile.s_m
+    x, y, yaw = sample_path(points, stations, s)
+    k = np.interp(np.clip(s, 0.0, stations[-1]), stations, path_curvature(points))
+    if gear is Gear.REVERSE:
+        yaw, k = yaw + math.pi, -k
+    yaw = np.remainder(yaw + math.pi, math.tau) - math.pi
+    return {"x_m": x.tobytes(), "y_m": y.tobytes(), "yaw_rad": yaw.tobytes(), "curvature_1pm": k.tobytes(),
+            "v_mps": np.maximum(profile.v_mps, 0.0).tobytes(), "t_s": profile.t_s.tobytes()}
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 7, 80])
+def test_trajectory_along_equals_sampling_the_path(n: int) -> None:
+    rng = np.random.default_rng(n)
+    for _ in range(10):
+        line = np.cumsum(rng.normal(0, 3, (n, 2)), axis=0)
+        if rng.random() < 0.5:
+            line.flags.writeable = False  # its geometry is kept
+        profile = integrate_profile(float(rng.uniform(0, 10)), SpeedPlan(float(rng.uniform(0, 12))), ProfileLimits(),
+                                    6.0, 0.2)
+        for gear in (Gear.DRIVE, Gear.REVERSE):
+            start = float(rng.uniform(-5, 30))
+            got = trajectory_along(line, start, profile, 0.0, gear)
+            ref = _trajectory_along_sampled(line, start, profile, gear)
+            assert {f: getattr(got, f).tobytes() for f in ref} == ref
