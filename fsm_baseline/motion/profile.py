@@ -126,6 +126,19 @@ def _curve_cell(xp: list[float], fp: list[float], x: float) -> tuple[float, floa
     return xp[j], xp[j + 1], False, xp[j], fp[j], (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
 
 
+def _may_bind(fp: list[float], target_mps: float) -> bool:
+    """Whether a curve limit read from ``fp`` can be below ``target_mps``.
+
+    Not where every limit is one value at or above the target (an interpolation between equal
+    values is that value), nor where the lowest is above the target by more than the rounding of
+    an interpolation; then the cruise term is the target's all along the horizon.
+    """
+    if not fp:
+        return False
+    lo, hi = min(fp), max(fp)
+    return not ((lo >= target_mps and lo == hi) or lo - target_mps > 1e-9 * (1.0 + abs(hi)))
+
+
 def _step(  # noqa: C901  (one sequential loop: a call per step would cost more than its arithmetic)
         v: float, plan: SpeedPlan, limits: ProfileLimits, stop_at: float | None, steps: int, xp: list[float],
         fp: list[float]) -> tuple[list[float], list[float], list[float]]:
@@ -156,14 +169,18 @@ def _step(  # noqa: C901  (one sequential loop: a call per step would cost more 
     has_lead, has_stop = plan.lead_gap_m is not None, stop_at is not None
     gap = plan.lead_gap_m if plan.lead_gap_m is not None else 0.0
     stop = stop_at if stop_at is not None else 0.0
+    curve = _may_bind(fp, target0)
     lo, hi, flat, x0, f0, slope = _curve_cell(xp, fp, v * 0.5)
     for k in range(steps):
         # the acceleration: cruise (or curve) term, IDM lead term, stop term, limits
-        x = s + v * 0.5
-        if x < lo or x >= hi:
-            lo, hi, flat, x0, f0, slope = _curve_cell(xp, fp, x)
-        c = f0 if flat or x == x0 else slope * (x - x0) + f0
-        a = gain * ((c if c < target0 else target0) - v)
+        if curve:
+            x = s + v * 0.5
+            if x < lo or x >= hi:
+                lo, hi, flat, x0, f0, slope = _curve_cell(xp, fp, x)
+            c = f0 if flat or x == x0 else slope * (x - x0) + f0
+            a = gain * ((c if c < target0 else target0) - v)
+        else:
+            a = gain * (target0 - v)
         if has_lead:
             s_star = s0_gap + v * time_gap + v * (v - lead_speed) / idm_den
             a_idm = a_max * (1.0 - (v / v_des) ** 4 - ((0.0 if 0.0 > s_star else s_star)

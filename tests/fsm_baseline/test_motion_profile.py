@@ -245,3 +245,20 @@ def test_trajectory_along_equals_sampling_the_path(n: int) -> None:
             got = trajectory_along(line, start, profile, 0.0, gear)
             ref = _trajectory_along_sampled(line, start, profile, gear)
             assert {f: getattr(got, f).tobytes() for f in ref} == ref
+
+
+@pytest.mark.parametrize("level", [0.0, 0.5, 1.0, 1.0 + 1e-12, 2.0])
+def test_profile_with_a_curve_limit_that_cannot_bind(level: float) -> None:
+    """A curve limit at one value at or above the target (or well above it) is skipped: the same floats."""
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        v0, plan, limits, stations, speeds = _random_case(rng)
+        if stations is None or speeds is None:
+            continue
+        speeds = np.full(len(stations), plan.target_speed_mps * level)
+        if rng.random() < 0.3:
+            speeds[-1] += 1e-9  # almost one value
+        ours = integrate_profile(v0, plan, limits, 6.0, 0.2, stations, speeds)
+        ref = _stepped(v0, plan, limits, 6.0, 0.2, stations, speeds)
+        for field in ("t_s", "s_m", "v_mps", "a_mps2"):
+            assert getattr(ours, field).tobytes() == getattr(ref, field).tobytes(), field
