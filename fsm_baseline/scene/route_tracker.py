@@ -91,6 +91,7 @@ class RouteTracker:
         self.entry_intersection = {n: inter.index for inter in graph.intersections for n in inter.stop_entries}
         self._segments: _RouteSegments | None = None
         self._ahead_cache: dict[tuple[int, int], tuple[FloatArray, FloatArray, np.ndarray]] = {}
+        self._events_cache: dict[tuple[int, int], list[tuple[float, list[_EdgeEvent]]]] = {}
         self._cache_route: Route | None = None
         self._travelled_m = 0.0  # route station of the last located pose
 
@@ -206,6 +207,7 @@ class RouteTracker:
         self._cum = np.concatenate([[0.0], np.cumsum([self.graph.edges[e].length_m for e in route.edges])])
         self._segments = None  # the caches follow the route (also one changed in place and passed again)
         self._ahead_cache.clear()
+        self._events_cache.clear()
 
     def continue_from(self, route_index: int) -> None:
         """Go on from route edge ``route_index`` (a zone, K-turn or recovery manoeuvre ended there)."""
@@ -233,6 +235,7 @@ class RouteTracker:
         """
         if self._cache_route is not self.route:
             self._ahead_cache.clear()
+            self._events_cache.clear()
             self._cache_route = self.route
         cached = self._ahead_cache.get((first, end))
         if cached is not None:
@@ -262,32 +265,64 @@ class RouteTracker:
         return polyline, stations, owner
 
     def _events(self, progress: RouteProgress, end_index: int, front_offset_m: float) -> list[RouteEvent]:
-        g, route = self.graph, self.route
+        """The events on route edges ``progress.route_index..end_index-1`` (and the goal), nearest first.
+
+        What happens on each edge is kept with the route-ahead arrays (it is the same while the car
+        is on the same edges); the distances are summed edge by edge every cycle.
+        """
+        route = self.route
         events: list[RouteEvent] = []
         dist = -progress.station_m - front_offset_m
+        for length_m, on_edge in self._edge_events(progress.route_index, end_index):
+            start = dist
+            dist += length_m
+            for kind, at_end, i, node, maneuver, position in on_edge:
+                events.append(RouteEvent(kind, dist if at_end else start, i, node, maneuver, position))
+        if end_index >= len(route.edges) and route.edges:
+            events.append(RouteEvent(EventKind.GOAL, dist, len(route.edges) - 1, self.graph.edges[route.edges[-1]].dst))
+        events.sort(key=_distance)
+        return events
+
+    def _edge_events(self, first: int, end: int) -> list[tuple[float, list[_EdgeEvent]]]:
+        """Per route edge ``first..end-1``: its length and its events (kept while the route stays)."""
+        if self._cache_route is not self.route:
+            self._ahead_cache.clear()
+            self._events_cache.clear()
+            self._cache_route = self.route
+        cached = self._events_cache.get((first, end))
+        if cached is not None:
+            return cached
+        g, route = self.graph, self.route
         cp_positions = {p: k for k, p in enumerate(route.checkpoint_edge_index)}
-        for i in range(progress.route_index, end_index):
+        out: list[tuple[float, list[_EdgeEvent]]] = []
+        for i in range(first, end):
             edge = g.edges[route.edges[i]]
             maneuver = route.maneuvers[i][1]
-            start = dist
-            dist += edge.length_m
+            on_edge: list[_EdgeEvent] = []
             if edge.kind is EdgeKind.VIRTUAL or (edge.kind is EdgeKind.LANE and edge.src in self.entry_intersection):
-                events.append(RouteEvent(EventKind.INTERSECTION, start, i, edge.src, maneuver))
+                on_edge.append((EventKind.INTERSECTION, False, i, edge.src, maneuver, None))
             elif edge.kind is EdgeKind.LANE_CHANGE:
-                events.append(RouteEvent(EventKind.LANE_CHANGE, start, i, edge.src, maneuver))
+                on_edge.append((EventKind.LANE_CHANGE, False, i, edge.src, maneuver, None))
             elif edge.kind is EdgeKind.UTURN:
-                events.append(RouteEvent(EventKind.UTURN, start, i, edge.src, maneuver))
+                on_edge.append((EventKind.UTURN, False, i, edge.src, maneuver, None))
             elif edge.kind is EdgeKind.ZONE and maneuver is Maneuver.ENTER_ZONE:
-                events.append(RouteEvent(EventKind.ZONE, start, i, edge.src, maneuver))
+                on_edge.append((EventKind.ZONE, False, i, edge.src, maneuver, None))
             if g.nodes[edge.dst].is_stop and edge.kind in (EdgeKind.LANE, EdgeKind.LANE_CHANGE):
-                events.append(RouteEvent(EventKind.STOP_LINE, dist, i, edge.dst, maneuver))
+                on_edge.append((EventKind.STOP_LINE, True, i, edge.dst, maneuver, None))
             if i in cp_positions:
-                events.append(RouteEvent(EventKind.CHECKPOINT, dist, i, edge.dst,
-                                         checkpoint_position=cp_positions[i]))
-        if end_index >= len(route.edges) and route.edges:
-            events.append(RouteEvent(EventKind.GOAL, dist, len(route.edges) - 1, g.edges[route.edges[-1]].dst))
-        events.sort(key=lambda e: e.distance_m)
-        return events
+                on_edge.append((EventKind.CHECKPOINT, True, i, edge.dst, None, cp_positions[i]))
+            out.append((edge.length_m, on_edge))
+        if len(self._events_cache) > 64:
+            self._events_cache.clear()
+        self._events_cache[(first, end)] = out
+        return out
+
+
+_EdgeEvent = tuple[EventKind, bool, int, int, "Maneuver | None", "int | None"]  # kind, at the edge's end, ...
+
+
+def _distance(event: RouteEvent) -> float:
+    return event.distance_m
 
 
 class _RouteSegments:

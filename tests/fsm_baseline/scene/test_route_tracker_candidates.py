@@ -10,11 +10,18 @@ import pytest
 
 from annieway_gym import DARPA_DIR
 from annieway_gym.routing import MissionPlanner, Route
-from annieway_gym.types import Pose2D
+from annieway_gym.types import Maneuver, Pose2D
 from annieway_gym.world.geometry import project_on_polyline, wrap_angle
 from annieway_gym.world.mdf import read_mdf
-from annieway_gym.world.road_graph import RoadGraph
-from fsm_baseline.scene.route_tracker import JUMP_COST_PER_M, JUMP_SLACK_M, RouteProgress, RouteTracker
+from annieway_gym.world.road_graph import EdgeKind, RoadGraph
+from fsm_baseline.scene.route_tracker import (
+    JUMP_COST_PER_M,
+    JUMP_SLACK_M,
+    EventKind,
+    RouteEvent,
+    RouteProgress,
+    RouteTracker,
+)
 
 
 @pytest.fixture(scope="module")
@@ -69,3 +76,47 @@ def test_locate_equals_projecting_every_edge(area_c: tuple[RoadGraph, Route], se
         global_search = bool(rng.random() < 0.05)
         assert _bits(ours.locate(pose, global_search)) == _bits(_locate_every_edge(ref, pose, global_search))
         assert (ours.index, ours._travelled_m) == (ref.index, ref._travelled_m)
+
+
+def _events_afresh(tracker: RouteTracker, progress: RouteProgress, end_index: int,
+                   front_offset_m: float) -> list[RouteEvent]:
+    """The route-ahead events built from the route every time: what the kept form must give."""
+    g, route = tracker.graph, tracker.route
+    events: list[RouteEvent] = []
+    dist = -progress.station_m - front_offset_m
+    cp_positions = {p: k for k, p in enumerate(route.checkpoint_edge_index)}
+    for i in range(progress.route_index, end_index):
+        edge = g.edges[route.edges[i]]
+        maneuver = route.maneuvers[i][1]
+        start = dist
+        dist += edge.length_m
+        if edge.kind is EdgeKind.VIRTUAL or (edge.kind is EdgeKind.LANE and edge.src in tracker.entry_intersection):
+            events.append(RouteEvent(EventKind.INTERSECTION, start, i, edge.src, maneuver))
+        elif edge.kind is EdgeKind.LANE_CHANGE:
+            events.append(RouteEvent(EventKind.LANE_CHANGE, start, i, edge.src, maneuver))
+        elif edge.kind is EdgeKind.UTURN:
+            events.append(RouteEvent(EventKind.UTURN, start, i, edge.src, maneuver))
+        elif edge.kind is EdgeKind.ZONE and maneuver is Maneuver.ENTER_ZONE:
+            events.append(RouteEvent(EventKind.ZONE, start, i, edge.src, maneuver))
+        if g.nodes[edge.dst].is_stop and edge.kind in (EdgeKind.LANE, EdgeKind.LANE_CHANGE):
+            events.append(RouteEvent(EventKind.STOP_LINE, dist, i, edge.dst, maneuver))
+        if i in cp_positions:
+            events.append(RouteEvent(EventKind.CHECKPOINT, dist, i, edge.dst, checkpoint_position=cp_positions[i]))
+    if end_index >= len(route.edges) and route.edges:
+        events.append(RouteEvent(EventKind.GOAL, dist, len(route.edges) - 1, g.edges[route.edges[-1]].dst))
+    events.sort(key=lambda e: e.distance_m)
+    return events
+
+
+def test_kept_events_equal_events_built_afresh(area_c: tuple[RoadGraph, Route]) -> None:
+    graph, route = area_c
+    tracker = RouteTracker(graph, route)
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        i = int(rng.integers(0, len(route.edges)))
+        end = int(rng.integers(i + 1, min(i + 15, len(route.edges)) + 1))
+        progress = RouteProgress(i, float(rng.uniform(0, graph.edges[route.edges[i]].length_m)), 0.0, 0.0, 0.0)
+        front = float(rng.choice([0.0, 2.4]))
+        got, ref = tracker._events(progress, end, front), _events_afresh(tracker, progress, end, front)
+        assert [(e.kind, e.distance_m.hex(), e.route_index, e.node, e.maneuver, e.checkpoint_position) for e in got] \
+            == [(e.kind, e.distance_m.hex(), e.route_index, e.node, e.maneuver, e.checkpoint_position) for e in ref]
