@@ -121,15 +121,19 @@ class AnnieWayPlanner:
         out = ctx.output if ctx.output is not None else controlled_stop(
             snapshot.ego, ctx.time_s, ctx.params.error_decel_mps2, ctx.params.trajectory_dt_s, TurnSignal.HAZARD)
         check_note = ""
-        ctx.extras["active_states"] = self.machine.active_configuration()
-        if self.collision_check is not None and not self.machine.is_in("Error"):
+        # the check sees the trajectory, the snapshot and the context, not the machine: the
+        # configuration it runs in is the one the cycle ends in, taken once
+        active = self.machine.active_configuration()
+        in_error = self.machine.is_in("Error")
+        ctx.extras["active_states"] = active
+        if self.collision_check is not None and not in_error:
             try:
                 out = self.collision_check(out, snapshot, ctx)
             except Exception as exc:
                 check_note = f"collision check failed: {exc}"
                 out = controlled_stop(snapshot.ego, ctx.time_s, ctx.params.max_decel_mps2)
-        self.last = CycleInfo(ctx.time_s, self.machine.active_configuration(), tuple(records), ctx.status,
-                              ctx.error_message if self.machine.is_in("Error") else None, check_note)
+        self.last = CycleInfo(ctx.time_s, active, tuple(records), ctx.status,
+                              ctx.error_message if in_error else None, check_note)
         return out
 
     def _rebuild_scene(self, snapshot: WorldSnapshot) -> tuple[TransitionRecord, ...]:
