@@ -178,6 +178,7 @@ class EpisodeInit:
 
 
 _TRAJECTORY_FIELDS = ("t_s", "x_m", "y_m", "yaw_rad", "v_mps", "a_mps2", "curvature_1pm")
+_FLOAT64 = np.dtype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -201,17 +202,21 @@ class Trajectory:
     start_time_s: float = 0.0
 
     def __post_init__(self) -> None:
-        # Every planner cycle builds one, so the checks are batched: one finiteness pass over the
-        # arrays laid end to end, and no copies of arrays that already are float64. Only a failing
-        # trajectory takes the field-by-field path, which names the first bad field.
-        arrays = [np.asarray(getattr(self, n), dtype=np.float64) for n in _TRAJECTORY_FIELDS]
+        # Every planner cycle builds several, so the checks are batched: one finiteness pass over
+        # the arrays laid end to end, and no copies (nor conversions) of arrays that already are
+        # float64. Only a failing trajectory takes the field-by-field path, which names the first
+        # bad field.
+        given = [getattr(self, n) for n in _TRAJECTORY_FIELDS]
+        arrays = [a if type(a) is np.ndarray and a.dtype == _FLOAT64 else np.asarray(a, dtype=np.float64)
+                  for a in given]
         n = arrays[0].shape
         if len(n) != 1 or n[0] == 0 or any(a.shape != n for a in arrays) \
                 or not np.isfinite(np.concatenate(arrays)).all():
             self._reject(arrays)
-        for name, arr in zip(_TRAJECTORY_FIELDS, arrays, strict=True):
+        for name, arr, was in zip(_TRAJECTORY_FIELDS, arrays, given, strict=True):
             arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
+            if arr is not was:
+                object.__setattr__(self, name, arr)
         t = arrays[0]
         if t.size > 1 and not (t[1:] > t[:-1]).all():  # for finite values the same as diff > 0
             raise ContractError("trajectory t_s must be strictly increasing")
