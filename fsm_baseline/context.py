@@ -189,16 +189,16 @@ class PlannerContext:
         graph, route, p = self.require_graph(), self.route, self.params
         if route is None:
             return np.full(len(scene.ahead.polyline), scene.speed_limit_mps)
-        by_index: dict[int, float] = {}
-        out = np.empty(len(scene.ahead.vertex_route_index))
-        for k, i in enumerate(scene.ahead.vertex_route_index.tolist()):
-            limit = by_index.get(i)
-            if limit is None:
-                edge = graph.edges[route.edges[i]]
-                mps = edge.max_speed_mps if edge.max_speed_mps is not None else p.default_speed_mps
-                limit = by_index[i] = max(mps - p.speed_limit_margin_mps, 0.5)
-            out[k] = limit
-        return out
+        owners = scene.ahead.vertex_route_index
+        if not len(owners):
+            return np.empty(0)
+        first, last = int(owners.min()), int(owners.max())
+        by_index = []  # the limit of each route edge first..last; the vertices pick theirs (no loop over vertices)
+        for i in range(first, last + 1):
+            edge = graph.edges[route.edges[i]]
+            mps = edge.max_speed_mps if edge.max_speed_mps is not None else p.default_speed_mps
+            by_index.append(max(mps - p.speed_limit_margin_mps, 0.5))
+        return np.array(by_index, dtype=np.float64)[owners - first]
 
     def stop_now(self, decel_mps2: float | None = None, turn_signal: TurnSignal = TurnSignal.NONE) -> Trajectory:
         """Brake to a standstill straight ahead with a bounded deceleration (Pause, Error, Goal)."""

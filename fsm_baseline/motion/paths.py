@@ -27,6 +27,23 @@ def path_curvature(points: FloatArray) -> FloatArray:
     return _curvature(d, np.unwrap(np.arctan2(d[:, 1], d[:, 0])))
 
 
+def unwrap_rad(angles: FloatArray) -> FloatArray:
+    """``np.unwrap`` of a 1-D float64 array with its defaults (period 2 pi), written out.
+
+    The same operations in the same order as numpy's (so the same values) without its generic
+    set-up for any axis, dtype and period, which costs more than the arithmetic on a route-ahead
+    polyline (measured in bench_planner).
+    """
+    dd = angles[1:] - angles[:-1]  # np.diff
+    ddmod = np.mod(dd + math.pi, math.tau) - math.pi  # numpy: mod(dd - (-pi), 2 pi) + (-pi)
+    ddmod[(ddmod == -math.pi) & (dd > 0)] = math.pi  # the boundary: +pi for a step of +pi
+    correct = ddmod - dd
+    correct[np.abs(dd) < math.pi] = 0.0
+    out = angles.copy()
+    out[1:] = angles[1:] + correct.cumsum()
+    return out
+
+
 def _curvature(d: FloatArray, heading: FloatArray) -> FloatArray:
     """:func:`path_curvature` from a polyline's (three or more vertices) segment vectors and unwrapped
     segment headings (which :class:`PathGeometry` computes once for the curvature and the sampling)."""
@@ -83,7 +100,7 @@ class PathGeometry:
         if len(points) < 3:
             return cls(points, stations, path_curvature(points), *_headings(points, stations), x, y)
         d = np.diff(points, axis=0)
-        heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))  # as path_curvature and _headings compute it
+        heading = unwrap_rad(np.arctan2(d[:, 1], d[:, 0]))  # as path_curvature and _headings compute it
         return cls(points, stations, _curvature(d, heading), heading, 0.5 * (stations[1:] + stations[:-1]), x, y)
 
 

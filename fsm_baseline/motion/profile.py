@@ -59,12 +59,16 @@ def curve_speed_limits(curvature_1pm: FloatArray, stations_m: FloatArray, latera
     limit of each lane ahead), braked back to earlier stations."""
     v = np.minimum(np.sqrt(lateral_accel_mps2 / np.maximum(np.abs(curvature_1pm), 1e-6)), cap_mps)
     vl: list[float] = v.tolist()  # the pass is sequential: Python floats, not numpy scalars
-    sl: list[float] = np.asarray(stations_m, dtype=np.float64).tolist()
-    two_d = 2.0 * decel_mps2
+    if len(vl) < 2:
+        return np.asarray(vl, dtype=np.float64)
+    s = np.asarray(stations_m, dtype=np.float64)
+    # 2 d (s[i+1] - s[i]) for every i at once: the same products as in the loop
+    reach: list[float] = ((2.0 * decel_mps2) * (s[1:] - s[:-1])).tolist()
     sqrt = math.sqrt
-    nxt = vl[-1] if vl else 0.0
+    nxt = vl[-1]
     for i in range(len(vl) - 2, -1, -1):  # backward pass: reach each limit with decel_mps2
-        nxt = min(vl[i], sqrt(nxt**2 + two_d * (sl[i + 1] - sl[i])))
+        braked = sqrt(nxt**2 + reach[i])
+        nxt = braked if braked < vl[i] else vl[i]  # min(vl[i], braked)
         vl[i] = nxt
     return np.asarray(vl, dtype=np.float64)
 

@@ -52,7 +52,10 @@ class _Segments:
     sx: FloatArray  # segment vectors
     sy: FloatArray
     seg_len2: FloatArray  # squared segment lengths, at least 1e-12
-    rows: list[tuple[float, float, float, float]]  # per segment: its vector, the root of seg_len2, its heading
+    sx_l: list[float]  # the segment vectors, the roots of seg_len2 and the segment headings as lists
+    sy_l: list[float]
+    seg_len: list[float]
+    heading: list[float]
     lo_x: float  # the bounding box of the vertices
     lo_y: float
     hi_x: float
@@ -64,10 +67,9 @@ class _Segments:
         seg = line[1:] - a
         seg_len2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12)
         lo, hi = line.min(axis=0).tolist(), line.max(axis=0).tolist()
-        rows = list(zip(seg[:, 0].tolist(), seg[:, 1].tolist(), np.sqrt(seg_len2).tolist(),
-                        np.arctan2(seg[:, 1], seg[:, 0]).tolist(), strict=True))
-        return cls(line, a[:, 0].copy(), a[:, 1].copy(), seg[:, 0].copy(), seg[:, 1].copy(), seg_len2, rows,
-                   lo[0], lo[1], hi[0], hi[1])
+        sx, sy = seg[:, 0].copy(), seg[:, 1].copy()
+        return cls(line, a[:, 0].copy(), a[:, 1].copy(), sx, sy, seg_len2, sx.tolist(), sy.tolist(),
+                   np.sqrt(seg_len2).tolist(), np.arctan2(sy, sx).tolist(), lo[0], lo[1], hi[0], hi[1])
 
 
 _SEGMENTS: dict[int, _Segments] = {}
@@ -116,11 +118,11 @@ def _project(g: _Segments, stations: FloatArray, points: FloatArray) -> tuple[li
     rows = np.arange(len(points))
     t_j, ex_j, ey_j, dist_j = t[rows, j].tolist(), ex[rows, j].tolist(), ey[rows, j].tolist(), dist[rows, j].tolist()
     station, offset, head = [], [], []
+    sx, sy, seg_len, heading = g.sx_l, g.sy_l, g.seg_len, g.heading
     for k, i in enumerate(j.tolist()):
-        sx, sy, seg_len, heading = g.rows[i]
-        station.append(float(stations[i]) + t_j[k] * seg_len)
-        offset.append(math.copysign(dist_j[k], sx * ey_j[k] - sy * ex_j[k]))
-        head.append(heading)
+        station.append(float(stations[i]) + t_j[k] * seg_len[i])
+        offset.append(math.copysign(dist_j[k], sx[i] * ey_j[k] - sy[i] * ex_j[k]))
+        head.append(heading[i])
     return station, offset, head
 
 

@@ -37,3 +37,21 @@ def test_cached_curve_speeds_give_the_fresh_trajectory() -> None:
     given = ctx.drive(path=own, path_station_m=scene.ahead.ego_station_m)
     assert not ctx._curve_cache
     assert _same(given, ctx.drive(path=own, path_station_m=scene.ahead.ego_station_m))
+
+
+def test_limits_ahead_equal_the_limit_of_each_vertex_edge() -> None:
+    graph = RoadGraph.from_files(NQE_RNDF, NQE_MDFS["c"])
+    mission = read_mdf(NQE_MDFS["c"], graph.rndf).to_mission()
+    cp0 = graph.nodes[graph.checkpoint_node[mission.checkpoints[0]]]
+    result = run(graph, mission, Pose2D(cp0.x_m, cp0.y_m, cp0.heading_rad), duration_s=8.0)
+    assert result.planner is not None
+    ctx = result.planner.context
+    scene, route, p = ctx.require_scene(), ctx.route, ctx.params
+    assert route is not None
+    expected = []
+    for i in scene.ahead.vertex_route_index.tolist():  # vertex by vertex: the form it replaces
+        edge = graph.edges[route.edges[i]]
+        mps = edge.max_speed_mps if edge.max_speed_mps is not None else p.default_speed_mps
+        expected.append(max(mps - p.speed_limit_margin_mps, 0.5))
+    got = ctx._limits_ahead(scene)
+    assert got.dtype == np.float64 and got.tolist() == expected

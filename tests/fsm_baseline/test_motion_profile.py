@@ -15,8 +15,15 @@ import pytest
 
 from annieway_gym.types import Gear
 from annieway_gym.world.geometry import FloatArray, cumulative_length
-from fsm_baseline.motion.paths import PathGeometry, path_curvature, path_geometry, sample_path, trajectory_along
-from fsm_baseline.motion.profile import Profile, ProfileLimits, SpeedPlan, integrate_profile
+from fsm_baseline.motion.paths import (
+    PathGeometry,
+    path_curvature,
+    path_geometry,
+    sample_path,
+    trajectory_along,
+    unwrap_rad,
+)
+from fsm_baseline.motion.profile import Profile, ProfileLimits, SpeedPlan, curve_speed_limits, integrate_profile
 
 SIM_DT_S = 0.05
 
@@ -262,3 +269,43 @@ def test_profile_with_a_curve_limit_that_cannot_bind(level: float) -> None:
         ref = _stepped(v0, plan, limits, 6.0, 0.2, stations, speeds)
         for field in ("t_s", "s_m", "v_mps", "a_mps2"):
             assert getattr(ours, field).tobytes() == getattr(ref, field).tobytes(), field
+
+
+def _curve_speed_limits_min(curvature: FloatArray, stations: FloatArray, lateral: float, decel: float,
+                            cap: float | FloatArray) -> FloatArray:
+    """``curve_speed_limits`` with ``min`` and the station differences in the loop: the form it replaces."""
+    v = np.minimum(np.sqrt(lateral / np.maximum(np.abs(curvature), 1e-6)), cap)
+    vl, sl = v.tolist(), np.asarray(stations, dtype=np.float64).tolist()
+    two_d = 2.0 * decel
+    nxt = vl[-1] if vl else 0.0
+    for i in range(len(vl) - 2, -1, -1):
+        nxt = min(vl[i], math.sqrt(nxt**2 + two_d * (sl[i + 1] - sl[i])))
+        vl[i] = nxt
+    return np.asarray(vl, dtype=np.float64)
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 3, 50, 300])
+def test_curve_speed_limits_equal_the_loop_with_min(n: int) -> None:
+    rng = np.random.default_rng(n)
+    for _ in range(20):
+        curvature = rng.normal(0, 0.1, n) * (rng.random(n) < 0.5)
+        stations = np.concatenate([[0.0], np.cumsum(rng.uniform(0, 2, max(n - 1, 0)))])[:n]
+        if n > 4:
+            stations[3] = stations[2]  # a repeated station
+        cap: float | FloatArray = float(rng.uniform(0.1, 15)) if rng.random() < 0.5 else rng.uniform(0.5, 15, n)
+        got = curve_speed_limits(curvature, stations, 2.0, 2.0, cap)
+        assert got.tobytes() == _curve_speed_limits_min(curvature, stations, 2.0, 2.0, cap).tobytes()
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 10, 500])
+def test_unwrap_rad_equals_np_unwrap(n: int) -> None:
+    rng = np.random.default_rng(n)
+    for _ in range(50):
+        kind = rng.random()
+        if kind < 0.4:
+            angles = rng.uniform(-math.pi, math.pi, n)
+        elif kind < 0.7:  # steps of exactly +-pi and multiples of it: the boundary cases
+            angles = np.cumsum(rng.choice([-math.pi, math.pi, 0.0, 2 * math.pi, 0.1], n))
+        else:
+            angles = np.cumsum(rng.normal(0, 2, n)) * 10.0
+        assert unwrap_rad(angles).tobytes() == np.unwrap(angles).tobytes()
