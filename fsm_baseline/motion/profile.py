@@ -113,21 +113,22 @@ def _step_times(steps: int) -> FloatArray:
     return out
 
 
-def _curve_cell(xp: list[float], fp: list[float], x: float) -> tuple[float, float, bool, float, float, float]:
+def _curve_cell(xp: list[float], fp: list[float], x: float) -> tuple[float, float, bool, float, float, int]:
     """The stretch of the curve limits that holds ``x``, as ``np.interp`` at one point reads it.
 
-    Returns ``(lo, hi, flat, x0, f0, slope)``: for ``lo <= x < hi`` the limit is ``f0`` where
-    ``flat`` or ``x == x0``, else ``slope * (x - x0) + f0`` (np.interp's arithmetic). Before the
-    first station and from the last one on it is flat; without a curve it is ``inf`` everywhere.
+    Returns ``(lo, hi, flat, f0, slope, j)``: for ``lo <= x < hi`` the limit is ``f0`` where
+    ``flat`` or ``x == lo``, else ``slope * (x - lo) + f0`` (np.interp's arithmetic), with ``j``
+    the index of the last station <= x (-1 before the first). Before the first station and from
+    the last one on it is flat; without a curve it is ``inf`` everywhere.
     """
     if not xp:
-        return -math.inf, math.inf, True, 0.0, math.inf, 0.0
+        return -math.inf, math.inf, True, math.inf, 0.0, -1
     if x < xp[0]:
-        return -math.inf, xp[0], True, 0.0, fp[0], 0.0
+        return -math.inf, xp[0], True, fp[0], 0.0, -1
     j = bisect.bisect_right(xp, x) - 1  # the last station <= x
     if j >= len(xp) - 1:
-        return xp[-1], math.inf, True, 0.0, fp[-1], 0.0
-    return xp[j], xp[j + 1], False, xp[j], fp[j], (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+        return xp[-1], math.inf, True, fp[-1], 0.0, j
+    return xp[j], xp[j + 1], False, fp[j], (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j]), j
 
 
 def _may_bind(fp: list[float], target_mps: float) -> bool:
@@ -174,14 +175,21 @@ def _step(  # noqa: C901  (one sequential loop: a call per step would cost more 
     gap = plan.lead_gap_m if plan.lead_gap_m is not None else 0.0
     stop = stop_at if stop_at is not None else 0.0
     curve = _may_bind(fp, target0)
-    lo, hi, flat, x0, f0, slope = _curve_cell(xp, fp, v * 0.5)
+    lo, hi, flat, f0, slope, j = _curve_cell(xp, fp, v * 0.5)
+    n_xp = len(xp)
     for k in range(steps):
         # the acceleration: cruise (or curve) term, IDM lead term, stop term, limits
         if curve:
             x = s + v * 0.5
-            if x < lo or x >= hi:
-                lo, hi, flat, x0, f0, slope = _curve_cell(xp, fp, x)
-            c = f0 if flat or x == x0 else slope * (x - x0) + f0
+            if x >= hi or x < lo:
+                if x >= hi and j + 2 < n_xp and x < xp[j + 2]:  # on to the next stretch: the usual move
+                    j += 1
+                    lo, hi, f0 = hi, xp[j + 1], fp[j]
+                    slope = (fp[j + 1] - f0) / (hi - lo)
+                    flat = False
+                else:
+                    lo, hi, flat, f0, slope, j = _curve_cell(xp, fp, x)
+            c = f0 if flat or x == lo else slope * (x - lo) + f0
             a = gain * ((c if c < target0 else target0) - v)
         else:
             a = gain * (target0 - v)
