@@ -143,7 +143,7 @@ class RouteTracker:
         x, y = pose.x_m, pose.y_m
         if any(rs.single[lo:hi]) or not (math.isfinite(x) and math.isfinite(y)):
             return [(i, *r) for i, r in zip(range(lo, hi), self._project(lo, hi, pose), strict=True)]
-        box_m = [rs.box_distance(i, x, y) for i in range(lo, hi)]
+        box_m = rs.box_distances(lo, hi, x, y)
         near = [lo + k for k, d in enumerate(box_m) if d <= NEAR_BOX_M] or [lo + box_m.index(min(box_m))]
         first, last = near[0], near[-1] + 1
         out = [(i, *r) for i, r in zip(range(first, last), self._project(first, last, pose), strict=True)]
@@ -347,12 +347,15 @@ class _RouteSegments:
         self.heading = [math.atan2(dy, dx) for dx, dy in zip(self.sx.tolist(), self.sy.tolist(), strict=True)]
         self.boxes = [(*line.min(axis=0).tolist(), *line.max(axis=0).tolist()) for line in lines]
 
-    def box_distance(self, i: int, x_m: float, y_m: float) -> float:
-        """Distance from a point to route edge ``i``'s bounding box (no more than to the edge itself)."""
-        lo_x, lo_y, hi_x, hi_y = self.boxes[i]
-        dx = lo_x - x_m if x_m < lo_x else (x_m - hi_x if x_m > hi_x else 0.0)
-        dy = lo_y - y_m if y_m < lo_y else (y_m - hi_y if y_m > hi_y else 0.0)
-        return math.sqrt(dx * dx + dy * dy) * (1.0 - 1e-9)  # rounded down: a lower bound
+    def box_distances(self, lo: int, hi: int, x_m: float, y_m: float) -> list[float]:
+        """Distances from a point to the bounding boxes of route edges ``lo..hi-1``, each no more
+        than the distance to the edge itself (rounded down)."""
+        out = []
+        for lo_x, lo_y, hi_x, hi_y in self.boxes[lo:hi]:
+            dx = lo_x - x_m if x_m < lo_x else (x_m - hi_x if x_m > hi_x else 0.0)
+            dy = lo_y - y_m if y_m < lo_y else (y_m - hi_y if y_m > hi_y else 0.0)
+            out.append(math.sqrt(dx * dx + dy * dy) * (1.0 - 1e-9))
+        return out
 
 
 def heading_at(ahead: RouteAhead, station_m: float) -> float:
