@@ -196,7 +196,8 @@ class RouteTracker:
             part = dist[start:end]
             k = start + part.index(min(part))  # the first nearest segment
             j = first + k
-            out.append((dist[k], rs.cum0_list[j] + t_l[k] * rs.seg_len[j], rs.heading[j]))
+            station, length, heading = rs.picked(j)
+            out.append((dist[k], station + t_l[k] * length, heading))
         return out
 
     def rebase(self, route: Route) -> None:
@@ -342,10 +343,17 @@ class _RouteSegments:
         self.offsets_list: list[int] = self.offsets.tolist()
         self.ax, self.ay = self.a[:, 0].copy(), self.a[:, 1].copy()
         self.sx, self.sy = self.seg[:, 0].copy(), self.seg[:, 1].copy()
-        self.cum0_list: list[float] = self.cum0.tolist()
-        self.seg_len: list[float] = np.sqrt(self.seg_len2).tolist()
-        self.heading = [math.atan2(dy, dx) for dx, dy in zip(self.sx.tolist(), self.sy.tolist(), strict=True)]
-        self.boxes = [(*line.min(axis=0).tolist(), *line.max(axis=0).tolist()) for line in lines]
+        self._picked: dict[int, tuple[float, float, float]] = {}
+        self.boxes = _boxes(lines)
+
+    def picked(self, j: int) -> tuple[float, float, float]:
+        """Segment ``j``'s station, length and heading as Python floats, computed when first picked
+        (the route has thousands of segments, a cycle picks a few)."""
+        hit = self._picked.get(j)
+        if hit is None:
+            hit = self._picked[j] = (float(self.cum0[j]), math.sqrt(float(self.seg_len2[j])),
+                                     math.atan2(float(self.sy[j]), float(self.sx[j])))
+        return hit
 
     def box_distances(self, lo: int, hi: int, x_m: float, y_m: float) -> list[float]:
         """Distances from a point to the bounding boxes of route edges ``lo..hi-1``, each no more
@@ -356,6 +364,17 @@ class _RouteSegments:
             dy = lo_y - y_m if y_m < lo_y else (y_m - hi_y if y_m > hi_y else 0.0)
             out.append(math.sqrt(dx * dx + dy * dy) * (1.0 - 1e-9))
         return out
+
+
+def _boxes(lines: list[FloatArray]) -> list[tuple[float, float, float, float]]:
+    """``(min x, min y, max x, max y)`` of each polyline: two reductions over all of them at once."""
+    if not lines or any(len(line) == 0 for line in lines):
+        return [(*line.min(axis=0).tolist(), *line.max(axis=0).tolist()) if len(line) else
+                (math.inf, math.inf, -math.inf, -math.inf) for line in lines]
+    starts = np.cumsum([0] + [len(line) for line in lines[:-1]])
+    points = np.vstack(lines)
+    lo, hi = np.minimum.reduceat(points, starts, axis=0).tolist(), np.maximum.reduceat(points, starts, axis=0).tolist()
+    return [(x0, y0, x1, y1) for (x0, y0), (x1, y1) in zip(lo, hi, strict=True)]
 
 
 def heading_at(ahead: RouteAhead, station_m: float) -> float:

@@ -21,6 +21,7 @@ from fsm_baseline.scene.route_tracker import (
     RouteEvent,
     RouteProgress,
     RouteTracker,
+    _boxes,
 )
 
 
@@ -120,3 +121,13 @@ def test_kept_events_equal_events_built_afresh(area_c: tuple[RoadGraph, Route]) 
         got, ref = tracker._events(progress, end, front), _events_afresh(tracker, progress, end, front)
         assert [(e.kind, e.distance_m.hex(), e.route_index, e.node, e.maneuver, e.checkpoint_position) for e in got] \
             == [(e.kind, e.distance_m.hex(), e.route_index, e.node, e.maneuver, e.checkpoint_position) for e in ref]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_boxes_of_all_edges_at_once_equal_each_edge_s(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    lines = [rng.normal(0, 50, (int(rng.integers(1, 40)), 2)) for _ in range(int(rng.integers(1, 30)))]
+    expected = [(*line.min(axis=0).tolist(), *line.max(axis=0).tolist()) for line in lines]
+    assert _boxes(lines) == expected
+    with_empty = [*lines, np.zeros((0, 2))]
+    assert _boxes(with_empty) == [*expected, (math.inf, math.inf, -math.inf, -math.inf)]
