@@ -478,6 +478,7 @@ class CollisionCheckStage:
         self._checker: LowLevelCollisionCheck | None = None
         self._stops: FloatArray | None = None
         self._lanes: dict[int, LanePath] = {}  # object id -> its last predicted lane path
+        self._cut_at_stop: set[int] = set()  # object ids whose path ends at a stop line
         self._tables: LaneTables | None = None  # the last prediction's lanes, end to end
         self._stops_graph: object | None = None
         self._times = np.arange(0.0, self.params.horizon_s + 1e-9, self.params.time_step_s)
@@ -592,8 +593,9 @@ class CollisionCheckStage:
         while it still follows it.
 
         A lane search per object per cycle dominated the cycle; an object that is still within
-        ``LANE_REUSE_M`` of the path it was predicted on, heading along it, with enough path left,
-        keeps that path (the prediction projects the object onto it each time anyway). None for
+        ``LANE_REUSE_M`` of the path it was predicted on, heading along it, with enough path left
+        or a path that ends at a stop line (a new search would end there too), keeps that path
+        (the prediction projects the object onto it each time anyway). None for
         a path of fewer than two vertices. ``projected`` is a projection of the object onto a
         cached lane made beforehand; it is used while that lane is still the cached one.
         """
@@ -604,17 +606,23 @@ class CollisionCheckStage:
             dist, station, heading = projected[1] if projected is not None and projected[0] is cached \
                 else cached.project(x, y)
             aligned = math.cos(obj.pose.yaw_rad - heading) > 0.9
-            if dist <= LANE_REUSE_M and aligned and cached.stations[-1] - station >= reach_m:
+            # a path cut at a stop line would end at that line again: it lasts as long as the object follows it
+            enough = cached.stations[-1] - station >= reach_m or obj.object_id in self._cut_at_stop
+            if dist <= LANE_REUSE_M and aligned and enough:
                 return cached, station
         path = predicted_path(ctx.graph, obj, reach_m + LANE_REUSE_AHEAD_M)
         stations_m = cumulative_length(path)
         path = _until_stop_line(path, stops, stations_m)
+        self._cut_at_stop.discard(obj.object_id)
         if len(path) < 2:
             self._lanes.pop(obj.object_id, None)
             return None
+        if len(path) < len(stations_m):
+            self._cut_at_stop.add(obj.object_id)
         lane = self._lanes[obj.object_id] = LanePath.of(path, stations_m[:len(path)])
         if len(self._lanes) > 4 * MAX_TRACKED_LANES:
             self._lanes.clear()
+            self._cut_at_stop.clear()
         return lane, lane.locate(x, y)
 
     def _in_reach(self, traj: Trajectory, near: list[TrackedObject], checker: LowLevelCollisionCheck,
