@@ -42,6 +42,7 @@ STOP_LINE_RADIUS_M = 2.5
 LANE_REUSE_M = 0.5  # an object this close to its last predicted lane path is still on it
 LANE_REUSE_AHEAD_M = 30.0  # predict this much further than needed, so the path lasts a few cycles
 MAX_TRACKED_LANES = 64
+CUT_PATH_RENEW_M = STOP_LINE_RADIUS_M  # a path cut at a stop line is searched anew this close to its end
 BOUND_EPS_M = 1e-6  # float slack on the circle bound (box corners are computed with cos/sin)
 
 
@@ -594,7 +595,8 @@ class CollisionCheckStage:
 
         A lane search per object per cycle dominated the cycle; an object that is still within
         ``LANE_REUSE_M`` of the path it was predicted on, heading along it, with enough path left
-        or a path that ends at a stop line (a new search would end there too), keeps that path
+        or a path that ends at a stop line more than ``CUT_PATH_RENEW_M`` ahead (a new search would
+        end there too), keeps that path
         (the prediction projects the object onto it each time anyway). None for
         a path of fewer than two vertices. ``projected`` is a projection of the object onto a
         cached lane made beforehand; it is used while that lane is still the cached one.
@@ -606,8 +608,11 @@ class CollisionCheckStage:
             dist, station, heading = projected[1] if projected is not None and projected[0] is cached \
                 else cached.project(x, y)
             aligned = math.cos(obj.pose.yaw_rad - heading) > 0.9
-            # a path cut at a stop line would end at that line again: it lasts as long as the object follows it
-            enough = cached.stations[-1] - station >= reach_m or obj.object_id in self._cut_at_stop
+            # a path cut at a stop line would end at that line again: it lasts while the object follows it,
+            # but not into the last CUT_PATH_RENEW_M before its end, where a new search may go past the line
+            # (one from within a metre of the line does): a car pulling out is predicted as a new search would
+            left_m = cached.stations[-1] - station
+            enough = left_m >= reach_m or (obj.object_id in self._cut_at_stop and left_m > CUT_PATH_RENEW_M)
             if dist <= LANE_REUSE_M and aligned and enough:
                 return cached, station
         path = predicted_path(ctx.graph, obj, reach_m + LANE_REUSE_AHEAD_M)

@@ -25,7 +25,7 @@ def _on(line: np.ndarray, station_m: float) -> Pose2D:
     return Pose2D(x, y, math.atan2(y2 - y, x2 - x))
 
 
-def test_a_path_cut_at_a_stop_line_is_searched_once(monkeypatch: pytest.MonkeyPatch) -> None:
+def _setup(monkeypatch: pytest.MonkeyPatch) -> tuple[PlannerContext, object, list[object], safety.CollisionCheckStage]:
     graph = RoadGraph.from_files(NQE_RNDF, NQE_MDFS["c"])
     ctx = PlannerContext(AnnieWayPlanner().params)
     ctx.graph = graph
@@ -39,7 +39,11 @@ def test_a_path_cut_at_a_stop_line_is_searched_once(monkeypatch: pytest.MonkeyPa
         return search(*args, **kwargs)  # type: ignore[arg-type]
 
     monkeypatch.setattr(safety, "predicted_path", counted)
-    stage = safety.CollisionCheckStage()
+    return ctx, edge, searches, safety.CollisionCheckStage()
+
+
+def test_a_path_cut_at_a_stop_line_is_searched_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    ctx, edge, searches, stage = _setup(monkeypatch)
     stops = stage._stop_points(ctx)
     lanes = []
     for k in range(6):  # 5 m/s for 0.6 s: 3 m on, still short of the line
@@ -49,3 +53,15 @@ def test_a_path_cut_at_a_stop_line_is_searched_once(monkeypatch: pytest.MonkeyPa
         lanes.append(found[0])
         assert found[0].length_m < 30.0  # the path ends at the stop line, short of the reach
     assert len(searches) == 1 and all(lane is lanes[0] for lane in lanes)
+
+
+def test_a_cut_path_is_searched_anew_near_its_end(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Close to the line a new search may predict the car through it (pulling out): the kept path is not used."""
+    ctx, edge, searches, stage = _setup(monkeypatch)
+    stops = stage._stop_points(ctx)
+    first = stage._lane_of(ctx, TrackedObject(1, _on(edge.polyline, edge.length_m - 20.0), 5.0), 30.0, stops)
+    assert first is not None and first[0].length_m < 30.0
+    near_end_m = first[0].length_m - 0.5 * safety.CUT_PATH_RENEW_M
+    obj = TrackedObject(1, _on(first[0].path, near_end_m), 5.0)
+    found = stage._lane_of(ctx, obj, 30.0, stops)
+    assert found is not None and len(searches) == 2 and found[0] is not first[0]
