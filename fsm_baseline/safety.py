@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from types import EllipsisType
 from typing import NamedTuple
 
 import numpy as np
@@ -355,6 +356,35 @@ def overlap_survives_shifts(ego: Boxes, objects: Boxes, shift_m: float, eps_m: f
     return bool(np.any(inside))
 
 
+SCALAR_PAIRS = 6  # TrajectoryOverlaps.first_overlap box-tests at most this many pairs in Python floats
+SCALAR_TOL_M = 1e-6  # its margin: coordinates of a few km carry rounding errors near 1e-12 m
+
+
+def boxes_apart_scalar(a: tuple[float, float, float, float, float], b: tuple[float, float, float, float, float],
+                       tol_m: float = SCALAR_TOL_M) -> bool | None:
+    """Whether rectangles ``(x, y, yaw, half_length, half_width)`` are apart, by the separating-axis
+    test of :func:`boxes_overlap` (touching counts as overlapping); None when an axis's margin is
+    within ``tol_m`` of zero, where rounding could decide.
+
+    Along each rectangle's two axes (unit vectors here, the edges' normals there: the same axes,
+    scaled), the gap is the centres' distance less both half extents. Apart: one gap exceeds
+    ``tol_m``; overlapping: every gap is below ``-tol_m``.
+    """
+    ax, ay, ah, a_hl, a_hw = a
+    bx, by, bh, b_hl, b_hw = b
+    ca, sa, cb, sb = math.cos(ah), math.sin(ah), math.cos(bh), math.sin(bh)
+    dx, dy = bx - ax, by - ay
+    ambiguous = False
+    for ux, uy in ((ca, sa), (-sa, ca), (cb, sb), (-sb, cb)):
+        reach_a = a_hl * abs(ux * ca + uy * sa) + a_hw * abs(-ux * sa + uy * ca)
+        reach_b = b_hl * abs(ux * cb + uy * sb) + b_hw * abs(-ux * sb + uy * cb)
+        gap = abs(ux * dx + uy * dy) - reach_a - reach_b
+        if gap > tol_m:
+            return True
+        ambiguous = ambiguous or gap >= -tol_m
+    return None if ambiguous else False
+
+
 def unwrapped(yaw_rad: FloatArray) -> FloatArray:
     """``np.unwrap(yaw_rad)``, the same floats: without a step of pi or more (the common case) its
     corrections are all zero, so it is ``yaw_rad`` with ``+ 0.0`` added after the first element,
@@ -387,6 +417,7 @@ class TrajectoryOverlaps:
         self.y = np.interp(times_s, traj.t_s, traj.y_m)
         self.reach = np.hypot(self.e_hl, self.e_hw) + np.hypot(half_length_m, half_width_m) + BOUND_EPS_M
         self._yaw: FloatArray | None = None
+        self._circle0: tuple[FloatArray, FloatArray, np.ndarray, np.ndarray] | None = None
 
     @property
     def yaw(self) -> FloatArray:
@@ -415,6 +446,48 @@ class TrajectoryOverlaps:
         pred = self.pred
         return Boxes(pred.x[k, m], pred.y[k, m], pred.yaw[k, m], self.hl[m], self.hw[m])
 
+    def first_overlap(self, max_tests: int = SCALAR_PAIRS) -> tuple[int, int] | EllipsisType | None:
+        """The unshifted trajectory's first overlap (time index, object index) in row-major order,
+        None if it has none, ``...`` when not decided here (then :meth:`pairs` decides).
+
+        The circle bound's candidates are box-tested in order in Python floats
+        (:func:`boxes_apart_scalar`), the first ``max_tests`` of them; with more candidates and
+        no overlap among those, it is not decided here. A result is taken only when every separating-axis margin
+        clears ``SCALAR_TOL_M``, far beyond the last-bit difference between this arithmetic and
+        :func:`boxes_overlap`'s, so it is the box test's. The covering discs need not be asked:
+        they only drop pairs the box test finds apart. In a conflict the first overlap is mostly
+        among the first few candidates: a few tests instead of the array passes.
+        """
+        k, m = self._circle_pairs()
+        total = len(k)
+        if not total:
+            return None
+        pred, yaw, hl, hw, off = self.pred, self.yaw, self.hl, self.hw, self.off
+        px, py, pyaw = pred.x, pred.y, pred.yaw
+        for i, j in zip(k[:max_tests].tolist(), m[:max_tests].tolist(), strict=True):
+            h = float(yaw[i])  # the centre as ``centres`` places it, up to rounding
+            ego = (float(self.x[i]) + math.cos(h) * off, float(self.y[i]) + math.sin(h) * off, h, self.e_hl, self.e_hw)
+            apart = boxes_apart_scalar(ego, (float(px[i, j]), float(py[i, j]), float(pyaw[i, j]), float(hl[j]),
+                                             float(hw[j])))
+            if apart is None:
+                return ...
+            if not apart:
+                return i, j
+        return None if total <= max_tests else ...
+
+    def _circle_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """(time indices, object indices) of the unshifted trajectory's pairs within the circle
+        bound, row-major (computed once, with the centres it measured from)."""
+        if self._circle0 is None:
+            pred = self.pred
+            if self.off == 0.0:
+                cx, cy = self.x, self.y
+            else:
+                cx, cy = self.centres(slice(None), 0.0)  # type: ignore[arg-type]
+            k, m = np.nonzero(np.hypot(pred.x - cx[:, None], pred.y - cy[:, None]) <= self.reach)
+            self._circle0 = (cx, cy, k, m)
+        return self._circle0[2:]
+
     def pairs(self, shifts_m: Sequence[float]) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per shift, (time indices, object indices) of the overlaps in row-major order."""
         pred, none = self.pred, np.zeros(0, dtype=np.int64)
@@ -423,11 +496,12 @@ class TrajectoryOverlaps:
             return out
         shift = np.asarray(shifts_m, dtype=np.float64)
         if len(shift) == 1:
-            if self.off == 0.0 and shift[0] == 0.0:
-                cx, cy = self.x, self.y
+            if shift[0] == 0.0:
+                k, m = self._circle_pairs()
+                cx, cy = self._circle0[:2]  # type: ignore[index]
             else:
                 cx, cy = self.centres(slice(None), float(shift[0]))  # type: ignore[arg-type]
-            k, m = np.nonzero(np.hypot(pred.x - cx[:, None], pred.y - cy[:, None]) <= self.reach)
+                k, m = np.nonzero(np.hypot(pred.x - cx[:, None], pred.y - cy[:, None]) <= self.reach)
             ego = Boxes(cx[k], cy[k], self.yaw[k], self.e_hl, self.e_hw) if len(k) else None
             j = none
         else:
@@ -567,7 +641,10 @@ class CollisionCheckStage:
         overlaps found by :class:`TrajectoryOverlaps`, then, if it has any, those of all lateral
         shifts in one pass. When one of the trajectory's overlaps survives every shift
         (:func:`overlap_survives_shifts`), the shifts, which would all conflict, are not tried:
-        the answer is the stop.
+        the answer is the stop. The first overlap alone (:meth:`TrajectoryOverlaps.first_overlap`)
+        decides a stop when no shift is allowed or it survives every shift: the conflict is that
+        first overlap either way, and any one surviving overlap suffices. Otherwise all overlaps
+        are found as before.
         """
         times = self._times
         pred = ObjectPrediction(objects, times, lanes, stations, self._tables)
@@ -575,11 +652,20 @@ class CollisionCheckStage:
         hl = np.array([0.5 * o.length_m for o in objects])
         hw = np.array([0.5 * o.width_m for o in objects])
         scene = TrajectoryOverlaps(traj, times, pred, hl, hw, checker.vehicle, self.params.object_margin_m)
+        shifts = self.params.lateral_shifts_m if allow_shift else ()
+        first = scene.first_overlap()
+        if first is None:
+            return "keep", traj, (None, None)
+        if first is not ...:
+            conflict = (float(times[first[0]]), objects[first[1]].object_id)
+            k, m = np.array(first[:1]), np.array(first[1:])
+            if not shifts or overlap_survives_shifts(scene.ego_boxes(k), scene.object_boxes(k, m),
+                                                     max(abs(d) for d in shifts)):
+                return "stop", checker.stop_profile(traj, conflict[0]), conflict
         k, m = scene.pairs((0.0,))[0]
         if not len(k):
             return "keep", traj, (None, None)
         conflict = (float(times[k[0]]), objects[int(m[0])].object_id)
-        shifts = self.params.lateral_shifts_m if allow_shift else ()
         # an overlap no shift within the lane can undo: every shift conflicts, so the check stops
         if shifts and not overlap_survives_shifts(scene.ego_boxes(k), scene.object_boxes(k, m),
                                                   max(abs(d) for d in shifts)):
