@@ -360,8 +360,10 @@ SCALAR_PAIRS = 6  # TrajectoryOverlaps.first_overlap box-tests at most this many
 SCALAR_TOL_M = 1e-6  # its margin: coordinates of a few km carry rounding errors near 1e-12 m
 
 
-def boxes_apart_scalar(a: tuple[float, float, float, float, float], b: tuple[float, float, float, float, float],
-                       tol_m: float = SCALAR_TOL_M) -> bool | None:
+Rect = tuple[float, float, float, float, float]  # x, y, yaw, half length, half width
+
+
+def boxes_apart_scalar(a: Rect, b: Rect, tol_m: float = SCALAR_TOL_M) -> bool | None:
     """Whether rectangles ``(x, y, yaw, half_length, half_width)`` are apart, by the separating-axis
     test of :func:`boxes_overlap` (touching counts as overlapping); None when an axis's margin is
     within ``tol_m`` of zero, where rounding could decide.
@@ -383,6 +385,34 @@ def boxes_apart_scalar(a: tuple[float, float, float, float, float], b: tuple[flo
             return True
         ambiguous = ambiguous or gap >= -tol_m
     return None if ambiguous else False
+
+
+def survives_shifts_scalar(ego: Rect, obj: Rect, shift_m: float, eps_m: float = BOUND_EPS_M,
+                           tol_m: float = SCALAR_TOL_M) -> bool:
+    """:func:`overlap_survives_shifts` for one pair in Python floats, every margin ``tol_m`` wider.
+
+    ``q`` is then at least ``2 eps_m + tol_m`` inside the ego's rectangle and the sideways segment
+    at least ``eps_m + tol_m`` inside the object's as computed here, so at least ``2 eps_m`` and
+    ``eps_m`` inside in exact arithmetic (this arithmetic's rounding is far below ``tol_m``): the
+    sufficient condition of :func:`overlap_survives_shifts` holds, and so does its conclusion.
+    """
+    ex, ey, eyaw, e_hl, e_hw = ego
+    ox, oy, oyaw, o_hl, o_hw = obj
+    e_hl, e_hw = e_hl - 2.0 * eps_m - tol_m, e_hw - 2.0 * eps_m - tol_m
+    o_hl, o_hw = o_hl - eps_m - tol_m, o_hw - eps_m - tol_m
+    if e_hl <= 0.0 or e_hw <= 0.0:
+        return False
+    c, s = math.cos(eyaw), math.sin(eyaw)
+    dx, dy = ox - ex, oy - ey
+    lon = min(max(dx * c + dy * s, -e_hl), e_hl)
+    lat = min(max(-dx * s + dy * c, -e_hw), e_hw)
+    qx, qy = ex + c * lon - s * lat, ey + s * lon + c * lat
+    co, so = math.cos(oyaw), math.sin(oyaw)
+    for side in (-shift_m, shift_m):
+        px, py = qx - s * side - ox, qy + c * side - oy
+        if abs(px * co + py * so) > o_hl or abs(-px * so + py * co) > o_hw:
+            return False
+    return True
 
 
 def unwrapped(yaw_rad: FloatArray) -> FloatArray:
@@ -462,18 +492,22 @@ class TrajectoryOverlaps:
         total = len(k)
         if not total:
             return None
-        pred, yaw, hl, hw, off = self.pred, self.yaw, self.hl, self.hw, self.off
-        px, py, pyaw = pred.x, pred.y, pred.yaw
         for i, j in zip(k[:max_tests].tolist(), m[:max_tests].tolist(), strict=True):
-            h = float(yaw[i])  # the centre as ``centres`` places it, up to rounding
-            ego = (float(self.x[i]) + math.cos(h) * off, float(self.y[i]) + math.sin(h) * off, h, self.e_hl, self.e_hw)
-            apart = boxes_apart_scalar(ego, (float(px[i, j]), float(py[i, j]), float(pyaw[i, j]), float(hl[j]),
-                                             float(hw[j])))
+            apart = boxes_apart_scalar(*self.pair_floats(i, j))
             if apart is None:
                 return ...
             if not apart:
                 return i, j
         return None if total <= max_tests else ...
+
+    def pair_floats(self, k: int, m: int) -> tuple[Rect, Rect]:
+        """The ego's rectangle at time index ``k`` (unshifted) and object ``m``'s, in Python floats
+        (the ego's centre as :meth:`centres` places it, up to rounding)."""
+        pred, h = self.pred, float(self.yaw[k])
+        ego = (float(self.x[k]) + math.cos(h) * self.off, float(self.y[k]) + math.sin(h) * self.off, h,
+               self.e_hl, self.e_hw)
+        return ego, (float(pred.x[k, m]), float(pred.y[k, m]), float(pred.yaw[k, m]), float(self.hl[m]),
+                     float(self.hw[m]))
 
     def _circle_pairs(self) -> tuple[np.ndarray, np.ndarray]:
         """(time indices, object indices) of the unshifted trajectory's pairs within the circle
@@ -658,9 +692,7 @@ class CollisionCheckStage:
             return "keep", traj, (None, None)
         if first is not ...:
             conflict = (float(times[first[0]]), objects[first[1]].object_id)
-            k, m = np.array(first[:1]), np.array(first[1:])
-            if not shifts or overlap_survives_shifts(scene.ego_boxes(k), scene.object_boxes(k, m),
-                                                     max(abs(d) for d in shifts)):
+            if not shifts or survives_shifts_scalar(*scene.pair_floats(*first), max(abs(d) for d in shifts)):
                 return "stop", checker.stop_profile(traj, conflict[0]), conflict
         k, m = scene.pairs((0.0,))[0]
         if not len(k):

@@ -3,7 +3,8 @@
 :func:`boxes_apart_scalar` against :func:`boxes_overlap` on random rectangles and on rectangles
 just touching, just apart and just overlapping (where it must decline); and
 :meth:`TrajectoryOverlaps.first_overlap` against the first pair of :meth:`TrajectoryOverlaps.pairs`
-on random scenes with the ego's reference point at its centre and off it.
+on random scenes with the ego's reference point at its centre and off it; and
+:func:`survives_shifts_scalar` against :func:`overlap_survives_shifts` and the box test of every shift.
 """
 
 from __future__ import annotations
@@ -15,7 +16,14 @@ import pytest
 
 from fsm_baseline.planning.collision_check import _boxes, boxes_overlap
 from fsm_baseline.planning.params import LowLevelCheckParams, VehicleParams
-from fsm_baseline.safety import SCALAR_TOL_M, TrajectoryOverlaps, boxes_apart_scalar
+from fsm_baseline.safety import (
+    SCALAR_TOL_M,
+    Boxes,
+    TrajectoryOverlaps,
+    boxes_apart_scalar,
+    overlap_survives_shifts,
+    survives_shifts_scalar,
+)
 from tests.fsm_baseline.test_safety_fast_forms import TIMES, _overlap_scene
 
 
@@ -87,3 +95,30 @@ def test_first_overlap_is_the_first_of_all_overlaps(offset_m: float, max_tests: 
     assert outcomes["pair"] > 20 and outcomes["none"] > 10
     if max_tests == 1000:
         assert outcomes["open"] == 0 or outcomes["open"] < 5  # only margins within the tolerance
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_scalar_survival_implies_the_overlap_of_every_shift(seed: int) -> None:
+    """Where the one-pair form says the overlap survives, the array form says so too and the box test
+    finds the pair overlapping at every shift of a fine sweep; it says so about as often."""
+    rng = np.random.default_rng(seed)
+    shift_m = 0.75
+    said = agree = 0
+    for _ in range(2000):
+        ego = (float(rng.uniform(-2000, 2000)), float(rng.uniform(-2000, 2000)), float(rng.uniform(-4, 4)), 2.7, 1.2)
+        off = rng.normal(0.0, 2.5, 2)
+        obj = (ego[0] + float(off[0]), ego[1] + float(off[1]), float(rng.uniform(-4, 4)),
+               float(rng.uniform(1.5, 3.0)), float(rng.uniform(0.8, 1.4)))
+        scalar = survives_shifts_scalar(ego, obj, shift_m)
+        arrays = overlap_survives_shifts(Boxes(*(np.array([v]) for v in ego[:3]), ego[3], ego[4]),
+                                         Boxes(*(np.array([v]) for v in obj[:3]), np.array([obj[3]]),
+                                               np.array([obj[4]])), shift_m)
+        agree += scalar == arrays
+        if scalar:
+            said += 1
+            assert arrays
+            c, s = math.cos(ego[2]), math.sin(ego[2])
+            for d in np.linspace(-shift_m, shift_m, 31).tolist():
+                moved = (ego[0] - s * d, ego[1] + c * d, *ego[2:])
+                assert _numpy_overlap(moved, obj)
+    assert said > 100 and agree > 1990
