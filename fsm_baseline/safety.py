@@ -137,6 +137,24 @@ class LanePath:
         return self.project(x_m, y_m)[1]
 
 
+_Segments = tuple[list[int], np.ndarray, FloatArray, FloatArray, FloatArray]
+_last_segments: list[tuple[tuple[LanePath, ...], _Segments]] = []
+
+
+def _segments_end_to_end(lanes: Sequence[LanePath]) -> _Segments:
+    """Per lane its segment count, and the segments' owners, starts, vectors and squared lengths
+    end to end; those of the last call again when its lanes are the same objects (the cached lane
+    paths last many cycles, and a :class:`LanePath` never changes)."""
+    if _last_segments and len(_last_segments[0][0]) == len(lanes) and \
+            all(a is b for a, b in zip(_last_segments[0][0], lanes, strict=True)):
+        return _last_segments[0][1]
+    counts = [len(lane.seg_len2_list) for lane in lanes]
+    out = (counts, np.repeat(np.arange(len(lanes)), counts), np.concatenate([lane.a for lane in lanes]),
+           np.concatenate([lane.seg for lane in lanes]), np.concatenate([lane.seg_len2 for lane in lanes]))
+    _last_segments[:] = [(tuple(lanes), out)]
+    return out
+
+
 def project_many(lanes: Sequence[LanePath], points: Sequence[tuple[float, float]]) -> list[tuple[float, float, float]]:
     """``lanes[k].project(*points[k])`` for every k, all segments measured in one array pass.
 
@@ -148,11 +166,7 @@ def project_many(lanes: Sequence[LanePath], points: Sequence[tuple[float, float]
         return []
     if len(lanes) == 1:
         return [lanes[0].project(*points[0])]
-    counts = [len(lane.seg_len2_list) for lane in lanes]
-    owner = np.repeat(np.arange(len(lanes)), counts)
-    a = np.concatenate([lane.a for lane in lanes])
-    seg = np.concatenate([lane.seg for lane in lanes])
-    seg_len2 = np.concatenate([lane.seg_len2 for lane in lanes])
+    counts, owner, a, seg, seg_len2 = _segments_end_to_end(lanes)
     p = np.asarray(points, dtype=np.float64)[owner]
     t = np.minimum(np.maximum(np.einsum("ij,ij->i", p - a, seg) / seg_len2, 0.0), 1.0)
     closest = a + seg * t[:, None]

@@ -4,7 +4,8 @@
 just touching, just apart and just overlapping (where it must decline); and
 :meth:`TrajectoryOverlaps.first_overlap` against the first pair of :meth:`TrajectoryOverlaps.pairs`
 on random scenes with the ego's reference point at its centre and off it; and
-:func:`survives_shifts_scalar` against :func:`overlap_survives_shifts` and the box test of every shift.
+:func:`survives_shifts_scalar` against :func:`overlap_survives_shifts` and the box test of every shift;
+and projections on the last call's lanes (kept end to end) against each lane's own.
 """
 
 from __future__ import annotations
@@ -19,12 +20,14 @@ from fsm_baseline.planning.params import LowLevelCheckParams, VehicleParams
 from fsm_baseline.safety import (
     SCALAR_TOL_M,
     Boxes,
+    LanePath,
     TrajectoryOverlaps,
     boxes_apart_scalar,
     overlap_survives_shifts,
+    project_many,
     survives_shifts_scalar,
 )
-from tests.fsm_baseline.test_safety_fast_forms import TIMES, _overlap_scene
+from tests.fsm_baseline.test_safety_fast_forms import TIMES, _overlap_scene, _random_path
 
 
 def _numpy_overlap(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
@@ -122,3 +125,15 @@ def test_scalar_survival_implies_the_overlap_of_every_shift(seed: int) -> None:
                 moved = (ego[0] - s * d, ego[1] + c * d, *ego[2:])
                 assert _numpy_overlap(moved, obj)
     assert said > 100 and agree > 1990
+
+
+def test_projections_on_the_last_calls_lanes_are_fresh_projections() -> None:
+    """The segments kept from the last call give the projections each lane's own gives, for the
+    same lanes with new points, and a changed lane list is measured anew."""
+    rng = np.random.default_rng(8)
+    lanes = [LanePath.of(_random_path(rng, int(rng.integers(2, 30)))) for _ in range(6)]
+    for _ in range(20):
+        chosen = [lanes[i] for i in rng.choice(len(lanes), int(rng.integers(2, 5)), replace=False).tolist()]
+        for _ in range(3):
+            points = [(float(x), float(y)) for x, y in rng.uniform(-60, 60, (len(chosen), 2))]
+            assert project_many(chosen, points) == [lane.project(*pt) for lane, pt in zip(chosen, points, strict=True)]
