@@ -14,6 +14,7 @@ gap of 10 s plus the crossing time: in dense traffic DARPA's excess-delay rule t
 from __future__ import annotations
 
 import bisect
+import heapq
 import itertools
 import math
 import weakref
@@ -113,6 +114,8 @@ class _LaneIndex:
         self._recent: dict[tuple[float, float, float, float, float], tuple[int, float, float] | None] = {}
         self._facts_memo: tuple[tuple[tuple[int, ...], str, bytes], _Box, FloatArray] | None = None
         self._near_memo: tuple[tuple[tuple[int, ...], bytes, float], set[int]] | None = None
+        self._preds: list[list[int]] | None = None
+        self._lane_reach: tuple[set[int] | None, list[float]] = (None, [])
 
     def best_match(self, pose: Pose2D, max_distance_m: float, heading_weight_m_per_rad: float
                    ) -> tuple[int, float, float] | None:
@@ -332,6 +335,75 @@ class _LaneIndex:
                                         for k, e in enumerate(edges))
         return answer
 
+    def lane_reach(self, near: set[int]) -> list[float]:
+        """Per edge ``e``: the least summed length of the edges a lane path from ``e`` passes (after
+        ``e``, before the step) on its way to a step :meth:`may_come_near` counts (an edge of ``near``,
+        or a joining segment that is no edge's); -1.0 for an edge of ``near``, inf where there is none.
+
+        A lane search (:func:`_lane_chains`) adds an edge only while the lengths before it sum to less
+        than its horizon, and ``e``'s own length left is not negative: a search from ``e`` with a
+        horizon at most this value finds no chain that may come near. One reverse Dijkstra per ``near``
+        set (the ego path waiting at its line keeps it).
+        """
+        if self._lane_reach[0] is near:
+            return self._lane_reach[1]
+        edge_length, edge_dst = self.edge_length, self.edge_dst
+        if self._preds is None:
+            preds: list[list[int]] = [[] for _ in range(self.n_edges)]
+            for p in range(self.n_edges):
+                for e in self.successors(edge_dst[p]):
+                    preds[e].append(p)
+            self._preds = preds
+        need = [math.inf] * self.n_edges
+        if min(edge_length, default=0.0) < 0.0:  # (no bound from negative lengths)
+            need = [-1.0] * self.n_edges
+        else:
+            heap: list[tuple[float, int]] = []
+            for p in range(self.n_edges):
+                if p in near:
+                    need[p] = -1.0
+                elif any(e in near or not self._seamless(p, e) for e in self.successors(edge_dst[p])):
+                    need[p] = 0.0
+                    heap.append((0.0, p))
+            heapq.heapify(heap)
+            while heap:
+                d, e = heapq.heappop(heap)
+                if d > need[e]:
+                    continue
+                for p in self._preds[e]:
+                    via = edge_length[e] + d
+                    if via < need[p]:
+                        need[p] = via
+                        heapq.heappush(heap, (via, p))
+        self._lane_reach = (near, need)
+        return need
+
+    def stays_far(self, obj: TrackedObject, match: tuple[int, float, float] | None, horizon_m: float, box: _Box,
+                  far_m: float, near: set[int]) -> bool:
+        """Is it sure, from its lane match alone, that ``conflicts_with`` measures no path of ``obj``?
+
+        Yes when the object is on its lane (``_lane_chains`` gives chains), the lane search from its
+        edge stops before a step that may come near (:meth:`lane_reach`, with a margin far above the
+        rounding of the length sums: no chain passes :meth:`may_come_near`), and the first segment
+        of its lane paths, from it to its edge's vertex, lies outside the ego path's ``box`` grown by
+        ``far_m`` (``_heads_near``'s own test, which then says "not near"). Then no path of it is
+        measured, and the lane search itself can be left out.
+        """
+        if match is None or match[2] > MATCH_HEADING_RAD:
+            return False
+        edge, station, _ = match
+        if not self.lane_reach(near)[edge] >= horizon_m + REACH_SLACK_M:
+            return False
+        line = self.graph.edges[edge].polyline
+        k = self.first_vertex_at(edge, station)
+        if k >= len(line):  # (no first segment on its edge: ``_heads_near`` measures every path)
+            return False
+        x0, y0 = obj.pose.x_m, obj.pose.y_m
+        x1, y1 = line[k].tolist()
+        x_lo, y_lo, x_hi, y_hi = box
+        return (max(x0, x1) < x_lo - far_m or min(x0, x1) > x_hi + far_m or max(y0, y1) < y_lo - far_m
+                or min(y0, y1) > y_hi + far_m)
+
     def _seamless(self, prev: int, nxt: int) -> bool:
         key = (prev, nxt)
         same = self._joins.get(key)
@@ -348,6 +420,7 @@ MAX_CELLS = 20_000  # squares remembered per graph (then forgotten all at once)
 MAX_CHAINS = 2_000  # chains of edges remembered per graph (likewise)
 MAX_RECENT_MATCHES = 512  # lane matches remembered per graph (likewise)
 _UNKNOWN = object()
+REACH_SLACK_M = 1e-6  # what a lane-reach bound must exceed a horizon by (the sums round to ~1e-13 m)
 
 
 def _least_per_run(group: np.ndarray, value: FloatArray) -> np.ndarray:
@@ -544,29 +617,30 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
     ego path. Only a path that can come within the conflict radius is measured: one whose edges
     all lie farther from every ego vertex (by the lane index's samples) and whose first segment,
     from the object to its lane, does too, has no point that close. The others are measured
-    together (:func:`_first_conflicts`).
+    together (:func:`_first_conflicts`). An object none of whose paths would be measured, by a
+    bound worked out once per ego path (:meth:`_LaneIndex.stays_far`), is not even searched.
     """
     stops = np.zeros((0, 2)) if stop_lines_xy_m is None else np.asarray(stop_lines_xy_m, dtype=float).reshape(-1, 2)
     todo = [obj for obj in objects if not (exclude and obj.object_id in exclude)]
     if not todo or not len(ego_path):
         return []  # (no ego vertex: no distance under any radius)
     index = _lane_index(graph)
-    matches = index.best_matches([obj.pose for obj in todo], 4.0, 4.0)
     reach_m = conflict_radius_m + 0.5 * max(obj.width_m for obj in todo) + NEAR_SLACK_M
     near_edges = index.edges_near(ego_path, reach_m)
-    chains = []
-    for obj, match in zip(todo, matches, strict=True):
-        speed = max(obj.speed_mps, 0.0)
-        chains.append(_lane_chains(graph, index, match, max(speed * horizon_s, 2.0 * conflict_radius_m), 8, False))
     box, ego_s = index.path_facts(ego_path)
+    matches = index.best_matches([obj.pose for obj in todo], 4.0, 4.0)
+    horizons_m = [max(max(obj.speed_mps, 0.0) * horizon_s, 2.0 * conflict_radius_m) for obj in todo]
+    live = [n for n, obj in enumerate(todo)
+            if not index.stays_far(obj, matches[n], horizons_m[n], box, reach_m + NEAR_SLACK_M, near_edges)]
+    todo, matches, horizons_m = [todo[n] for n in live], [matches[n] for n in live], [horizons_m[n] for n in live]
+    chains = [_lane_chains(graph, index, match, h, 8, False) for match, h in zip(matches, horizons_m, strict=True)]
     head_near = _heads_near(graph, ego_path, box, todo, chains, reach_m)
     jobs: list[_Job] = []
     for n, obj in enumerate(todo):
         radius_m = conflict_radius_m + 0.5 * obj.width_m
         lane = chains[n]
         if lane is None:  # (on no lane: its straight line, always measured)
-            speed = max(obj.speed_mps, 0.0)
-            jobs.append(_Job(obj, _off_map(obj, max(speed * horizon_s, 2.0 * conflict_radius_m), 2.0), radius_m))
+            jobs.append(_Job(obj, _off_map(obj, horizons_m[n], 2.0), radius_m))
             continue
         k, edge_chains = lane
         head = head_near.get(n, True)
