@@ -116,6 +116,8 @@ class _LaneIndex:
         self._near_memo: tuple[tuple[tuple[int, ...], bytes, float], set[int]] | None = None
         self._preds: list[list[int]] | None = None
         self._lane_reach: tuple[set[int] | None, list[float]] = (None, [])
+        # how far a matched station may lie past its edge's length (its own length left below zero)
+        self.station_excess_m = max([float(st[-1]) - self.edge_length[e] for e, st in self.stations.items()] + [0.0])
 
     def best_match(self, pose: Pose2D, max_distance_m: float, heading_weight_m_per_rad: float
                    ) -> tuple[int, float, float] | None:
@@ -341,9 +343,9 @@ class _LaneIndex:
         or a joining segment that is no edge's); -1.0 for an edge of ``near``, inf where there is none.
 
         A lane search (:func:`_lane_chains`) adds an edge only while the lengths before it sum to less
-        than its horizon, and ``e``'s own length left is not negative: a search from ``e`` with a
-        horizon at most this value finds no chain that may come near. One reverse Dijkstra per ``near``
-        set (the ego path waiting at its line keeps it).
+        than its horizon, ``e``'s own length left counted (not below ``-station_excess_m``): a search
+        from ``e`` with a horizon at most this value less that excess finds no chain that may come
+        near. One reverse Dijkstra per ``near`` set (the ego path waiting at its line keeps it).
         """
         if self._lane_reach[0] is near:
             return self._lane_reach[1]
@@ -392,7 +394,7 @@ class _LaneIndex:
         if match is None or match[2] > MATCH_HEADING_RAD:
             return False
         edge, station, _ = match
-        if not self.lane_reach(near)[edge] >= horizon_m + REACH_SLACK_M:
+        if not self.lane_reach(near)[edge] >= horizon_m + self.station_excess_m + REACH_SLACK_M:
             return False
         line = self.graph.edges[edge].polyline
         k = self.first_vertex_at(edge, station)

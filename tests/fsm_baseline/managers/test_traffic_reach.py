@@ -124,7 +124,8 @@ def test_no_chain_of_a_search_within_the_lane_reach_may_come_near(graph: RoadGra
             if not math.isfinite(need[lane.index]) or need[lane.index] < 0.0:
                 continue
             station = float(rng.choice([0.0, lane.length_m, rng.uniform(0, lane.length_m)]))
-            horizon = need[lane.index] - REACH_SLACK_M - float(rng.choice([0.0, 1e-9, rng.uniform(0, 50)]))
+            below_m = float(rng.choice([0.0, 1e-9, rng.uniform(0, 50)]))
+            horizon = need[lane.index] - index.station_excess_m - REACH_SLACK_M - below_m
             chains = _lane_chains(graph, index, (lane.index, station, 0.0), max(horizon, 0.0), 8, False)
             assert chains is not None
             assert not any(index.may_come_near(edges, near) for edges in chains[1])
