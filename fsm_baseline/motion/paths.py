@@ -14,6 +14,7 @@ import numpy as np
 
 from annieway_gym.types import Gear, Trajectory, TurnSignal
 from annieway_gym.world.geometry import FloatArray, cumulative_length, resample_polyline
+from fsm_baseline.array_cache import ReadOnlyArrayCache
 from fsm_baseline.motion.profile import Profile
 from fsm_baseline.scene.objects import project_points
 from fsm_baseline.scene.route_tracker import RouteAhead
@@ -104,23 +105,13 @@ class PathGeometry:
         return cls(points, stations, _curvature(d, heading), heading, 0.5 * (stations[1:] + stations[:-1]), x, y)
 
 
-_GEOMETRY: dict[int, PathGeometry] = {}
-GEOMETRY_CACHE_SIZE = 32
+_GEOMETRY: ReadOnlyArrayCache[PathGeometry] = ReadOnlyArrayCache(PathGeometry.of, size=32)
 
 
 def path_geometry(points: FloatArray) -> PathGeometry:
     """:class:`PathGeometry` of ``points``; kept for read-only arrays (the route-ahead polylines,
     which stay the same array for many cycles), computed afresh for any other."""
-    if points.flags.writeable:
-        return PathGeometry.of(points)
-    hit = _GEOMETRY.get(id(points))
-    if hit is not None and hit.points is points:  # the entry holds the array, so the id is its own
-        return hit
-    geometry = PathGeometry.of(points)
-    if len(_GEOMETRY) >= GEOMETRY_CACHE_SIZE:
-        _GEOMETRY.clear()
-    _GEOMETRY[id(points)] = geometry
-    return geometry
+    return _GEOMETRY(points)
 
 
 def trajectory_along(points: FloatArray, start_station_m: float, profile: Profile, start_time_s: float,

@@ -14,6 +14,7 @@ import numpy as np
 
 from annieway_gym.types import StaticObstacle, TrackedObject
 from annieway_gym.world.geometry import FloatArray
+from fsm_baseline.array_cache import ReadOnlyArrayCache
 from fsm_baseline.scene.route_tracker import RouteAhead
 
 
@@ -72,23 +73,13 @@ class _Segments:
                    np.sqrt(seg_len2).tolist(), np.arctan2(sy, sx).tolist(), lo[0], lo[1], hi[0], hi[1])
 
 
-_SEGMENTS: dict[int, _Segments] = {}
-SEGMENTS_CACHE_SIZE = 32
+_SEGMENTS: ReadOnlyArrayCache[_Segments] = ReadOnlyArrayCache(_Segments.of, size=32)
 
 
 def _segments(line: FloatArray) -> _Segments:
     """:class:`_Segments` of a polyline of two or more vertices; kept for read-only arrays (the
     route-ahead polylines, the same array for many cycles), computed afresh for any other."""
-    if line.flags.writeable:
-        return _Segments.of(line)
-    hit = _SEGMENTS.get(id(line))
-    if hit is not None and hit.line is line:  # the entry holds the array, so the id is its own
-        return hit
-    segments = _Segments.of(line)
-    if len(_SEGMENTS) >= SEGMENTS_CACHE_SIZE:
-        _SEGMENTS.clear()
-    _SEGMENTS[id(line)] = segments
-    return segments
+    return _SEGMENTS(line)
 
 
 def project_points(ahead: RouteAhead, points: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
