@@ -37,5 +37,9 @@ class ReadOnlyArrayCache(Generic[T]):
         self._entries[id(array)] = (array, value)
         return value
 
+    def clear(self) -> None:
+        """Forget every kept value (the next call of each array computes it afresh)."""
+        self._entries.clear()
+
     def __len__(self) -> int:
         return len(self._entries)

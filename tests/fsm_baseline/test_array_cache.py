@@ -35,6 +35,8 @@ def test_a_read_only_array_is_kept_until_the_cache_is_full() -> None:
     assert cache(b) == 4.0 and len(calls) == 2
     assert cache(c) == 6.0 and len(cache) == 1  # full at 2: cleared, then c kept
     assert cache(a) == 2.0 and len(calls) == 4
+    cache.clear()
+    assert len(cache) == 0 and cache(a) == 2.0 and len(calls) == 5
 
 
 def test_an_equal_read_only_copy_is_not_the_same_entry() -> None:
