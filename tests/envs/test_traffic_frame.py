@@ -218,15 +218,8 @@ def _project_array(path: RoutePath, x: float, y: float, hint: float | None) -> t
 def test_path_projection_is_the_array_form(seed: int) -> None:
     """The branch and bound over runs of segments gives the array scan's projection: on and off the routes,
     at vertices (ties), hinted and global, and on a route that doubles back on itself (exact ties)."""
-    tm = _manager(6, seed)
+    paths = _synthetic_paths(seed)
     rng = np.random.default_rng(seed)
-    paths = [veh.path for veh in tm.vehicles]
-    env = IntersectionEnv(config={"vehicles_count": 0, "judge": False})
-    env.reset(seed=seed)
-    g = env.graph
-    out_and_back = [e.index for e in g.edges if e.kind.name == "LANE"][:1]
-    rev = [e.index for e in g.edges if e.kind.name == "LANE" and e.src == g.edges[out_and_back[0]].dst]
-    paths.append(RoutePath(g, out_and_back + rev[:1]) if rev else paths[0])
     for path in paths:
         for _ in range(150):
             s = float(rng.uniform(-5.0, path.length_m + 5.0))

@@ -1,5 +1,6 @@
 """The collision check stage's pieces as they were before they were made faster: the forms the
-tests compare the faster ones with (bit for bit, or pair for pair)."""
+tests compare the faster ones with (bit for bit, or pair for pair); and the random paths both
+sets of safety tests draw their cases from."""
 
 from __future__ import annotations
 
@@ -15,6 +16,15 @@ from fsm_baseline.safety import STOP_LINE_RADIUS_M, LanePath
 
 BOUND_EPS_M = 1e-6
 DISCS_PER_BOX = 3
+
+
+def random_path(rng: np.random.Generator, n: int) -> FloatArray:
+    """A random polyline of ``n`` vertices with gentle turns, about a tenth of its vertices repeated."""
+    heading = np.cumsum(rng.normal(0.0, 0.3, n - 1))
+    steps = rng.uniform(0.0, 4.0, n - 1)
+    steps[rng.random(n - 1) < 0.1] = 0.0  # repeated vertices
+    d = np.column_stack([np.cos(heading) * steps, np.sin(heading) * steps])
+    return np.vstack([[0.0, 0.0], np.cumsum(d, axis=0)]) + rng.uniform(-50, 50, 2)
 
 
 def _until_stop_line(path: FloatArray, stops: FloatArray) -> FloatArray:

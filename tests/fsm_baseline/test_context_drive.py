@@ -7,6 +7,7 @@ import numpy as np
 from annieway_gym.types import Pose2D, Trajectory
 from annieway_gym.world.mdf import read_mdf
 from annieway_gym.world.road_graph import RoadGraph
+from fsm_baseline.context import PlannerContext
 from fsm_baseline.motion import paths
 from tests.conftest import NQE_MDFS, NQE_RNDF
 from tests.fsm_baseline.planner_loop import run
@@ -17,13 +18,18 @@ def _same(a: Trajectory, b: Trajectory) -> bool:
                for f in ("t_s", "x_m", "y_m", "yaw_rad", "v_mps", "a_mps2", "curvature_1pm"))
 
 
-def test_cached_curve_speeds_give_the_fresh_trajectory() -> None:
+def _context_after_8_s() -> tuple[RoadGraph, PlannerContext]:
+    """The planner's context after 8 s of NQE area C's mission (a route ahead with curves and limits)."""
     graph = RoadGraph.from_files(NQE_RNDF, NQE_MDFS["c"])
     mission = read_mdf(NQE_MDFS["c"], graph.rndf).to_mission()
     cp0 = graph.nodes[graph.checkpoint_node[mission.checkpoints[0]]]
     result = run(graph, mission, Pose2D(cp0.x_m, cp0.y_m, cp0.heading_rad), duration_s=8.0)
     assert result.planner is not None
-    ctx = result.planner.context
+    return graph, result.planner.context
+
+
+def test_cached_curve_speeds_give_the_fresh_trajectory() -> None:
+    _, ctx = _context_after_8_s()
     scene = ctx.require_scene()
     assert not scene.ahead.polyline.flags.writeable  # the route ahead is shared read-only: cacheable
     for kwargs in ({}, {"speed_cap_mps": 3.0}, {"stop_at_m": 12.0}, {"speed_cap_mps": 3.0}):
@@ -40,12 +46,7 @@ def test_cached_curve_speeds_give_the_fresh_trajectory() -> None:
 
 
 def test_limits_ahead_equal_the_limit_of_each_vertex_edge() -> None:
-    graph = RoadGraph.from_files(NQE_RNDF, NQE_MDFS["c"])
-    mission = read_mdf(NQE_MDFS["c"], graph.rndf).to_mission()
-    cp0 = graph.nodes[graph.checkpoint_node[mission.checkpoints[0]]]
-    result = run(graph, mission, Pose2D(cp0.x_m, cp0.y_m, cp0.heading_rad), duration_s=8.0)
-    assert result.planner is not None
-    ctx = result.planner.context
+    graph, ctx = _context_after_8_s()
     scene, route, p = ctx.require_scene(), ctx.route, ctx.params
     assert route is not None
     expected = []

@@ -38,14 +38,6 @@ def _bits(a: FloatArray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64).view(np.int64)
 
 
-def _random_path(rng: np.random.Generator, n: int) -> FloatArray:
-    heading = np.cumsum(rng.normal(0.0, 0.3, n - 1))
-    steps = rng.uniform(0.0, 4.0, n - 1)
-    steps[rng.random(n - 1) < 0.1] = 0.0  # repeated vertices
-    d = np.column_stack([np.cos(heading) * steps, np.sin(heading) * steps])
-    return np.vstack([[0.0, 0.0], np.cumsum(d, axis=0)]) + rng.uniform(-50, 50, 2)
-
-
 def _stations_with_ties(rng: np.random.Generator, lane: LanePath, n: int) -> FloatArray:
     """Random stations within the lane, a third of them exactly on vertices (both ends included)."""
     s = rng.uniform(0.0, lane.length_m, n)
@@ -58,9 +50,9 @@ def _stations_with_ties(rng: np.random.Generator, lane: LanePath, n: int) -> Flo
 def test_lane_tables_interpolate_as_np_interp() -> None:
     rng = np.random.default_rng(11)
     for _ in range(100):
-        lanes = [LanePath.of(_random_path(rng, int(rng.integers(2, 40)))) for _ in range(int(rng.integers(1, 8)))]
+        lanes = [LanePath.of(ref.random_path(rng, int(rng.integers(2, 40)))) for _ in range(int(rng.integers(1, 8)))]
         if rng.random() < 0.2:  # a lane through the origin, one coordinate -0.0 (np.interp keeps its sign)
-            path = _random_path(rng, 6)
+            path = ref.random_path(rng, 6)
             path[2] = (-0.0, 0.0)
             lanes[0] = LanePath.of(path)
         s = np.column_stack([_stations_with_ties(rng, lane, 61) for lane in lanes])
@@ -74,7 +66,7 @@ def test_locate_on_the_first_vertex_and_projections_of_vertices() -> None:
     rng = np.random.default_rng(12)
     lanes, points = [], []
     for _ in range(100):
-        lane = LanePath.of(_random_path(rng, int(rng.integers(2, 30))))
+        lane = LanePath.of(ref.random_path(rng, int(rng.integers(2, 30))))
         assert lane.locate(*lane.path[0]) == lane.project(*lane.path[0])[1] == 0.0
         k = int(rng.integers(len(lane.path)))
         lanes.append(lane)
@@ -85,7 +77,7 @@ def test_locate_on_the_first_vertex_and_projections_of_vertices() -> None:
 def _objects(rng: np.random.Generator, n: int) -> tuple[list[TrackedObject], dict[int, FloatArray]]:
     objects, lanes = [], {}
     for k in range(n):
-        path = _random_path(rng, int(rng.integers(2, 30)))
+        path = ref.random_path(rng, int(rng.integers(2, 30)))
         on_first = rng.random() < 0.3
         start = path[0] if on_first else path[int(rng.integers(len(path)))] + rng.normal(0, 0.4, 2)
         accel = float(rng.choice([0.0, -1.5, -6.0, 0.8]))
@@ -177,7 +169,7 @@ def test_unwrapped_is_np_unwrap() -> None:
 def test_stop_line_cut_is_the_full_measure() -> None:
     rng = np.random.default_rng(16)
     for _ in range(300):
-        path = _random_path(rng, int(rng.integers(2, 40)))
+        path = ref.random_path(rng, int(rng.integers(2, 40)))
         stops = np.vstack([path[rng.integers(len(path), size=int(rng.integers(0, 3)))] + rng.normal(0, 1.5, (1, 2)),
                            rng.uniform(-200, 200, (int(rng.integers(0, 30)), 2))])
         expected = ref._until_stop_line(path, stops)

@@ -37,16 +37,9 @@ from fsm_baseline.safety import (
 )
 from tests.conftest import NQE_MDFS, NQE_RNDF
 from tests.fsm_baseline.planner_loop import run
+from tests.fsm_baseline.safety_reference import random_path
 
 TIMES = np.arange(0.0, 6.0 + 1e-9, 0.1)
-
-
-def _random_path(rng: np.random.Generator, n: int) -> FloatArray:
-    heading = np.cumsum(rng.normal(0.0, 0.3, n - 1))
-    steps = rng.uniform(0.0, 4.0, n - 1)
-    steps[rng.random(n - 1) < 0.1] = 0.0  # repeated vertices
-    d = np.column_stack([np.cos(heading) * steps, np.sin(heading) * steps])
-    return np.vstack([[0.0, 0.0], np.cumsum(d, axis=0)]) + rng.uniform(-50, 50, 2)
 
 
 def _centre_vehicle() -> VehicleParams:
@@ -57,7 +50,7 @@ def test_lane_projection_is_the_geometry_helpers() -> None:
     rng = np.random.default_rng(1)
     lanes, points, expected = [], [], []
     for _ in range(200):
-        path = _random_path(rng, int(rng.integers(2, 40)))
+        path = random_path(rng, int(rng.integers(2, 40)))
         lane = LanePath.of(path)
         x, y = (float(v) for v in path[int(rng.integers(len(path)))] + rng.normal(0, 3, 2))
         dist, station, heading, _ = project_on_polyline(path, x, y)
@@ -74,7 +67,7 @@ def test_numpy_prediction_matches_the_checks_prediction() -> None:
     rng = np.random.default_rng(2)
     objects, lanes = [], {}
     for k in range(60):
-        path = _random_path(rng, int(rng.integers(2, 30)))
+        path = random_path(rng, int(rng.integers(2, 30)))
         start = path[int(rng.integers(len(path)))] + rng.normal(0, 0.4, 2)
         accel = float(rng.choice([0.0, -1.5, 0.8]))
         speed = float(rng.choice([0.0, rng.uniform(-3, 12)]))
