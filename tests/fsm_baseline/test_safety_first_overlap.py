@@ -27,7 +27,8 @@ from fsm_baseline.safety import (
     project_many,
     survives_shifts_scalar,
 )
-from tests.fsm_baseline.test_safety_fast_forms import TIMES, _overlap_scene, _random_path
+from tests.fsm_baseline.safety_reference import random_path
+from tests.fsm_baseline.test_safety_fast_forms import TIMES, _overlap_scene
 
 
 def _numpy_overlap(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
@@ -131,7 +132,7 @@ def test_projections_on_the_last_calls_lanes_are_fresh_projections() -> None:
     """The segments kept from the last call give the projections each lane's own gives, for the
     same lanes with new points, and a changed lane list is measured anew."""
     rng = np.random.default_rng(8)
-    lanes = [LanePath.of(_random_path(rng, int(rng.integers(2, 30)))) for _ in range(6)]
+    lanes = [LanePath.of(random_path(rng, int(rng.integers(2, 30)))) for _ in range(6)]
     for _ in range(20):
         chosen = [lanes[i] for i in rng.choice(len(lanes), int(rng.integers(2, 5)), replace=False).tolist()]
         for _ in range(3):
