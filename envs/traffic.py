@@ -32,6 +32,7 @@ from highway_env.road.road import Road
 from highway_env.vehicle.kinematics import Vehicle
 
 from annieway_gym.world.road_graph import EdgeKind, RoadGraph
+from envs import traffic_kernels
 from envs.road_builder import LaneIndex, RoadNetworkIndex, RoutePath
 
 EGO_ID = 0
@@ -211,6 +212,52 @@ def corners_overlap(a: list[tuple[float, float]], b: list[tuple[float, float]]) 
     if doubt:
         return boxes_overlap(np.array(a), np.array(b))
     return True
+
+
+_NO_BLOCKADES = np.zeros((0, 2))
+_NO_EGO = np.array((-1.0, 0.0, 0.0, 0.0))
+
+
+@dataclass(frozen=True)
+class _KernelBank:
+    """The per-NPC constants of :mod:`envs.traffic_kernels`, rebuilt with the bank (a spawn, a removal, a stall).
+
+    ``npc_f``/``npc_i``: one row per NPC (columns ``traffic_kernels.LENGTH``... and ``ROUTE_LO``...).
+    The per-NPC lists of varying length are laid end to end, NPC ``i``'s columns from its ``*_LO`` to
+    its ``*_HI``: ``route_f`` (edge start, desired speed, speed cap) with ``route_e`` (edge) for each
+    route edge, ``table`` (bank station, x, y, heading, cos, sin) for each path vertex.
+    """
+
+    npc_f: np.ndarray
+    npc_i: np.ndarray
+    route_f: np.ndarray
+    route_e: np.ndarray
+    table: np.ndarray
+
+    @staticmethod
+    def build(tm: TrafficManager) -> _KernelBank:
+        n = len(tm.vehicles)
+        k = traffic_kernels
+        npc_f = np.zeros((n, 12))
+        npc_i = np.zeros((n, 5), dtype=np.int64)
+        route: list[tuple[float, float, float]] = []
+        route_e: list[int] = []
+        rows: list[list[float]] = [[], [], [], [], [], []]
+        for i, (entry, starts, edges, v0s, caps) in enumerate(zip(tm._bank, tm._starts_l, tm._edges_l, tm._v0_l,
+                                                                 tm._caps, strict=True)):
+            off, cum_b, last, length, table = entry
+            if not len(starts) == len(edges) == len(v0s) == len(caps) or any(len(t) != len(cum_b) for t in table):
+                raise ValueError(f"NPC {tm.vehicles[i].vehicle_id}: route or pose tables of different lengths")
+            npc_f[i] = (tm._length_l[i], tm._half_l[i], tm._width_l[i], tm._diag_l[i], off, length, tm._delta_l[i],
+                        tm._a_l[i], tm._b_l[i], tm._T_l[i], tm._s0_l[i], tm._root_l[i])
+            npc_i[i, k.ROUTE_LO], npc_i[i, k.POSE_LO], npc_i[i, k.POSE_LAST] = len(route_e), len(rows[0]), last
+            route.extend(zip(starts, v0s, caps, strict=True))
+            route_e.extend(edges)
+            for col, values in zip(rows, (cum_b, *table), strict=True):
+                col.extend(values)
+            npc_i[i, k.ROUTE_HI], npc_i[i, k.POSE_HI] = len(route_e), len(rows[0])
+        return _KernelBank(npc_f, npc_i, np.array(route, dtype=np.float64).reshape(-1, 3).T.copy(),
+                           np.array(route_e, dtype=np.int64), np.array(rows, dtype=np.float64))
 
 
 class TrafficManager:
@@ -443,11 +490,6 @@ class TrafficManager:
         self._s0_l = [q.min_gap_m for q in idms]
         self._delta_l = [q.delta for q in idms]
         self._root_l = [2.0 * math.sqrt(a * b) for a, b in zip(self._a_l, self._b_l, strict=True)]
-        # the constants the IDM pass reads per NPC, one row each (one zip and one unpack per NPC)
-        self._idm_rows = [(dl, a, b, t_h, s0, root, off, cum_b, hi, length, *table)
-                          for dl, a, b, t_h, s0, root, (off, cum_b, hi, length, table) in zip(
-                              self._delta_l, self._a_l, self._b_l, self._T_l, self._s0_l, self._root_l, self._bank,
-                              strict=True)]
         # per NPC: its route's edge starts and edges, and the desired speed on every route edge
         # (``min(desired, cap)``, 0 when stalled: the caps are fixed at spawn, a stall rebuilds this)
         self._starts_l: list[list[float]] = [veh.path.edge_starts for veh in self.vehicles]
@@ -458,6 +500,7 @@ class TrafficManager:
         # two NPCs further apart than this along x can neither touch nor lead one another: the
         # corridor reaches 40 m ahead and a width across, a contact needs the half diagonals
         self._pair_reach_m = max(40.0 + max(self._width_l, default=0.0) + 1.3, max(self._diag_l, default=0.0) + 1.0)
+        self._kernel_bank = _KernelBank.build(self)
         self._dirty = False
 
     def _positions(self) -> None:
@@ -501,12 +544,23 @@ class TrafficManager:
         self._update_ego_registry(ego)
         s_l, v_l = self._s_list, self._v_list  # replaced, never changed in place, at the end of the frame
         self._s_l, self._v_l = s_l, v_l
-        gap, lead_v, lead_s, v0, speed_cap_accel = self._route_leaders(ego, s_l, v_l)
+        b = self._kernel_bank
+        sv = np.array((s_l, v_l))
+        route = traffic_kernels.route_leaders(sv, b.npc_f, b.npc_i, b.route_f, b.route_e, self._ego_row(ego),
+                                              self._blockade_rows(), LOOKAHEAD_M)
+        gap, lead_v, lead_s = route[:3].tolist()
         stop_gap = self._rule_stops(s_l, v_l, lead_s, ego)
-        self._corridor(gap, lead_v, ego)
-        s_new, v_new = self._integrate(s_l, v_l, gap, lead_v, v0, stop_gap, speed_cap_accel, dt_s)
+        if ego is not None:
+            self._ego_leads(gap, lead_v, ego)
+        new, contacts = traffic_kernels.frame_update(
+            sv, np.array((self._x, self._y, self._cos, self._sin)), np.array((gap, lead_v, stop_gap)), route,
+            b.npc_f, b.npc_i, b.table, self._pair_reach_m, _COS_40, dt_s, MAX_DECEL_MPS2)
+        if len(contacts):  # the box test on the poses the sweep saw (the frame's start)
+            self._record_contacts(sorted((a, c) for a, c in contacts.tolist()))
+        s_new, v_new, self._x, self._y, self._cos, self._sin, self._h = new.tolist()
+        self._xy_arr = self._heading_arr = None
         self._set_state(s_new, v_new)
-        self._pose_of = self._s_version  # ``_integrate`` set the poses at these stations
+        self._pose_of = self._s_version  # the update set the poses at these stations
         done = [i for i, (si, li) in enumerate(zip(s_new, self._len_l, strict=True)) if si >= li - 0.5]
         ego_hits = self._collisions(ego)
         # what the env records of a contact, taken before an NPC that ends its route this frame is removed
@@ -516,6 +570,19 @@ class TrafficManager:
             self.remove(done)
             self._positions()
         return ego_hits
+
+    @staticmethod
+    def _ego_row(ego: EgoView | None) -> np.ndarray:
+        """(edge, station, speed, length) of the ego for :func:`traffic_kernels.route_leaders`; edge -1: on no edge."""
+        if ego is None or ego.edge is None:
+            return _NO_EGO
+        return np.array((float(ego.edge), float(ego.station_m), float(ego.speed_mps), float(ego.length_m)))
+
+    def _blockade_rows(self) -> np.ndarray:
+        """(edge, start station) of every blockade, edge by edge in the dict's order, spans in theirs."""
+        if not self.blockades:
+            return _NO_BLOCKADES
+        return np.array([(float(e), float(a)) for e, spans in self.blockades.items() for a, _b in spans])
 
     def _rule_stops(self, s_l: list[float], v_l: list[float], lead_s: list[float], ego: EgoView | None
                     ) -> list[float]:
@@ -558,183 +625,12 @@ class TrafficManager:
                 stop_gap[i] = line - si - half_l[i]
         return stop_gap
 
-    def _integrate(self, s: list[float], v: list[float], gap: list[float], lead_v: list[float], v0: list[float],
-                   stop_gap: list[float], speed_cap_accel: list[float], dt_s: float) -> tuple[list[float], list[float]]:
-        """IDM acceleration (free road, leader, stop line as a virtual standing leader), the caps and the
-        ballistic update (no negative speeds), per NPC on Python floats: (new stations, new speeds).
-        The poses at the new stations are set in the same pass (what :meth:`_positions` computes).
-
-        The same IEEE operations as the array form (the power is libm's ``pow`` either way).
-        """
-        s_new: list[float] = []
-        v_out: list[float] = []
-        xs: list[float] = []
-        ys: list[float] = []
-        hs: list[float] = []
-        cs: list[float] = []
-        sns: list[float] = []
-        # bound methods and the braking limit as locals: this loop runs per NPC per frame
-        s_add, v_add, x_add, y_add, h_add, c_add, sn_add = (s_new.append, v_out.append, xs.append, ys.append,
-                                                            hs.append, cs.append, sns.append)
-        neg_max = -MAX_DECEL_MPS2
-        bisect_right = bisect.bisect_right
-        for vi, v0i, gi, lvi, sgi, cap, si, row in zip(v, v0, gap, lead_v, stop_gap, speed_cap_accel, s,
-                                                        self._idm_rows, strict=True):
-            dl, a, b, t_h, s0, root, off, cum_b, hi, length, px, py, ph, pc, ps = row
-            # ``y if y > x else x`` is ``max(x, y)`` and ``y if y < x else x`` is ``min(x, y)`` exactly (the
-            # first argument on ties and NaN), without a call each: this loop runs per NPC per frame
-            if v0i <= 0.01:
-                free = -b * (1.0 if 1.0 < vi else vi) * 2.0
-            else:
-                ratio = vi / v0i
-                free = a * (1.0 - (10.0 if 10.0 < ratio else ratio) ** dl)
-            dyn = vi * t_h + vi * (vi - lvi) / root
-            s_star = s0 + (dyn if dyn > 0.0 else 0.0)  # max(0.0, dyn): the first argument unless dyn is larger
-            q = s_star / (0.1 if 0.1 > gi else gi)
-            inter = a * (q * q)
-            if sgi < 1e5:
-                reach = vi * 1.0 + vi * vi / root
-                ql = (0.5 + (reach if reach > 0.0 else 0.0)) / (0.05 if 0.05 > sgi else sgi)
-                line = a * (ql * ql)
-            else:
-                line = 0.0
-            acc = free - inter - line
-            floor = neg_max if neg_max > cap else cap
-            acc = floor if floor < acc else acc
-            # hold at a stop line once (almost) stopped there, so IDM's asymptote does not creep
-            if sgi < 1.0 and vi < 0.5:
-                acc = -vi / dt_s
-            acc = neg_max if neg_max > acc else acc
-            vn = vi + acc * dt_s
-            if vn < 0.0:
-                ds = vi * vi / (2.0 * (1e-9 if 1e-9 > -acc else -acc))
-            else:
-                ds = 0.5 * (vi + vn) * dt_s
-            sn = si + (0.0 if 0.0 > ds else ds)
-            s_add(sn)
-            v_add(0.0 if 0.0 > vn else vn)
-            clamped = 0.0 if 0.0 > sn else sn
-            g = off + (length if length < clamped else clamped)
-            k = bisect_right(cum_b, g) - 1
-            k = 0 if 0 > k else k
-            k = hi if hi < k else k
-            d = g - cum_b[k]
-            x_add(px[k] + pc[k] * d)
-            y_add(py[k] + ps[k] * d)
-            h_add(ph[k])
-            c_add(pc[k])
-            sn_add(ps[k])
-        self._x, self._y, self._h, self._cos, self._sin = xs, ys, hs, cs, sns
-        self._xy_arr = self._heading_arr = None
-        return s_new, v_out
-
-    def _on_routes(self, s: list[float], v: list[float]
-                   ) -> tuple[list[int], dict[int, list[tuple[int, float, float, float]]], float, list[float],
-                              list[float]]:
-        """Each NPC on its route: (position of its edge in the route, edge -> [(NPC, station on the edge, speed,
-        length)], the lowest station on an edge (0 or below), desired speed, speed-cap acceleration)."""
-        lengths, halves = self._length_l, self._half_l
-        edge_k = []
-        occ: dict[int, list[tuple[int, float, float, float]]] = {}
-        low = 0.0  # the lowest station on its edge of any candidate, for the leaders' cut-off
-        bisect_right = bisect.bisect_right
-        v0: list[float] = []
-        speed_cap_accel = [math.inf] * len(s)
-        i = 0
-        for starts, edges, si, vi, li, hi, caps, v0s in zip(self._starts_l, self._edges_l, s, v, lengths, halves,
-                                                            self._caps, self._v0_l, strict=True):
-            k = bisect_right(starts, si) - 1 if len(starts) > 1 else 0
-            k = 0 if 0 > k else k  # max(k, 0)
-            edge_k.append(k)
-            on_edge = si - starts[k]
-            low = on_edge if on_edge < low else low  # min(low, on_edge)
-            occ.setdefault(edges[k], []).append((i, on_edge, vi, li))
-            v0.append(v0s[k])
-            if k + 1 < len(caps):
-                nxt = caps[k + 1]
-                if vi > nxt:  # braking ahead of a slower edge
-                    d = starts[k + 1] - si - hi
-                    if d < 40.0:
-                        speed_cap_accel[i] = (nxt * nxt - vi * vi) / (2.0 * max(d, 0.5))
-            i += 1
-        return edge_k, occ, low, v0, speed_cap_accel
-
-    def _route_leaders(self, ego: EgoView | None, s: list[float], v: list[float]
-                       ) -> tuple[list[float], list[float], list[float], list[float], list[float]]:
-        """(gap, leader speed, leader rear station, desired speed, speed-cap acceleration) of every NPC: the
-        leaders from the edges it is about to drive, the speeds from the edge it is on (found in the same pass).
-
-        Desired speed: the edge's limit, slower through turns (the caps of every route edge are fixed at
-        spawn, see ``_caps``); the cap acceleration brakes ahead of a slower next edge (``inf`` for none).
-
-        Candidates are the other NPCs and the ego on those edges, and blockades on them; the first
-        strictly nearest wins. A scan over Python floats: with tens of NPCs this beats an
-        all-pairs array formulation, whose per-call overhead dominates at these sizes.
-        """
-        lengths = self._length_l
-        halves = self._half_l
-        n = len(s)
-        edge_k, occ, low, v0, speed_cap_accel = self._on_routes(s, v)
-        all_starts, all_edges = self._starts_l, self._edges_l
-        longest = max(lengths)
-        if ego is not None and ego.edge is not None:
-            occ.setdefault(ego.edge, []).append((-1, ego.station_m, max(ego.speed_mps, 0.0), ego.length_m))
-            low, longest = min(low, ego.station_m), max(longest, ego.length_m)
-        blockades = self.blockades
-        for spans in blockades.values():
-            low = min([low, *(a for a, _b in spans)])
-        half_longest = longest / 2
-        gap = [1e6] * n
-        lead_v = [0.0] * n
-        inf = math.inf
-        lead_s = [inf] * n
-        lookahead = LOOKAHEAD_M
-        occ_get = occ.get
-        i = 0
-        for starts, edges, si, hi, k0 in zip(all_starts, all_edges, s, halves, edge_k, strict=True):
-            g, lv, ls = 1e6, 0.0, inf
-            for k in range(k0, len(edges)):
-                start = starts[k]
-                if start - si > lookahead:
-                    break
-                # every candidate on this edge or a later one has a gap of at least this (floating-point
-                # operations are monotonic), so none can be strictly nearer than the one found
-                if start + low - si - hi - half_longest >= g:
-                    break
-                e = edges[k]
-                cands = occ_get(e)
-                if cands is not None:
-                    for j, sj, vj, lj in cands:
-                        if j == i:
-                            continue
-                        st = start + sj
-                        if st > si and st - si - hi - lj / 2 < g:
-                            g, lv, ls = st - si - hi - lj / 2, vj, st - lj / 2
-                if blockades:
-                    for a, _b in blockades.get(e, ()):
-                        st = start + a
-                        if st > si - hi and st - si - hi < g:
-                            g, lv, ls = st - si - hi, 0.0, st
-            gap[i], lead_v[i], lead_s[i] = g, lv, ls
-            i += 1
-        return gap, lead_v, lead_s, v0, speed_cap_accel
-
     def _cap(self, edge: int, idm: IDMParams) -> float:
         e = self.graph.edges[edge]
         cap = self._edge_speed[edge]
         if e.kind is EdgeKind.VIRTUAL and abs(e.turn_angle_rad) > TURN_THRESHOLD_RAD:
             cap = min(cap, idm.turn_speed_mps)
         return cap
-
-    def _corridor(self, gap: list[float], lead_v: list[float], ego: EgoView | None) -> None:
-        """Leaders not on the route: the ego anywhere ahead, NPCs ahead heading the same way.
-
-        Also records overlapping NPC pairs (:meth:`_record_contacts`), from the same pairwise offsets.
-        """
-        if ego is not None:
-            self._ego_leads(gap, lead_v, ego)
-        if len(self._x) > 1:
-            self._pair_leaders(gap, lead_v)
 
     def _ego_leads(self, gap: list[float], lead_v: list[float], ego: EgoView) -> None:
         """The ego in the box 40 m ahead of an NPC (and beside its path) leads it, if nearer than its leader."""
@@ -786,64 +682,6 @@ class TrafficManager:
                     continue
             gap[i] = g
             lead_v[i] = max(ego.speed_mps * math.cos(eyaw - hi), 0.0)
-
-    def _pair_leaders(self, gap: list[float], lead_v: list[float]) -> None:
-        """The nearest NPC in the box 40 m ahead of each NPC heading within 40 degrees of it (the first
-        by index on a tie, as an argmin over all pairs), if nearer than its leader; and the contacts."""
-        xs, ys, cs, sns = self._x, self._y, self._cos, self._sin
-        widths, lengths = self._width_l, self._length_l
-        n = len(xs)
-        # pairs by a sweep along x: NPCs further apart than ``_pair_reach_m`` in x cannot matter
-        diag = self._diag_l
-        cut = self._pair_reach_m
-        cut2 = cut * cut
-        order = sorted(range(n), key=xs.__getitem__)
-        rows = [(j, xs[j], ys[j], cs[j], sns[j], diag[j], widths[j], lengths[j]) for j in order]
-        xs_sorted = [xs[j] for j in order]
-        ys_sorted = [ys[j] for j in order]
-        best_g = [1e6] * n
-        best_j = [-1] * n
-        contacts: list[tuple[int, int]] = []
-        for a in range(n - 1):
-            i, xi, yi, ci, si, diag_i, width_i, length_i = rows[a]
-            for b in range(a + 1, n):
-                dx = xs_sorted[b] - xi
-                if dx > cut:
-                    break
-                dy = ys_sorted[b] - yi
-                if not -cut < dy < cut:
-                    continue
-                d2 = dx * dx + dy * dy
-                if d2 > cut2:
-                    continue
-                j, xj, yj, cj, sj, diag_j, width_j, length_j = rows[b]  # only pairs within reach unpack a row
-                dd = (diag_i + diag_j) / 2
-                if d2 < dd * dd:
-                    contacts.append((i, j) if i < j else (j, i))
-                if not ci * cj + si * sj > _COS_40:
-                    continue  # not heading the same way: neither leads the other
-                reach = (width_i + width_j) / 2 + 0.3
-                # j ahead of i
-                lon = dx * ci + dy * si
-                if 0 < lon < 40.0 and abs(-dx * si + dy * ci) < reach:
-                    g = lon - (length_i + length_j) / 2
-                    if g < best_g[i] or (g == best_g[i] and j < best_j[i]):
-                        best_g[i], best_j[i] = g, j
-                # i ahead of j
-                rdx, rdy = xi - xj, yi - yj
-                lon = rdx * cj + rdy * sj
-                if 0 < lon < 40.0 and abs(-rdx * sj + rdy * cj) < reach:
-                    g = lon - (length_j + length_i) / 2
-                    if g < best_g[j] or (g == best_g[j] and i < best_j[j]):
-                        best_g[j], best_j[j] = g, i
-        v = self._v_l
-        for i in range(n):
-            j = best_j[i]
-            if j >= 0 and best_g[i] < gap[i]:
-                gap[i] = best_g[i]
-                lead_v[i] = v[j]
-        if contacts:
-            self._record_contacts(sorted(contacts))
 
     # --- intersection rules -------------------------------------------------------------------
     def _update_ego_registry(self, ego: EgoView | None) -> None:

@@ -1,7 +1,7 @@
-"""The traffic frame's scalar parts against their all-pairs array definitions.
+"""The traffic frame's parts against their all-pairs array definitions.
 
-The frame runs on Python floats (see ``envs.traffic.TrafficManager.step``); these tests pin it to the
-straightforward array formulation: the same leaders, gaps and contacts, bit for bit.
+The frame runs on Python floats and compiled loops (see ``envs.traffic.TrafficManager.step``); these
+tests pin it to the straightforward array formulation: the same leaders, gaps and contacts, bit for bit.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import math
 import numpy as np
 import pytest
 
+from envs import traffic_kernels
 from envs.intersection import IntersectionEnv
 from envs.road_builder import RoutePath
 from envs.traffic import _COS_40, EgoView, TrafficManager, _box, boxes_overlap
@@ -78,11 +79,14 @@ def test_pair_leaders_and_contacts_match_the_all_pairs_form(seed: int) -> None:
         gap0 = rng.choice([1e6, 5.0, 20.0], n)
         ref_gap, ref_v = gap0.copy(), np.zeros(n)
         touching = _reference(tm, ref_gap, ref_v)
-        gap, lead_v = gap0.tolist(), [0.0] * n
+        gap, lead_v = gap0.copy(), np.zeros(n)
         tm.npc_collisions.clear()
-        tm._pair_leaders(gap, lead_v)
-        assert gap == ref_gap.tolist()
-        assert lead_v == ref_v.tolist()
+        pose = np.array((tm._x, tm._y, tm._cos, tm._sin))
+        contacts = traffic_kernels.pair_sweep(pose, np.array(tm._v_l), tm._kernel_bank.npc_f, tm._pair_reach_m,
+                                              _COS_40, gap, lead_v)
+        tm._record_contacts(sorted((a, b) for a, b in contacts.tolist()))
+        assert gap.tolist() == ref_gap.tolist()
+        assert lead_v.tolist() == ref_v.tolist()
         ids = [(tm.vehicles[a].vehicle_id, tm.vehicles[b].vehicle_id) for a, b in touching]
         assert [(p.a, p.b) for p in tm.npc_collisions] == ids
 

@@ -1,0 +1,145 @@
+"""The compiled traffic loops (``envs.traffic_kernels``) against the Python forms they replace.
+
+``traffic_reference`` keeps those forms as they ran on Python floats; on random scenes (stations,
+speeds, the ego on a route edge or on none, blockades, stalled NPCs, gaps at the IDM's floors) every
+output must be the same float, bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+
+from envs import traffic_kernels
+from envs.intersection import IntersectionEnv
+from envs.traffic import _COS_40, LOOKAHEAD_M, MAX_DECEL_MPS2, EgoView, TrafficManager
+from tests.envs import traffic_reference as ref
+
+
+def _manager(n: int, seed: int) -> TrafficManager:
+    env = IntersectionEnv(config={"vehicles_count": 0, "traffic_density": 0.0, "judge": False})
+    env.reset(seed=seed)
+    tm = env.traffic
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        arm = int(rng.integers(4))
+        edges = env.npc_route(arm, (arm + 1 + int(rng.integers(3))) % 4)
+        tm.spawn(edges, rng, station_m=float(rng.uniform(0.0, 60.0)), clearance_m=0.0)
+    tm._positions()
+    return tm
+
+
+def _randomise(tm: TrafficManager, rng: np.random.Generator) -> None:
+    """Stations along each route (ends and edge starts included), speeds from standstill to fast, stalls."""
+    s, v = [], []
+    for veh in tm.vehicles:
+        path = veh.path
+        starts = path.edge_starts
+        pick = rng.integers(4)
+        if pick == 0:
+            s.append(float(rng.choice(starts)))
+        elif pick == 1:
+            s.append(float(rng.uniform(-1.0, 1.0)))
+        else:
+            s.append(float(rng.uniform(0.0, path.length_m)))
+        v.append(float(rng.choice([0.0, 0.05, rng.uniform(0.0, 16.0)])))
+    tm._set_state(s, v)
+    if rng.random() < 0.2 and tm.vehicles:
+        tm.stall(tm.vehicles[int(rng.integers(len(tm.vehicles)))].vehicle_id)
+    tm._positions()
+
+
+def _ego(tm: TrafficManager, rng: np.random.Generator) -> EgoView | None:
+    pick = rng.integers(4)
+    if pick == 0:
+        return None
+    veh = tm.vehicles[int(rng.integers(len(tm.vehicles)))]
+    edge = None if pick == 1 else int(rng.choice(veh.path.edges))
+    return EgoView(0.0, 0.0, 0.0, float(rng.uniform(-1.0, 12.0)), float(rng.uniform(4.0, 5.5)), 2.0, edge,
+                   float(rng.uniform(-2.0, 40.0)))
+
+
+def _route(tm: TrafficManager, ego: EgoView | None) -> np.ndarray:
+    b = tm._kernel_bank
+    return traffic_kernels.route_leaders(np.array((tm._s_list, tm._v_list)), b.npc_f, b.npc_i, b.route_f, b.route_e,
+                                         tm._ego_row(ego), tm._blockade_rows(), LOOKAHEAD_M)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_route_leaders_match_the_python_form(seed: int) -> None:
+    tm = _manager(10, seed)
+    rng = np.random.default_rng(50 + seed)
+    led = capped = 0
+    for trial in range(60):
+        if trial == 30:  # blockades from here on (a Mission-v0 feature), two on one edge
+            edge = int(tm.vehicles[0].path.edges[0])
+            tm.add_blockade(edge, 10.0, 14.0)
+            tm.add_blockade(edge, 3.0, 5.0)
+            tm.add_blockade(int(tm.vehicles[1].path.edges[-1]), 0.0, 2.0)
+        _randomise(tm, rng)
+        ego = _ego(tm, rng)
+        want = ref.route_leaders(tm, ego, tm._s_list, tm._v_list)
+        got = _route(tm, ego).tolist()
+        assert got == [list(w) for w in want]
+        led += sum(1 for g in want[0] if g < 1e6)
+        capped += sum(1 for c in want[4] if math.isfinite(c))
+    assert led > 100 and capped > 0  # the scenes exercise leaders and the speed caps
+
+
+def _capture_contacts(tm: TrafficManager) -> list[list[tuple[int, int]]]:
+    calls: list[list[tuple[int, int]]] = []
+    tm._record_contacts = calls.append  # type: ignore[method-assign]
+    return calls
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_frame_update_matches_the_pair_sweep_and_idm_forms(seed: int) -> None:
+    tm = _manager(12, seed)
+    rng = np.random.default_rng(80 + seed)
+    dt_s = 1.0 / 15.0
+    held = 0
+    for trial in range(60):
+        _randomise(tm, rng)
+        if trial % 3 == 0:  # clustered poses: contacts and same-way pairs
+            n = len(tm.vehicles)
+            tm._x = rng.uniform(0.0, 25.0, n).round(1).tolist()
+            tm._y = rng.uniform(0.0, 6.0, n).round(1).tolist()
+            h = rng.choice([0.0, 0.3, math.pi / 2, math.pi], n)
+            tm._h, tm._cos, tm._sin = h.tolist(), np.cos(h).tolist(), np.sin(h).tolist()
+        ego = _ego(tm, rng)
+        route = _route(tm, ego)
+        gap, lead_v, _, v0, cap = route.tolist()
+        n = len(gap)
+        gap = [float(rng.choice([g, 0.05, rng.uniform(0.0, 3.0)])) for g in gap]
+        stop_gap = [float(rng.choice([1e6, 0.02, 0.7, rng.uniform(0.0, 30.0)])) for _ in range(n)]
+        tm._v_l = tm._v_list
+        pose = np.array((tm._x, tm._y, tm._cos, tm._sin))
+        calls = _capture_contacts(tm)
+        b = tm._kernel_bank
+        new, contacts = traffic_kernels.frame_update(
+            np.array((tm._s_list, tm._v_list)), pose, np.array((gap, lead_v, stop_gap)), route, b.npc_f, b.npc_i,
+            b.table, tm._pair_reach_m, _COS_40, dt_s, MAX_DECEL_MPS2)
+        g_ref, lv_ref = list(gap), list(lead_v)
+        ref.pair_leaders(tm, g_ref, lv_ref)
+        assert sorted((a, c) for a, c in contacts.tolist()) == (calls[0] if calls else [])
+        s_new, v_new = ref.integrate(tm, tm._s_list, tm._v_list, g_ref, lv_ref, v0, stop_gap, cap, dt_s)
+        assert new.tolist() == [s_new, v_new, tm._x, tm._y, tm._cos, tm._sin, tm._h]
+        held += sum(1 for sg, v in zip(stop_gap, tm._v_list, strict=True) if sg < 1.0 and v < 0.5)
+    assert held > 0  # the stop-line hold branch ran
+
+
+def test_kernels_compile_without_fast_math() -> None:
+    """Exactness rests on IEEE semantics: no kernel may be compiled with fast-math flags."""
+    kernels: list[Any] = [traffic_kernels.route_leaders, traffic_kernels.pair_sweep, traffic_kernels.idm_update,
+                          traffic_kernels.frame_update]
+    for k in kernels:
+        assert not k.targetoptions.get("fastmath", False)
+
+
+def test_empty_bank_builds() -> None:
+    tm = _manager(0, 0)
+    tm._rebuild_bank()
+    assert tm._kernel_bank.npc_f.shape == (0, 12) and tm._kernel_bank.table.shape == (6, 0)
