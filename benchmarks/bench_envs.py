@@ -3,8 +3,10 @@
 ``annieway/Intersection-v0`` runs against highway-env's ``intersection-v2`` in the same process,
 with the same physics (15 Hz) and policy (1 Hz) frequencies and about the same vehicle count, the
 ego idle (meta KEEP_LANE here, IDLE there); terminated episodes are reset and the reset time is
-excluded. Also prints ``Mission-v0`` on the NQE map with 20 traffic vehicles, every env's reset
-time, and policy steps per second of ``gymnasium.make_vec(..., num_envs=8, vectorization_mode="sync")``.
+excluded, and so is every env's first step (printed: it loads the compiled traffic kernels, or
+compiles them in the first process after an install). Also prints ``Mission-v0`` on the NQE map
+with 20 traffic vehicles, every env's reset time, and policy steps per second of
+``gymnasium.make_vec(..., num_envs=8, vectorization_mode="sync")``.
 The ``continuous`` line (constant zero action) is the same scene without the kernel's trajectory
 controller, which the meta action runs every 0.1 s; the difference is the controller's cost.
 
@@ -45,6 +47,10 @@ class Stepper:
         t0 = time.perf_counter()
         self.env.reset(seed=seed)
         self.resets = [time.perf_counter() - t0]
+        # the first step is timed on its own: it loads (or, after an install, compiles) the traffic kernels
+        t0 = time.perf_counter()
+        self._done(*self.env.step(self.action)[2:4])
+        self.first_step_s = time.perf_counter() - t0
 
     def run(self, seconds: float) -> None:
         """Step for about ``seconds`` of wall time."""
@@ -56,11 +62,15 @@ class Stepper:
             self.cpu_s += time.process_time() - c
             self.steps += 1
             self.counts.append(len(self.base.road.vehicles) - 1)
-            if term or trunc:
-                self.episode += 1
-                t = time.perf_counter()
-                self.env.reset(seed=self.seed + self.episode)
-                self.resets.append(time.perf_counter() - t)
+            self._done(term, trunc)
+
+    def _done(self, term: bool, trunc: bool) -> None:
+        """Reset after an episode end (timed on its own)."""
+        if term or trunc:
+            self.episode += 1
+            t = time.perf_counter()
+            self.env.reset(seed=self.seed + self.episode)
+            self.resets.append(time.perf_counter() - t)
 
     def rates(self) -> tuple[float, float, float, float]:
         """(simulated s per wall s, mean vehicles, mean reset ms, simulated s per CPU s)."""
@@ -137,7 +147,8 @@ def main() -> int:
     print(f"intersection-v2          {peer:8.1f} ({peer_cpu:6.1f})  ({peer_n:.1f} vehicles, reset {peer_reset:.0f} ms)")
     for (label, _, _, note), st in zip(runs, ours, strict=True):
         rate, n, reset, cpu = st.rates()
-        extra = f", reset {reset:.0f} ms" if not label.startswith(" ") else ""
+        extra = f", reset {reset:.0f} ms, first step {1000.0 * st.first_step_s:.0f} ms" if not label.startswith(" ") \
+            else ""
         print(f"{label:24s} {rate:8.1f} ({cpu:6.1f})  ({n:.1f} vehicles{extra})  ratio {rate / peer:.1f}x "
               f"(CPU {cpu / peer_cpu:.1f}x, target >= 20x){note}")
     for st in (peer_st, *ours):

@@ -550,10 +550,11 @@ class TrafficManager:
                                               self._blockade_rows(), LOOKAHEAD_M)
         gap, lead_v, lead_s = route[:3].tolist()
         stop_gap = self._rule_stops(s_l, v_l, lead_s, ego)
+        pose = np.array((self._x, self._y, self._cos, self._sin, self._h))
         if ego is not None:
-            self._ego_leads(gap, lead_v, ego)
+            self._ego_leads(gap, lead_v, ego, pose, route[0])
         new, contacts = traffic_kernels.frame_update(
-            sv, np.array((self._x, self._y, self._cos, self._sin)), np.array((gap, lead_v, stop_gap)), route,
+            sv, pose, np.array((gap, lead_v, stop_gap)), route,
             b.npc_f, b.npc_i, b.table, self._pair_reach_m, _COS_40, dt_s, MAX_DECEL_MPS2)
         if len(contacts):  # the box test on the poses the sweep saw (the frame's start)
             self._record_contacts(sorted((a, c) for a, c in contacts.tolist()))
@@ -632,49 +633,53 @@ class TrafficManager:
             cap = min(cap, idm.turn_speed_mps)
         return cap
 
-    def _ego_leads(self, gap: list[float], lead_v: list[float], ego: EgoView) -> None:
-        """The ego in the box 40 m ahead of an NPC (and beside its path) leads it, if nearer than its leader."""
-        ex, ey, elen, ewid, eyaw = ego.x_m, ego.y_m, ego.length_m, ego.width_m, ego.yaw_rad
+    def _ego_leads(self, gap: list[float], lead_v: list[float], ego: EgoView, pose: np.ndarray | None = None,
+                   route_gap: np.ndarray | None = None) -> None:
+        """The ego in the box 40 m ahead of an NPC (and beside its path) leads it, if nearer than its leader.
+
+        The box tests run compiled (:func:`envs.traffic_kernels.ego_lead_cases`) against ``route_gap``, the
+        gaps before this check, which it alone changes (``gap`` by default); the NPCs they leave are decided
+        here on their paths. ``pose`` (x, y, cos, sin, heading rows) defaults to the current poses.
+        """
+        if pose is None:
+            pose = np.array((self._x, self._y, self._cos, self._sin, self._h))
+        if route_gap is None:
+            route_gap = np.array(gap, dtype=np.float64)
+        ex, ey, elen, eyaw = ego.x_m, ego.y_m, ego.length_m, ego.yaw_rad
+        cases = traffic_kernels.ego_lead_cases(pose, self._kernel_bank.npc_f,
+                                               np.array((ex, ey, eyaw, elen, ego.width_m)), route_gap, _BEND_REACH_M)
+        codes = cases[0]
+        if not codes.any():
+            return
         s_l = self._s_l
         hs, widths, lengths = self._h, self._width_l, self._length_l
-        i = -1
-        for x, y, ci, si in zip(self._x, self._y, self._cos, self._sin, strict=True):
-            i += 1
-            dx, dy = ex - x, ey - y
-            lon = dx * ci + dy * si
-            if not 0 < lon < 40.0:
-                continue
+        for i in np.flatnonzero(codes).tolist():
+            code, lon, lat, across_e = cases[:, i].tolist()
             hi, wi, li = hs[i], widths[i], lengths[i]
-            lat = -dx * si + dy * ci
-            rel = eyaw - hi  # the ego's half extent across this NPC's heading
-            across_e = 0.5 * (abs(math.sin(rel)) * elen + abs(math.cos(rel)) * ewid)
-            if not abs(lat) < wi / 2 + across_e + 0.3:
+            path = self.vehicles[i].path
+            if code == traffic_kernels.EGO_ROUND_BEND:
                 # off the straight box ahead, but the NPC's path may curve to it (an ego standing across
                 # the lane round a bend): a leader where its own path ahead passes the ego
-                if lon * lon + lat * lat < _BEND_REACH_M * _BEND_REACH_M:
-                    path = self.vehicles[i].path
-                    hint = s_l[i] + math.hypot(lon, lat)
-                    reach = wi / 2 + across_e + 0.3
-                    # most egos near an NPC are well off its path (a crossing road): that is certain without
-                    # the projection, which is then no lead either (``surely_off``)
-                    if path.surely_off(ex, ey, hint, s_l[i], reach):
-                        continue
-                    s_e, lat_path = path.project(ex, ey, hint_m=hint)
-                    g = s_e - s_l[i] - li / 2 - elen / 2
-                    if s_e > s_l[i] and abs(lat_path) < reach and g < gap[i]:
-                        gap[i] = g
-                        lead_v[i] = max(ego.speed_mps * math.cos(eyaw - hi), 0.0)
+                hint = s_l[i] + math.hypot(lon, lat)
+                reach = wi / 2 + across_e + 0.3
+                # most egos near an NPC are well off its path (a crossing road): that is certain without
+                # the projection, which is then no lead either (``surely_off``)
+                if path.surely_off(ex, ey, hint, s_l[i], reach):
+                    continue
+                s_e, lat_path = path.project(ex, ey, hint_m=hint)
+                g = s_e - s_l[i] - li / 2 - elen / 2
+                if s_e > s_l[i] and abs(lat_path) < reach and g < gap[i]:
+                    gap[i] = g
+                    lead_v[i] = max(ego.speed_mps * math.cos(eyaw - hi), 0.0)
                 continue
+            # in the straight box ahead and nearer than the leader; the box may point off a curving path
+            # (the end of a turn): the ego only leads if it is also beside the NPC's own path ahead. The
+            # projection's lateral offset is the perpendicular one to its nearest segment, never more than
+            # the distance to any segment of its window: where one of them (the one at the hint) is nearer
+            # than the bound (by far more than any rounding), the check cannot skip and the projection is
+            # not needed
             g = lon - li / 2 - elen / 2
-            if not g < gap[i]:
-                continue  # a nearer leader already: the path check below cannot matter
-            # the straight box ahead points off a curving path (the end of a turn): the ego
-            # only leads if it is also beside the NPC's own path ahead. The projection's lateral offset
-            # is the perpendicular one to its nearest segment, never more than the distance to any
-            # segment of its window: where one of them (the one at the hint) is nearer than the bound
-            # (by far more than any rounding), the check cannot skip and the projection is not needed
             beside = wi / 2 + across_e + 0.3
-            path = self.vehicles[i].path
             hint = s_l[i] + lon
             if not math.sqrt(path.distance_sq_at(ex, ey, hint)) < beside - _BESIDE_MARGIN_M:
                 s_e, lat_path = path.project(ex, ey, hint_m=hint)
@@ -682,7 +687,6 @@ class TrafficManager:
                     continue
             gap[i] = g
             lead_v[i] = max(ego.speed_mps * math.cos(eyaw - hi), 0.0)
-
     # --- intersection rules -------------------------------------------------------------------
     def _update_ego_registry(self, ego: EgoView | None) -> None:
         """The ego joins the arrival order when it stands at a stop line, leaves it when it moves on."""

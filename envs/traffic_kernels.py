@@ -14,6 +14,8 @@ first process after an install pays the compile time (a few seconds).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -275,3 +277,40 @@ def frame_update(sv: np.ndarray, pose: np.ndarray, leaders: np.ndarray, route: n
     lead_v = leaders[1].copy()
     contacts = pair_sweep(pose, sv[1], npc_f, cut_m, cos_40, gap, lead_v)
     return idm_update(sv, gap, lead_v, leaders[2], route, npc_f, npc_i, table, dt_s, max_decel_mps2), contacts
+
+
+# codes of :func:`ego_lead_cases`
+EGO_NO_LEAD, EGO_ROUND_BEND, EGO_IN_BOX = 0, 1, 2
+
+
+@njit(cache=True)
+def ego_lead_cases(pose: np.ndarray, npc_f: np.ndarray, ego: np.ndarray, gap: np.ndarray, bend_reach_m: float
+                   ) -> np.ndarray:
+    """Rows (case, lon, lat, ego half extent across) per NPC of ``TrafficManager._ego_leads``'s first tests.
+
+    ``pose`` rows are (x, y, cos, sin, heading), ``ego`` is (x, y, yaw, length, width). The case is
+    :data:`EGO_NO_LEAD` where the ego cannot lead the NPC (not 0-40 m ahead; off the straight box and
+    beyond ``bend_reach_m``; in the box but no nearer than ``gap``), :data:`EGO_ROUND_BEND` where it is off
+    the box within the bend reach, :data:`EGO_IN_BOX` where it is in the box and nearer: the last two
+    are decided on the NPC's path, in Python.
+    """
+    n = pose.shape[1]
+    out = np.zeros((4, n))
+    ex, ey, eyaw, elen, ewid = ego[0], ego[1], ego[2], ego[3], ego[4]
+    for i in range(n):
+        x, y, ci, si, hi = pose[0, i], pose[1, i], pose[2, i], pose[3, i], pose[4, i]
+        dx, dy = ex - x, ey - y
+        lon = dx * ci + dy * si
+        if not 0 < lon < 40.0:
+            continue
+        lat = -dx * si + dy * ci
+        rel = eyaw - hi  # the ego's half extent across this NPC's heading
+        across_e = 0.5 * (abs(math.sin(rel)) * elen + abs(math.cos(rel)) * ewid)
+        out[1, i], out[2, i], out[3, i] = lon, lat, across_e
+        if not abs(lat) < npc_f[i, WIDTH] / 2 + across_e + 0.3:
+            if lon * lon + lat * lat < bend_reach_m * bend_reach_m:
+                out[0, i] = EGO_ROUND_BEND
+            continue
+        if lon - npc_f[i, LENGTH] / 2 - elen / 2 < gap[i]:
+            out[0, i] = EGO_IN_BOX
+    return out

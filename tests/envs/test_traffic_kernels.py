@@ -143,3 +143,30 @@ def test_empty_bank_builds() -> None:
     tm = _manager(0, 0)
     tm._rebuild_bank()
     assert tm._kernel_bank.npc_f.shape == (0, 12) and tm._kernel_bank.table.shape == (6, 0)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_ego_leads_match_the_python_form(seed: int) -> None:
+    """Egos on and beside the NPCs' paths ahead (straight box, round bends, across the lane) and far off."""
+    tm = _manager(10, seed)
+    rng = np.random.default_rng(200 + seed)
+    cases = np.zeros(3, dtype=int)
+    for _ in range(300):
+        _randomise(tm, rng)
+        tm._s_l, tm._v_l = tm._s_list, tm._v_list
+        i = int(rng.integers(len(tm.vehicles)))
+        path = tm.vehicles[i].path
+        x, y, h = path.pose_at(min(tm._s_l[i] + float(rng.uniform(-5.0, 45.0)), path.length_m))
+        off = float(rng.choice([0.0, rng.uniform(-4.0, 4.0), 30.0]))
+        ego = EgoView(x - math.sin(h) * off, y + math.cos(h) * off, h + float(rng.choice([0.0, rng.normal(0, 0.5),
+                      math.pi / 2])), float(rng.uniform(-1.0, 10.0)), 5.0, 2.0, None, 0.0)
+        gap0 = [float(rng.choice([1e6, rng.uniform(0.0, 30.0)])) for _ in tm.vehicles]
+        gap_a, lv_a, gap_b, lv_b = list(gap0), [0.0] * len(gap0), list(gap0), [0.0] * len(gap0)
+        pose = np.array((tm._x, tm._y, tm._cos, tm._sin, tm._h))
+        tm._ego_leads(gap_a, lv_a, ego, pose, np.array(gap0))
+        ref.ego_leads(tm, gap_b, lv_b, ego)
+        assert (gap_a, lv_a) == (gap_b, lv_b)
+        codes = traffic_kernels.ego_lead_cases(pose, tm._kernel_bank.npc_f, np.array((ego.x_m, ego.y_m, ego.yaw_rad,
+                                               5.0, 2.0)), np.array(gap0), 25.0)[0]
+        cases += np.bincount(codes.astype(int), minlength=3)
+    assert (cases > 20).all()  # every case of the box tests occurred

@@ -9,7 +9,7 @@ from __future__ import annotations
 import bisect
 import math
 
-from envs.traffic import _COS_40, LOOKAHEAD_M, MAX_DECEL_MPS2, EgoView, TrafficManager
+from envs.traffic import _BEND_REACH_M, _BESIDE_MARGIN_M, _COS_40, LOOKAHEAD_M, MAX_DECEL_MPS2, EgoView, TrafficManager
 
 
 def on_routes(tm: TrafficManager, s: list[float], v: list[float]
@@ -241,3 +241,55 @@ def _idm_rows(tm: TrafficManager) -> list[tuple]:
     return [(dl, a, b, t_h, s0, root, off, cum_b, hi, length, *table)
             for dl, a, b, t_h, s0, root, (off, cum_b, hi, length, table) in zip(
                 tm._delta_l, tm._a_l, tm._b_l, tm._T_l, tm._s0_l, tm._root_l, tm._bank, strict=True)]
+
+
+def ego_leads(tm: TrafficManager, gap: list[float], lead_v: list[float], ego: EgoView) -> None:
+    """The ego in the box 40 m ahead of an NPC (and beside its path) leads it, if nearer than its leader."""
+    ex, ey, elen, ewid, eyaw = ego.x_m, ego.y_m, ego.length_m, ego.width_m, ego.yaw_rad
+    s_l = tm._s_l
+    hs, widths, lengths = tm._h, tm._width_l, tm._length_l
+    i = -1
+    for x, y, ci, si in zip(tm._x, tm._y, tm._cos, tm._sin, strict=True):
+        i += 1
+        dx, dy = ex - x, ey - y
+        lon = dx * ci + dy * si
+        if not 0 < lon < 40.0:
+            continue
+        hi, wi, li = hs[i], widths[i], lengths[i]
+        lat = -dx * si + dy * ci
+        rel = eyaw - hi  # the ego's half extent across this NPC's heading
+        across_e = 0.5 * (abs(math.sin(rel)) * elen + abs(math.cos(rel)) * ewid)
+        if not abs(lat) < wi / 2 + across_e + 0.3:
+            # off the straight box ahead, but the NPC's path may curve to it (an ego standing across
+            # the lane round a bend): a leader where its own path ahead passes the ego
+            if lon * lon + lat * lat < _BEND_REACH_M * _BEND_REACH_M:
+                path = tm.vehicles[i].path
+                hint = s_l[i] + math.hypot(lon, lat)
+                reach = wi / 2 + across_e + 0.3
+                # most egos near an NPC are well off its path (a crossing road): that is certain without
+                # the projection, which is then no lead either (``surely_off``)
+                if path.surely_off(ex, ey, hint, s_l[i], reach):
+                    continue
+                s_e, lat_path = path.project(ex, ey, hint_m=hint)
+                g = s_e - s_l[i] - li / 2 - elen / 2
+                if s_e > s_l[i] and abs(lat_path) < reach and g < gap[i]:
+                    gap[i] = g
+                    lead_v[i] = max(ego.speed_mps * math.cos(eyaw - hi), 0.0)
+            continue
+        g = lon - li / 2 - elen / 2
+        if not g < gap[i]:
+            continue  # a nearer leader already: the path check below cannot matter
+        # the straight box ahead points off a curving path (the end of a turn): the ego
+        # only leads if it is also beside the NPC's own path ahead. The projection's lateral offset
+        # is the perpendicular one to its nearest segment, never more than the distance to any
+        # segment of its window: where one of them (the one at the hint) is nearer than the bound
+        # (by far more than any rounding), the check cannot skip and the projection is not needed
+        beside = wi / 2 + across_e + 0.3
+        path = tm.vehicles[i].path
+        hint = s_l[i] + lon
+        if not math.sqrt(path.distance_sq_at(ex, ey, hint)) < beside - _BESIDE_MARGIN_M:
+            s_e, lat_path = path.project(ex, ey, hint_m=hint)
+            if s_e > s_l[i] and abs(lat_path) >= beside:
+                continue
+        gap[i] = g
+        lead_v[i] = max(ego.speed_mps * math.cos(eyaw - hi), 0.0)
