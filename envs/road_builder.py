@@ -22,14 +22,13 @@ from highway_env.road.road import RoadNetwork
 from annieway_gym.types import FloatArray, Pose2D
 from annieway_gym.world.geometry import cumulative_length, wrap_angle
 from annieway_gym.world.road_graph import Annotation, EdgeKind, RoadGraph
+from envs import polyline_kernels
 
 LaneIndex = tuple[str, str, int]
-_LANE_CHUNK = 8  # segments per run of ``GraphLane._nearest_pruned``
-_LANE_CHUNK_MARGIN_M = 1e-9  # far above the rounding of distances on map coordinates (~1e-12 m)
-_PATH_CHUNK = 8  # segments per run of ``RoutePath._nearest``
+_PATH_CHUNK = 8  # segments per run of a path's bounding circles (its clearance tiles)
 _PATH_CHUNK_MARGIN_M = 1e-9  # far above the rounding of distances on map coordinates (~1e-12 m)
 _PATH_CACHE_SIZE = 1024  # routes kept per network (a mission map draws random routes)
-_PATH_SCALAR_MAX = 256  # window segments up to which a projection runs on Python floats
+_PATH_SCALAR_MAX = 256  # window segments up to which ``RoutePath.surely_off`` certifies a miss
 _CLEAR_CELL_M = 0.5  # cell side of a path's clearance grid (see ``RoutePath.clearance_lb_m``)
 _CLEAR_TILE_CELLS = 16  # cells per tile side; tiles are built on first use
 _CLEAR_CAP_M = 8.0  # clearance bounds are capped here (an ego-lead reach is at most ~4 m)
@@ -77,9 +76,8 @@ class GraphLane(AbstractLane):
             self._ax.tolist(), self._ay.tolist(), self._sx.tolist(), self._sy.tolist(), self._l2_list, strict=True))
         self.seg_heading = np.arctan2(seg[:, 1], seg[:, 0])
         self.heading_list: list[float] = self.seg_heading.tolist()
-        self._chunks: list[tuple[int, int, float, float, float]] | None = None  # see ``_nearest_pruned``
-        self._chunk_orders: list[list[tuple[float, int]]] | None = None
-        self._last_segment = 0
+        self._seg5 = np.array((self._ax, self._ay, self._sx, self._sy, self._l2))  # the compiled scan's rows
+        self._n_seg = len(self._seg_rows)
         self.length = float(self.cum[-1])
         self.width = float(width)
         self.edge = edge
@@ -110,102 +108,16 @@ class GraphLane(AbstractLane):
 
     def local_xy(self, x_m: float, y_m: float) -> tuple[float, float]:
         """(station, signed lateral offset) of a point: the first nearest segment, the end segments
-        extended. The ego locates itself every frame (on lanes of a few tens of segments), so this is
-        one pass over precomputed per-segment rows on Python floats: the element-wise operations of
-        the array form in the same order, the first nearest segment as ``argmin`` picks it."""
+        extended. The ego locates itself every frame (on lanes of a few tens of segments): a compiled
+        scan (:func:`envs.polyline_kernels.nearest_segment`, the array form's operations)."""
+        i, bt, btc, brx, bry = polyline_kernels.nearest_segment(self._seg5, x_m, y_m, 0, self._n_seg)
         rows = self._seg_rows
-        if len(rows) > _LANE_CHUNK + _LANE_CHUNK // 2:
-            i, bt, btc, brx, bry = self._nearest_pruned(x_m, y_m)
-        else:
-            best = math.inf
-            i = 0
-            bt = btc = brx = bry = 0.0
-            for j, (ax, ay, sx, sy, l2) in enumerate(rows):
-                rx, ry = x_m - ax, y_m - ay
-                t = (rx * sx + ry * sy) / l2
-                tc = t if t >= 0.0 else 0.0  # np.maximum(t, 0.0)
-                tc = tc if tc <= 1.0 else 1.0  # np.minimum(tc, 1.0)
-                ex, ey = rx - sx * tc, ry - sy * tc
-                d2 = ex * ex + ey * ey
-                if d2 < best:
-                    best, i, bt, btc, brx, bry = d2, j, t, tc, rx, ry
         ln = math.sqrt(rows[i][4])
         ti = bt if i in (0, len(rows) - 1) else btc
         lon = self.cum_list[i] + ti * ln
         _, _, sx, sy, _ = rows[i]
         lat = (sx * bry - sy * brx) / ln
         return lon, lat
-
-    def _nearest_pruned(self, x_m: float, y_m: float) -> tuple[int, float, float, float, float]:
-        """The first nearest segment of :meth:`local_xy`'s scan (index, t, clamped t, rx, ry), passing over runs
-        of segments whose bounding circle is farther than a segment already found (by more than any
-        rounding): those hold only strictly farther segments. The scan starts from the segment found
-        last time (the ego moves a little per frame), which only sets the first bound; ties go to the
-        lower index, so the result is the full scan's whatever the start.
-
-        The runs are visited nearest first as seen from the run of the start segment (see
-        :meth:`_chunk_order`): the point is within its distance ``d0`` to that segment of the run's circle,
-        so a run whose circles are ``sep`` apart is at least ``sep - d0`` away, and once that exceeds the
-        nearest distance so far, it and every later run are passed over without measuring them.
-        """
-        rows = self._seg_rows
-        chunks = self._chunks
-        if chunks is None:
-            chunks = self._chunks = []
-            for j0 in range(0, len(rows), _LANE_CHUNK):
-                j1 = min(j0 + _LANE_CHUNK, len(rows))
-                xs = [r[0] for r in rows[j0:j1]] + [rows[j1 - 1][0] + rows[j1 - 1][2]]
-                ys = [r[1] for r in rows[j0:j1]] + [rows[j1 - 1][1] + rows[j1 - 1][3]]
-                cx, cy = 0.5 * (min(xs) + max(xs)), 0.5 * (min(ys) + max(ys))
-                r = max(math.hypot(px - cx, py - cy) for px, py in zip(xs, ys, strict=True))
-                chunks.append((j0, j1, cx, cy, r * (1.0 + 1e-9) + _LANE_CHUNK_MARGIN_M))
-        sqrt = math.sqrt
-        i = self._last_segment if self._last_segment < len(rows) else 0
-        ax, ay, sx, sy, l2 = rows[i]
-        brx, bry = x_m - ax, y_m - ay
-        bt = (brx * sx + bry * sy) / l2
-        btc = bt if bt >= 0.0 else 0.0
-        btc = btc if btc <= 1.0 else 1.0
-        ex, ey = brx - sx * btc, bry - sy * btc
-        best = ex * ex + ey * ey
-        d0 = sqrt(best)
-        reach = d0 + _LANE_CHUNK_MARGIN_M
-        for sep, c in self._chunk_order()[i // _LANE_CHUNK]:
-            if sep - d0 > reach:
-                break  # this run and every later one (farther apart) hold only strictly farther segments
-            j0, j1, cx, cy, r = chunks[c]
-            dcx, dcy = x_m - cx, y_m - cy
-            if sqrt(dcx * dcx + dcy * dcy) - r > reach:
-                continue
-            j = j0
-            for ax, ay, sx, sy, l2 in rows[j0:j1]:
-                rx, ry = x_m - ax, y_m - ay
-                t = (rx * sx + ry * sy) / l2
-                tc = t if t >= 0.0 else 0.0  # np.maximum(t, 0.0)
-                tc = tc if tc <= 1.0 else 1.0  # np.minimum(tc, 1.0)
-                ex, ey = rx - sx * tc, ry - sy * tc
-                d2 = ex * ex + ey * ey
-                if d2 < best or (d2 == best and j < i):
-                    best, i, bt, btc, brx, bry = d2, j, t, tc, rx, ry
-                    reach = sqrt(best) + _LANE_CHUNK_MARGIN_M
-                j += 1
-        self._last_segment = i
-        return i, bt, btc, brx, bry
-
-    def _chunk_order(self) -> list[list[tuple[float, int]]]:
-        """Per run of segments, every run as (separation, run) in ascending order: the distance between the
-        two bounding circles (centre distance less both radii, less a margin above rounding), 0 for itself."""
-        order = self._chunk_orders
-        if order is None:
-            chunks = self._chunks
-            assert chunks is not None
-            order = self._chunk_orders = []
-            for _, _, ax, ay, ar in chunks:
-                order.append(sorted((math.hypot(bx - ax, by - ay) - ar - br - 1e-6, c)
-                                    for c, (_, _, bx, by, br) in enumerate(chunks)))
-        return order
-
-    @classmethod
     def from_config(cls, config: dict) -> GraphLane:
         return cls(np.asarray(config["points"]), config["width"], config["edge"])
 
@@ -304,6 +216,7 @@ class RoutePath:
         self._sx, self._sy = pts[1:, 0] - pts[:-1, 0], pts[1:, 1] - pts[:-1, 1]
         self._l2 = np.maximum(self._sx * self._sx + self._sy * self._sy, 1e-12)
         self._l2_list: list[float] = self._l2.tolist()
+        self._seg5 = np.array((self._ax, self._ay, self._sx, self._sy, self._l2))  # the compiled scan's rows
         self._pose_table: tuple[list[float], list[float], list[float], list[float], list[float]] | None = None
         self._seg_rows: list[tuple[float, float, float, float, float]] | None = None
         self._chunks: list[tuple[float, float, float] | None] | None = None
@@ -378,17 +291,8 @@ class RoutePath:
             lo, hi = 0, n - 1
         if hi <= lo:
             return 0.0, 0.0
-        if hi - lo > _PATH_SCALAR_MAX:  # a long window (a global search on a mission route): the array scan
-            sx, sy, l2 = self._sx[lo:hi], self._sy[lo:hi], self._l2[lo:hi]
-            rx, ry = x_m - self._ax[lo:hi], y_m - self._ay[lo:hi]
-            t = np.minimum(np.maximum((rx * sx + ry * sy) / l2, 0.0), 1.0)
-            ex, ey = rx - sx * t, ry - sy * t
-            i = int((ex * ex + ey * ey).argmin())
-            ln = math.sqrt(self._l2_list[lo + i])
-            sxi, syi = float(sx[i]), float(sy[i])
-            lat = (sxi * float(ry[i]) - syi * float(rx[i])) / ln
-            return self.cum_list[lo + i] + float(t[i]) * ln, lat
-        k, tk, rxk, ryk = self._nearest(x_m, y_m, lo, hi)
+        # the first nearest segment of the window, by a compiled scan (the array form's operations)
+        k, _, tk, rxk, ryk = polyline_kernels.nearest_segment(self._seg5, x_m, y_m, lo, hi)
         _, _, sxk, syk, l2k = self._rows()[k]
         ln = math.sqrt(l2k)
         lat = (sxk * ryk - syk * rxk) / ln
@@ -495,53 +399,6 @@ class RoutePath:
             rows = self._seg_rows = list(zip(self._ax.tolist(), self._ay.tolist(), self._sx.tolist(),
                                              self._sy.tolist(), self._l2_list, strict=True))
         return rows
-
-    def _nearest(self, x_m: float, y_m: float, lo: int, hi: int) -> tuple[int, float, float, float]:
-        """(segment, clamped foot parameter, rx, ry) of the first nearest of segments ``lo:hi``.
-
-        The array form's element-wise operations on Python floats (the same IEEE results; the first
-        nearest segment as ``argmin`` picks it), by branch and bound over runs of ``_PATH_CHUNK``
-        segments: runs are visited nearest bounding circle first, and a run whose circle is farther
-        than the nearest segment so far (by more than any rounding) holds only strictly farther
-        segments, so it is passed over; equal distances go to the lower index.
-        """
-        rows = self._rows()
-        chunks = self._chunks
-        if chunks is None:
-            chunks = self._chunks = [None] * ((len(rows) + _PATH_CHUNK - 1) // _PATH_CHUNK)
-        sqrt = math.sqrt
-        c_lo, c_hi = lo // _PATH_CHUNK, (hi - 1) // _PATH_CHUNK + 1
-        order = []
-        for c in range(c_lo, c_hi):
-            circle = chunks[c]
-            if circle is None:  # built on first use (a long route is searched near the vehicle only)
-                circle = chunks[c] = _bounding_circle(rows[c * _PATH_CHUNK:(c + 1) * _PATH_CHUNK])
-            cx, cy, r = circle
-            dcx, dcy = x_m - cx, y_m - cy
-            order.append((sqrt(dcx * dcx + dcy * dcy) - r, c))
-        order.sort()
-        best = math.inf
-        k = lo
-        tk = rxk = ryk = 0.0
-        for bound, c in order:
-            if bound > sqrt(best) + _PATH_CHUNK_MARGIN_M:
-                break  # this run and every later one (farther circles) hold only strictly farther segments
-            j = c * _PATH_CHUNK
-            j = j if j > lo else lo
-            end = (c + 1) * _PATH_CHUNK
-            end = end if end < hi else hi
-            for ax, ay, sx, sy, l2 in rows[j:end]:
-                rx, ry = x_m - ax, y_m - ay
-                t = (rx * sx + ry * sy) / l2
-                t = t if t >= 0.0 else 0.0  # np.maximum(t, 0.0)
-                t = t if t <= 1.0 else 1.0  # np.minimum(t, 1.0)
-                ex, ey = rx - sx * t, ry - sy * t
-                d2 = ex * ex + ey * ey
-                if d2 < best or (d2 == best and j < k):
-                    best, k, tk, rxk, ryk = d2, j, t, rx, ry
-                j += 1
-        return k, tk, rxk, ryk
-
 
 class LaneTracker:
     """The ego's current edge, found locally: the current edge, its successors and neighbours first,

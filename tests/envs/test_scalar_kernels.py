@@ -108,9 +108,9 @@ def test_linspace_and_unwrap_are_numpys(seed: int) -> None:
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_lane_pruned_scan_is_the_full_scan(seed: int) -> None:
-    """``local_xy`` on a long lane (runs of segments passed over) against the array form, from any start segment:
-    curls, doubling back (exact ties) and grid points included."""
+def test_lane_scan_on_long_lanes_is_the_array_form(seed: int) -> None:
+    """``local_xy`` on long lanes (the compiled scan) against the array form: curls, doubling back (exact
+    ties) and grid points included."""
     rng = np.random.default_rng(seed)
     for shape in range(40):
         n = int(rng.integers(14, 80))
@@ -125,7 +125,6 @@ def test_lane_pruned_scan_is_the_full_scan(seed: int) -> None:
             pts[:, 0] += np.arange(n)  # no zero-length segments
         lane = GraphLane(pts.astype(float), 3.6, 0)
         for _ in range(40):
-            lane._last_segment = int(rng.integers(len(lane._seg_rows) + 2))
             x, y = (float(v) for v in pts[rng.integers(n)] + rng.normal(0, 2, 2))
             if rng.random() < 0.3:
                 x, y = float(np.round(x)), float(np.round(y))
