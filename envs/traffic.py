@@ -646,14 +646,14 @@ class TrafficManager:
         if route_gap is None:
             route_gap = np.array(gap, dtype=np.float64)
         ex, ey, elen, eyaw = ego.x_m, ego.y_m, ego.length_m, ego.yaw_rad
-        cases = traffic_kernels.ego_lead_cases(pose, self._kernel_bank.npc_f,
-                                               np.array((ex, ey, eyaw, elen, ego.width_m)), route_gap, _BEND_REACH_M)
-        codes = cases[0]
-        if not codes.any():
+        flagged, cases = traffic_kernels.ego_lead_cases(pose, self._kernel_bank.npc_f,
+                                                        np.array((ex, ey, eyaw, elen, ego.width_m)), route_gap,
+                                                        _BEND_REACH_M)
+        if not len(flagged):
             return
         s_l = self._s_l
         hs, widths, lengths = self._h, self._width_l, self._length_l
-        for i in np.flatnonzero(codes).tolist():
+        for i in flagged.tolist():
             code, lon, lat, across_e = cases[:, i].tolist()
             hi, wi, li = hs[i], widths[i], lengths[i]
             path = self.vehicles[i].path

@@ -285,8 +285,9 @@ EGO_NO_LEAD, EGO_ROUND_BEND, EGO_IN_BOX = 0, 1, 2
 
 @njit(cache=True)
 def ego_lead_cases(pose: np.ndarray, npc_f: np.ndarray, ego: np.ndarray, gap: np.ndarray, bend_reach_m: float
-                   ) -> np.ndarray:
-    """Rows (case, lon, lat, ego half extent across) per NPC of ``TrafficManager._ego_leads``'s first tests.
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """(the NPCs of a case other than :data:`EGO_NO_LEAD`, rows (case, lon, lat, ego half extent across) per
+    NPC) of ``TrafficManager._ego_leads``'s first tests.
 
     ``pose`` rows are (x, y, cos, sin, heading), ``ego`` is (x, y, yaw, length, width). The case is
     :data:`EGO_NO_LEAD` where the ego cannot lead the NPC (not 0-40 m ahead; off the straight box and
@@ -313,4 +314,4 @@ def ego_lead_cases(pose: np.ndarray, npc_f: np.ndarray, ego: np.ndarray, gap: np
             continue
         if lon - npc_f[i, LENGTH] / 2 - elen / 2 < gap[i]:
             out[0, i] = EGO_IN_BOX
-    return out
+    return np.flatnonzero(out[0]), out

@@ -166,7 +166,8 @@ def test_ego_leads_match_the_python_form(seed: int) -> None:
         tm._ego_leads(gap_a, lv_a, ego, pose, np.array(gap0))
         ref.ego_leads(tm, gap_b, lv_b, ego)
         assert (gap_a, lv_a) == (gap_b, lv_b)
-        codes = traffic_kernels.ego_lead_cases(pose, tm._kernel_bank.npc_f, np.array((ego.x_m, ego.y_m, ego.yaw_rad,
-                                               5.0, 2.0)), np.array(gap0), 25.0)[0]
-        cases += np.bincount(codes.astype(int), minlength=3)
+        flagged, rows = traffic_kernels.ego_lead_cases(pose, tm._kernel_bank.npc_f, np.array(
+            (ego.x_m, ego.y_m, ego.yaw_rad, 5.0, 2.0)), np.array(gap0), 25.0)
+        assert flagged.tolist() == np.flatnonzero(rows[0]).tolist()
+        cases += np.bincount(rows[0].astype(int), minlength=3)
     assert (cases > 20).all()  # every case of the box tests occurred
