@@ -216,6 +216,7 @@ def corners_overlap(a: list[tuple[float, float]], b: list[tuple[float, float]]) 
 
 _NO_BLOCKADES = np.zeros((0, 2))
 _NO_EGO = np.array((-1.0, 0.0, 0.0, 0.0))
+_NO_EGO_END = np.array((0.0, 0.0, -1.0))
 
 
 @dataclass(frozen=True)
@@ -553,17 +554,18 @@ class TrafficManager:
         pose = np.array((self._x, self._y, self._cos, self._sin, self._h))
         if ego is not None:
             self._ego_leads(gap, lead_v, ego, pose, route[0])
-        new, contacts = traffic_kernels.frame_update(
-            sv, pose, np.array((gap, lead_v, stop_gap)), route,
-            b.npc_f, b.npc_i, b.table, self._pair_reach_m, _COS_40, dt_s, MAX_DECEL_MPS2)
+        ego_end = _NO_EGO_END if ego is None else np.array((ego.x_m, ego.y_m, math.hypot(ego.length_m, ego.width_m)))
+        new, contacts, near, done_a = traffic_kernels.frame_update(
+            sv, pose, np.array((gap, lead_v, stop_gap)), route, b.npc_f, b.npc_i, b.table, self._pair_reach_m,
+            _COS_40, dt_s, MAX_DECEL_MPS2, ego_end)
         if len(contacts):  # the box test on the poses the sweep saw (the frame's start)
             self._record_contacts(sorted((a, c) for a, c in contacts.tolist()))
         s_new, v_new, self._x, self._y, self._cos, self._sin, self._h = new.tolist()
         self._xy_arr = self._heading_arr = None
         self._set_state(s_new, v_new)
         self._pose_of = self._s_version  # the update set the poses at these stations
-        done = [i for i, (si, li) in enumerate(zip(s_new, self._len_l, strict=True)) if si >= li - 0.5]
-        ego_hits = self._collisions(ego)
+        done = done_a.tolist()
+        ego_hits = self._collisions(ego, near.tolist()) if len(near) else []
         # what the env records of a contact, taken before an NPC that ends its route this frame is removed
         index = {self.vehicles[i].vehicle_id: i for i in range(n)} if ego_hits else {}
         self.hit_states = {vid: (v_new[index[vid]], self._x[index[vid]], self._y[index[vid]]) for vid in ego_hits}
@@ -847,26 +849,15 @@ class TrafficManager:
         return not (d < 60.0 and d / max(ego.speed_mps, 0.5) < gap_s)
 
     # --- collisions ---------------------------------------------------------------------------
-    def _collisions(self, ego: EgoView | None) -> list[int]:
-        """Ids of the NPCs whose box overlaps the ego's (a circumcircle test first, then the boxes)."""
+    def _collisions(self, ego: EgoView, near: list[int]) -> list[int]:
+        """Ids of the NPCs whose box overlaps the ego's, of those whose circumcircle meets the ego's
+        (``near``, from :func:`traffic_kernels.frame_update`): the box test decides."""
         hits: list[int] = []
-        if ego is None or not self._x:
-            return hits
-        ex, ey = ego.x_m, ego.y_m
-        e_diag = math.hypot(ego.length_m, ego.width_m)
-        eb = None
-        for i, (x, y, d) in enumerate(zip(self._x, self._y, self._diag_l, strict=True)):
-            # boxes can only overlap where their circumcircles do; the margin keeps this a superset of
-            # the distance test it replaces, the box test decides
-            r = (d + e_diag) / 2 * (1.0 + 1e-9)
-            dx, dy = x - ex, y - ey
-            if dx * dx + dy * dy < r * r:
-                if eb is None:
-                    eb = _corners(ex, ey, ego.yaw_rad, ego.length_m, ego.width_m)
-                if corners_overlap(eb, _corners(x, y, self._h[i], self._length_l[i], self._width_l[i])):
-                    hits.append(self.vehicles[i].vehicle_id)
+        eb = _corners(ego.x_m, ego.y_m, ego.yaw_rad, ego.length_m, ego.width_m)
+        for i in near:
+            if corners_overlap(eb, _corners(self._x[i], self._y[i], self._h[i], self._length_l[i], self._width_l[i])):
+                hits.append(self.vehicles[i].vehicle_id)
         return hits
-
     def _record_contacts(self, pairs: list[tuple[int, int]]) -> None:
         """Overlapping NPC pairs among ``pairs`` (index pairs whose circumcircles meet, in order),
         recorded for the tests and the info dict."""

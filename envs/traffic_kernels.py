@@ -268,15 +268,29 @@ def idm_update(sv: np.ndarray, gap: np.ndarray, lead_v: np.ndarray, stop_gap: np
 @njit(cache=True)
 def frame_update(sv: np.ndarray, pose: np.ndarray, leaders: np.ndarray, route: np.ndarray, npc_f: np.ndarray,
                  npc_i: np.ndarray, table: np.ndarray, cut_m: float, cos_40: float, dt_s: float,
-                 max_decel_mps2: float) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`pair_sweep` then :func:`idm_update` in one call: (the update's rows, the contacts).
+                 max_decel_mps2: float, ego: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`pair_sweep`, :func:`idm_update` and the frame's end tests in one call: (the update's rows, the
+    contacts, the NPCs near the ego, the NPCs at their route's end).
 
-    ``leaders`` is (gap, leader speed, stop-line gap) after the route and ego leaders.
+    ``leaders`` is (gap, leader speed, stop-line gap) after the route and ego leaders; ``ego`` is (x, y,
+    diagonal) after the step, diagonal -1 for no ego. Near the ego: the circumcircles meet (by a margin
+    that keeps this a superset of the distance test; ``TrafficManager._collisions`` box-tests them).
+    At the end: within 0.5 m of the path's end.
     """
     gap = leaders[0].copy()
     lead_v = leaders[1].copy()
     contacts = pair_sweep(pose, sv[1], npc_f, cut_m, cos_40, gap, lead_v)
-    return idm_update(sv, gap, lead_v, leaders[2], route, npc_f, npc_i, table, dt_s, max_decel_mps2), contacts
+    out = idm_update(sv, gap, lead_v, leaders[2], route, npc_f, npc_i, table, dt_s, max_decel_mps2)
+    n = out.shape[1]
+    near = np.zeros(n, dtype=np.bool_)
+    done = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        done[i] = out[0, i] >= npc_f[i, BANK_LEN] - 0.5
+        if ego[2] >= 0.0:
+            r = (npc_f[i, DIAG] + ego[2]) / 2 * (1.0 + 1e-9)
+            dx, dy = out[2, i] - ego[0], out[3, i] - ego[1]
+            near[i] = dx * dx + dy * dy < r * r
+    return out, contacts, np.flatnonzero(near), np.flatnonzero(done)
 
 
 # codes of :func:`ego_lead_cases`

@@ -38,11 +38,13 @@ def _randomise(tm: TrafficManager, rng: np.random.Generator) -> None:
     for veh in tm.vehicles:
         path = veh.path
         starts = path.edge_starts
-        pick = rng.integers(4)
+        pick = rng.integers(5)
         if pick == 0:
             s.append(float(rng.choice(starts)))
         elif pick == 1:
             s.append(float(rng.uniform(-1.0, 1.0)))
+        elif pick == 2:
+            s.append(float(path.length_m - rng.uniform(0.0, 1.0)))  # at the route's end
         else:
             s.append(float(rng.uniform(0.0, path.length_m)))
         v.append(float(rng.choice([0.0, 0.05, rng.uniform(0.0, 16.0)])))
@@ -100,7 +102,7 @@ def test_frame_update_matches_the_pair_sweep_and_idm_forms(seed: int) -> None:
     tm = _manager(12, seed)
     rng = np.random.default_rng(80 + seed)
     dt_s = 1.0 / 15.0
-    held = 0
+    held = ends = 0
     for trial in range(60):
         _randomise(tm, rng)
         if trial % 3 == 0:  # clustered poses: contacts and same-way pairs
@@ -119,16 +121,18 @@ def test_frame_update_matches_the_pair_sweep_and_idm_forms(seed: int) -> None:
         pose = np.array((tm._x, tm._y, tm._cos, tm._sin))
         calls = _capture_contacts(tm)
         b = tm._kernel_bank
-        new, contacts = traffic_kernels.frame_update(
+        new, contacts, _, done = traffic_kernels.frame_update(
             np.array((tm._s_list, tm._v_list)), pose, np.array((gap, lead_v, stop_gap)), route, b.npc_f, b.npc_i,
-            b.table, tm._pair_reach_m, _COS_40, dt_s, MAX_DECEL_MPS2)
+            b.table, tm._pair_reach_m, _COS_40, dt_s, MAX_DECEL_MPS2, np.array((0.0, 0.0, -1.0)))
         g_ref, lv_ref = list(gap), list(lead_v)
         ref.pair_leaders(tm, g_ref, lv_ref)
         assert sorted((a, c) for a, c in contacts.tolist()) == (calls[0] if calls else [])
         s_new, v_new = ref.integrate(tm, tm._s_list, tm._v_list, g_ref, lv_ref, v0, stop_gap, cap, dt_s)
         assert new.tolist() == [s_new, v_new, tm._x, tm._y, tm._cos, tm._sin, tm._h]
+        assert done.tolist() == [i for i, (si, li) in enumerate(zip(s_new, tm._len_l, strict=True)) if si >= li - 0.5]
+        ends += len(done)
         held += sum(1 for sg, v in zip(stop_gap, tm._v_list, strict=True) if sg < 1.0 and v < 0.5)
-    assert held > 0  # the stop-line hold branch ran
+    assert held > 0 and ends > 0  # the stop-line hold branch ran, NPCs reached their route's end
 
 
 def test_kernels_compile_without_fast_math() -> None:
@@ -171,3 +175,32 @@ def test_ego_leads_match_the_python_form(seed: int) -> None:
         assert flagged.tolist() == np.flatnonzero(rows[0]).tolist()
         cases += np.bincount(rows[0].astype(int), minlength=3)
     assert (cases > 20).all()  # every case of the box tests occurred
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_ego_contacts_match_the_python_form(seed: int) -> None:
+    """The circumcircle pre-test in ``frame_update`` and the box test after it find the contacts the Python
+    form found: egos on, beside and between NPCs, at every yaw."""
+    tm = _manager(10, seed)
+    rng = np.random.default_rng(300 + seed)
+    b = tm._kernel_bank
+    hits = 0
+    for _ in range(200):
+        _randomise(tm, rng)
+        k = int(rng.integers(len(tm.vehicles)))
+        ego = EgoView(tm._x[k] + float(rng.normal(0.0, 3.0)), tm._y[k] + float(rng.normal(0.0, 3.0)),
+                      float(rng.uniform(-math.pi, math.pi)), 5.0, float(rng.uniform(4.0, 5.5)), 2.0, None, 0.0)
+        # a standstill frame (no gaps, no speeds): the poses after the update are the poses now
+        tm._set_state(tm._s_list, [0.0] * len(tm.vehicles))
+        n = len(tm.vehicles)
+        route = _route(tm, None)
+        pose = np.array((tm._x, tm._y, tm._cos, tm._sin, tm._h))
+        new, _, near, _ = traffic_kernels.frame_update(
+            np.array((tm._s_list, tm._v_list)), pose, np.array(([1e6] * n, [0.0] * n, [1e6] * n)), route, b.npc_f,
+            b.npc_i, b.table, tm._pair_reach_m, _COS_40, 1.0 / 15.0, MAX_DECEL_MPS2,
+            np.array((ego.x_m, ego.y_m, math.hypot(ego.length_m, ego.width_m))))
+        tm._x, tm._y, tm._cos, tm._sin, tm._h = new[2:].tolist()
+        got = tm._collisions(ego, near.tolist())
+        assert got == ref.collisions(tm, ego)
+        hits += len(got)
+    assert hits > 20

@@ -9,7 +9,17 @@ from __future__ import annotations
 import bisect
 import math
 
-from envs.traffic import _BEND_REACH_M, _BESIDE_MARGIN_M, _COS_40, LOOKAHEAD_M, MAX_DECEL_MPS2, EgoView, TrafficManager
+from envs.traffic import (
+    _BEND_REACH_M,
+    _BESIDE_MARGIN_M,
+    _COS_40,
+    LOOKAHEAD_M,
+    MAX_DECEL_MPS2,
+    EgoView,
+    TrafficManager,
+    _corners,
+    corners_overlap,
+)
 
 
 def on_routes(tm: TrafficManager, s: list[float], v: list[float]
@@ -293,3 +303,24 @@ def ego_leads(tm: TrafficManager, gap: list[float], lead_v: list[float], ego: Eg
                 continue
         gap[i] = g
         lead_v[i] = max(ego.speed_mps * math.cos(eyaw - hi), 0.0)
+
+
+def collisions(tm: TrafficManager, ego: EgoView | None) -> list[int]:
+    """Ids of the NPCs whose box overlaps the ego's (a circumcircle test first, then the boxes)."""
+    hits: list[int] = []
+    if ego is None or not tm._x:
+        return hits
+    ex, ey = ego.x_m, ego.y_m
+    e_diag = math.hypot(ego.length_m, ego.width_m)
+    eb = None
+    for i, (x, y, d) in enumerate(zip(tm._x, tm._y, tm._diag_l, strict=True)):
+        # boxes can only overlap where their circumcircles do; the margin keeps this a superset of
+        # the distance test it replaces, the box test decides
+        r = (d + e_diag) / 2 * (1.0 + 1e-9)
+        dx, dy = x - ex, y - ey
+        if dx * dx + dy * dy < r * r:
+            if eb is None:
+                eb = _corners(ex, ey, ego.yaw_rad, ego.length_m, ego.width_m)
+            if corners_overlap(eb, _corners(x, y, tm._h[i], tm._length_l[i], tm._width_l[i])):
+                hits.append(tm.vehicles[i].vehicle_id)
+    return hits
