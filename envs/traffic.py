@@ -565,7 +565,7 @@ class TrafficManager:
         self._set_state(s_new, v_new)
         self._pose_of = self._s_version  # the update set the poses at these stations
         done = done_a.tolist()
-        ego_hits = self._collisions(ego, near.tolist()) if len(near) else []
+        ego_hits = self._collisions(ego, near.tolist()) if ego is not None and len(near) else []
         # what the env records of a contact, taken before an NPC that ends its route this frame is removed
         index = {self.vehicles[i].vehicle_id: i for i in range(n)} if ego_hits else {}
         self.hit_states = {vid: (v_new[index[vid]], self._x[index[vid]], self._y[index[vid]]) for vid in ego_hits}
