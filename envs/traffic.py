@@ -308,6 +308,7 @@ class TrafficManager:
         self._v_l: list[float] = []
         self._caps: list[list[float]] = []
         self._pose_of = -1  # the station version the pose lists were computed from
+        self._frame: tuple[np.ndarray, tuple[list[float], ...]] | None = None  # see ``_frame_arrays``
 
     @property
     def s(self) -> np.ndarray:
@@ -546,12 +547,11 @@ class TrafficManager:
         s_l, v_l = self._s_list, self._v_list  # replaced, never changed in place, at the end of the frame
         self._s_l, self._v_l = s_l, v_l
         b = self._kernel_bank
-        sv = np.array((s_l, v_l))
+        sv, pose = self._frame_arrays()
         route = traffic_kernels.route_leaders(sv, b.npc_f, b.npc_i, b.route_f, b.route_e, self._ego_row(ego),
                                               self._blockade_rows(), LOOKAHEAD_M)
         gap, lead_v, lead_s = route[:3].tolist()
         stop_gap = self._rule_stops(s_l, v_l, lead_s, ego)
-        pose = np.array((self._x, self._y, self._cos, self._sin, self._h))
         if ego is not None:
             self._ego_leads(gap, lead_v, ego, pose, route[0])
         ego_end = _NO_EGO_END if ego is None else np.array((ego.x_m, ego.y_m, math.hypot(ego.length_m, ego.width_m)))
@@ -564,6 +564,8 @@ class TrafficManager:
         self._xy_arr = self._heading_arr = None
         self._set_state(s_new, v_new)
         self._pose_of = self._s_version  # the update set the poses at these stations
+        # the next frame starts from these rows, while the lists are the ones made from them
+        self._frame = (new, (self._s_list, self._v_list, self._x, self._y, self._cos, self._sin, self._h))
         done = done_a.tolist()
         ego_hits = self._collisions(ego, near.tolist()) if ego is not None and len(near) else []
         # what the env records of a contact, taken before an NPC that ends its route this frame is removed
@@ -573,6 +575,18 @@ class TrafficManager:
             self.remove(done)
             self._positions()
         return ego_hits
+
+    def _frame_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(stations and speeds, poses: x, y, cos, sin, heading) as rows for the kernels: the last frame's
+        update rows while the lists are still the ones made from them (lists are replaced, never changed
+        in place), else built from the lists."""
+        fr = self._frame
+        if fr is not None:
+            rows, (s_l, v_l, x, y, c, sn, h) = fr
+            if s_l is self._s_list and v_l is self._v_list and x is self._x and y is self._y and c is self._cos \
+                    and sn is self._sin and h is self._h:
+                return rows[0:2], rows[2:7]
+        return np.array((self._s_list, self._v_list)), np.array((self._x, self._y, self._cos, self._sin, self._h))
 
     @staticmethod
     def _ego_row(ego: EgoView | None) -> np.ndarray:

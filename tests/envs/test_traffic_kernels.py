@@ -204,3 +204,22 @@ def test_ego_contacts_match_the_python_form(seed: int) -> None:
         assert got == ref.collisions(tm, ego)
         hits += len(got)
     assert hits > 20
+
+
+def test_frame_rows_are_reused_only_while_the_lists_are_theirs() -> None:
+    env = IntersectionEnv(config={"vehicles_count": 6, "traffic_density": 12.0, "judge": False})
+    env.reset(seed=3)
+    tm = env.traffic
+    reused = 0
+    for k in range(40):
+        env.step(0)
+        sv, pose = tm._frame_arrays()
+        assert sv.tolist() == [tm._s_list, tm._v_list]
+        assert pose.tolist() == [tm._x, tm._y, tm._cos, tm._sin, tm._h]
+        if tm._frame is not None and sv.base is tm._frame[0]:
+            reused += 1
+        if k == 20:  # lists replaced from outside: the rows must not be reused
+            tm.v = np.array(tm._v_list) * 0.5
+            sv, _ = tm._frame_arrays()
+            assert sv.base is not tm._frame[0] and sv[1].tolist() == tm._v_list
+    assert reused > 20
