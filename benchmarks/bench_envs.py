@@ -10,11 +10,14 @@ with 20 traffic vehicles, every env's reset time, and policy steps per second of
 The ``continuous`` line (constant zero action) is the same scene without the kernel's trajectory
 controller, which the meta action runs every 0.1 s; the difference is the controller's cost.
 
-The Intersection-v0 variants and ``intersection-v2`` are stepped in alternating blocks of about
-``--block`` wall seconds, all in one process, so that every rate is measured under the same
-machine load (on a shared machine the load can change by tens of percent between two measurements
-taken a few seconds apart); each ratio is of totals over the whole run.
-Usage: ``python benchmarks/bench_envs.py [--seconds S] [--block B]``.
+The Intersection-v0 variants and ``intersection-v2`` are stepped in ``--rounds`` alternating turns,
+all in one process, so that every rate is measured under the same machine load (on a shared machine
+the load can change by tens of percent between two measurements taken a few seconds apart); each
+ratio is of totals over the whole run. Each env steps a fixed simulated duration (``--peer-sim-s``,
+``--sim-s``: its first episodes from seed 0, the same in every run), so that two runs differ only
+by the machine: with a fixed wall time the peer covered a different number of its episodes, whose
+costs differ, from run to run.
+Usage: ``python benchmarks/bench_envs.py [--peer-sim-s S] [--sim-s S] [--rounds R] [--seconds S]``.
 """
 
 from __future__ import annotations
@@ -56,13 +59,21 @@ class Stepper:
         """Step for about ``seconds`` of wall time."""
         end = time.perf_counter() + seconds
         while time.perf_counter() < end:
-            t, c = time.perf_counter(), time.process_time()
-            _, _, term, trunc, _ = self.env.step(self.action)
-            self.wall_s += time.perf_counter() - t
-            self.cpu_s += time.process_time() - c
-            self.steps += 1
-            self.counts.append(len(self.base.road.vehicles) - 1)
-            self._done(term, trunc)
+            self._step()
+
+    def run_steps(self, steps: int) -> None:
+        """Step ``steps`` policy steps (the same episodes in every run of the benchmark)."""
+        for _ in range(steps):
+            self._step()
+
+    def _step(self) -> None:
+        t, c = time.perf_counter(), time.process_time()
+        _, _, term, trunc, _ = self.env.step(self.action)
+        self.wall_s += time.perf_counter() - t
+        self.cpu_s += time.process_time() - c
+        self.steps += 1
+        self.counts.append(len(self.base.road.vehicles) - 1)
+        self._done(term, trunc)
 
     def _done(self, term: bool, trunc: bool) -> None:
         """Reset after an episode end (timed on its own)."""
@@ -82,12 +93,16 @@ class Stepper:
         self.env.close()
 
 
-def interleaved(steppers: list[Stepper], seconds: float, block_s: float) -> None:
-    """Step every env for ``seconds`` in total, in turns of ``block_s``, so that all see the same load."""
-    rounds = max(1, round(seconds / block_s))
-    for _ in range(rounds):
-        for st in steppers:
-            st.run(seconds / rounds)
+def interleaved(steppers: list[Stepper], sim_s: list[float], rounds: int) -> None:
+    """Step each env for its ``sim_s`` simulated seconds, in ``rounds`` turns, so that all see the same load.
+
+    Fixed simulated durations (not wall time) make every run step the same episodes of each env, so
+    that run-to-run differences are the machine's, not a different mix of episodes.
+    """
+    for r in range(rounds):
+        for st, total in zip(steppers, sim_s, strict=True):
+            steps = round(total * st.policy_hz)
+            st.run_steps(steps * (r + 1) // rounds - steps * r // rounds)
 
 
 def sim_rate(env_id: str, config: dict[str, Any], action: Any, seconds: float, seed: int = 0
@@ -128,8 +143,13 @@ def vec_rate(env_id: str, seconds: float) -> float:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=10.0, help="wall seconds of stepping per measurement")
-    parser.add_argument("--block", type=float, default=1.0, help="wall seconds per turn of the interleaved envs")
+    parser.add_argument("--peer-sim-s", type=float, default=120.0,
+                        help="simulated seconds of intersection-v2 (its first episodes from seed 0)")
+    parser.add_argument("--sim-s", type=float, default=2400.0,
+                        help="simulated seconds of each Intersection-v0 variant (its first episodes from seed 0)")
+    parser.add_argument("--rounds", type=int, default=12, help="turns of the interleaved envs")
+    parser.add_argument("--seconds", type=float, default=10.0,
+                        help="wall seconds of stepping for Mission-v0 and make_vec")
     args = parser.parse_args()
     import highway_env  # noqa: F401  (registers intersection-v2)
 
@@ -141,7 +161,7 @@ def main() -> int:
              "  (no trajectory controller)"))
     peer_st = Stepper("intersection-v2", dict(common), 1)
     ours = [Stepper("annieway/Intersection-v0", cfg, action) for _, cfg, action, _ in runs]
-    interleaved([peer_st, *ours], args.seconds, args.block)
+    interleaved([peer_st, *ours], [args.peer_sim_s] + [args.sim_s] * len(ours), args.rounds)
     peer, peer_n, peer_reset, peer_cpu = peer_st.rates()
     print("                         sim-s/wall-s (sim-s/CPU-s)")
     print(f"intersection-v2          {peer:8.1f} ({peer_cpu:6.1f})  ({peer_n:.1f} vehicles, reset {peer_reset:.0f} ms)")
