@@ -15,6 +15,8 @@ FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 _LON_SIGN = np.array([1.0, -1.0, -1.0, 1.0])
 _LAT_SIGN = np.array([1.0, 1.0, -1.0, -1.0])
+_CHUNK = 6  # segments per run of :meth:`Polyline._nearest_segment`'s scan
+_CHUNK_MARGIN_M = 1e-9  # far above the rounding of distances on map coordinates (~1e-12 m)
 
 
 def box_corners(x_m: npt.ArrayLike, y_m: npt.ArrayLike, yaw_rad: npt.ArrayLike, length_m: npt.ArrayLike,
@@ -51,8 +53,8 @@ def ego_frame(x_m: float, y_m: float, yaw_rad: float, px: FloatArray, py: FloatA
 class Polyline:
     """A polyline with its arc lengths, projecting many points at once."""
 
-    __slots__ = ("_cum_l", "_rows", "_turn_cos", "a", "ax", "ay", "cum", "length_m", "points", "seg", "seg_len",
-                 "seg_len2", "sx", "sy")
+    __slots__ = ("_chunks", "_cum_l", "_heading_l", "_rows", "_seg_len_l", "_turn_cos", "a", "ax", "ay", "cum",
+                 "length_m", "points", "seg", "seg_len", "seg_len2", "sx", "sy")
 
     def __init__(self, points: FloatArray) -> None:
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
@@ -70,6 +72,9 @@ class Polyline:
         self._rows: list[tuple[float, float, float, float, float]] | None = None
         self._turn_cos: float | None = None
         self._cum_l: list[float] | None = None
+        self._seg_len_l: list[float] | None = None
+        self._heading_l: list[float] | None = None
+        self._chunks: list[tuple[int, int, float, float, float]] | None = None  # see ``_nearest_segment``
 
     def min_turn_cos(self) -> float:
         """The smallest cosine of the turn between consecutive segments (1.0 for one segment), less a margin."""
@@ -79,34 +84,56 @@ class Polyline:
             self._turn_cos = float(dots.min()) - 1e-9 if len(dots) else 1.0
         return self._turn_cos
 
-    def point_at(self, station_m: float) -> tuple[float, float]:
-        """The point at an arc length along the line, the first segment extended before its start (a bound's
-        reference point, not a value any result is made of)."""
-        cum = self._cum_l
-        if cum is None:
-            cum = self._cum_l = self.cum.tolist()
-        i = min(max(bisect.bisect_right(cum, station_m) - 1, 0), len(cum) - 2)
-        f = (station_m - cum[i]) / float(self.seg_len[i])
-        return float(self.ax[i]) + f * float(self.sx[i]), float(self.ay[i]) + f * float(self.sy[i])
-
-    def project_points(self, px: list[float], py: list[float]) -> tuple[list[float], list[float]]:
-        """(stations, offsets) of :meth:`project` for a few points, on Python floats.
-
-        The same element-wise operations in the same order (so the same IEEE results) and the first
-        nearest segment as ``argmin`` picks it; meant for a handful of points on a short line (the
-        ego's corners on its lane, every frame), where numpy's per-call cost is all the work.
-        Finite inputs only (numpy's NaN propagation through ``argmin`` is not reproduced).
-        """
+    def _seg_rows(self) -> list[tuple[float, float, float, float, float]]:
+        """Per segment (start x, start y, x step, y step, squared length) as Python floats."""
         rows = self._rows
         if rows is None:
             rows = self._rows = list(zip(self.ax.tolist(), self.ay.tolist(), self.sx.tolist(), self.sy.tolist(),
                                          self.seg_len2.tolist(), strict=True))
-        last = len(rows) - 1
-        stations, offsets = [], []
-        cum, seg_len_l = self.cum, self.seg_len
-        for qx, qy in zip(px, py, strict=True):
-            best = math.inf
-            bi, btr, bt, brx, bry = 0, 0.0, 0.0, 0.0, 0.0
+            self._cum_l = self.cum.tolist()
+            self._seg_len_l = self.seg_len.tolist()
+        return rows
+
+    def point_at(self, station_m: float) -> tuple[float, float]:
+        """The point at an arc length along the line, the first segment extended before its start (a bound's
+        reference point, not a value any result is made of)."""
+        rows = self._seg_rows()
+        cum, seg_len = self._cum_l, self._seg_len_l
+        assert cum is not None and seg_len is not None
+        i = min(max(bisect.bisect_right(cum, station_m) - 1, 0), len(cum) - 2)
+        f = (station_m - cum[i]) / seg_len[i]
+        ax, ay, sx, sy, _ = rows[i]
+        return ax + f * sx, ay + f * sy
+
+    def _segment_chunks(self) -> list[tuple[int, int, float, float, float]]:
+        """Runs of ``_CHUNK`` segments as (first, end, centre x, centre y, radius): every point of the run's segments
+        is within the radius of the centre (it holds both ends of each, inflated far above rounding)."""
+        chunks = self._chunks
+        if chunks is None:
+            rows = self._seg_rows()
+            chunks = self._chunks = []
+            for j0 in range(0, len(rows), _CHUNK):
+                j1 = min(j0 + _CHUNK, len(rows))
+                xs = [r[0] for r in rows[j0:j1]] + [rows[j1 - 1][0] + rows[j1 - 1][2]]
+                ys = [r[1] for r in rows[j0:j1]] + [rows[j1 - 1][1] + rows[j1 - 1][3]]
+                cx, cy = 0.5 * (min(xs) + max(xs)), 0.5 * (min(ys) + max(ys))
+                r = max(math.hypot(px - cx, py - cy) for px, py in zip(xs, ys, strict=True))
+                chunks.append((j0, j1, cx, cy, r * (1.0 + 1e-9) + _CHUNK_MARGIN_M))
+        return chunks
+
+    def _nearest_segment(self, qx: float, qy: float) -> tuple[int, float, float, float, float]:
+        """The first nearest segment of the point as :meth:`project`'s ``argmin`` picks it: (index, raw t, clamped t,
+        rx, ry), on Python floats with :meth:`project`'s element-wise operations in the same order.
+
+        A long line is scanned by runs of segments (see :meth:`_segment_chunks`): the run whose circle is nearest
+        first, then the others in order, passing over those whose circle is farther than the nearest segment so
+        far (by more than any rounding: they hold only strictly farther segments); ties go to the lower index,
+        so the pick is the full scan's.
+        """
+        rows = self._seg_rows()
+        best = math.inf
+        bi, btr, bt, brx, bry = 0, 0.0, 0.0, 0.0, 0.0
+        if len(rows) <= 2 * _CHUNK:
             j = 0
             for ax, ay, sx, sy, l2 in rows:
                 rx, ry = qx - ax, qy - ay
@@ -118,16 +145,70 @@ class Polyline:
                 if d2 < best:
                     best, bi, btr, bt, brx, bry = d2, j, tr, t, rx, ry
                 j += 1
-            ti = bt
-            if bi == 0 and btr < 0.0:
-                ti = btr
-            if bi == last and btr > 1.0:
-                ti = btr
-            seg_len = float(seg_len_l[bi])
-            _, _, sx, sy, _ = rows[bi]
-            stations.append(float(cum[bi]) + ti * seg_len)
-            offsets.append((sx * bry - sy * brx) / seg_len)
+            return bi, btr, bt, brx, bry
+        sqrt = math.sqrt
+        chunks = self._segment_chunks()
+        bounds = [sqrt((qx - cx) * (qx - cx) + (qy - cy) * (qy - cy)) - r for _, _, cx, cy, r in chunks]
+        first = bounds.index(min(bounds))
+        reach = math.inf
+        for c in (first, *range(len(chunks))):
+            if c == first and reach < math.inf:
+                continue  # scanned first
+            if bounds[c] > reach:
+                continue
+            j0, j1 = chunks[c][0], chunks[c][1]
+            j = j0
+            for ax, ay, sx, sy, l2 in rows[j0:j1]:
+                rx, ry = qx - ax, qy - ay
+                tr = (rx * sx + ry * sy) / l2
+                t = 0.0 if tr < 0.0 else tr  # np.maximum(tr, 0.0)
+                t = 1.0 if t > 1.0 else t  # np.minimum(t, 1.0)
+                ex, ey = qx - (ax + sx * t), qy - (ay + sy * t)
+                d2 = ex * ex + ey * ey
+                if d2 < best or (d2 == best and j < bi):
+                    best, bi, btr, bt, brx, bry = d2, j, tr, t, rx, ry
+                    reach = sqrt(best) + _CHUNK_MARGIN_M
+                j += 1
+        return bi, btr, bt, brx, bry
+
+    def _project_xy(self, qx: float, qy: float) -> tuple[float, float, int]:
+        """(station, offset, segment index) of one point as :meth:`project` gives them (finite inputs)."""
+        bi, btr, bt, brx, bry = self._nearest_segment(qx, qy)
+        rows = self._rows
+        cum, seg_len_l = self._cum_l, self._seg_len_l
+        assert rows is not None and cum is not None and seg_len_l is not None
+        ti = bt
+        if bi == 0 and btr < 0.0:
+            ti = btr
+        if bi == len(rows) - 1 and btr > 1.0:
+            ti = btr
+        seg_len = seg_len_l[bi]
+        _, _, sx, sy, _ = rows[bi]
+        return cum[bi] + ti * seg_len, (sx * bry - sy * brx) / seg_len, bi
+
+    def project_points(self, px: list[float], py: list[float]) -> tuple[list[float], list[float]]:
+        """(stations, offsets) of :meth:`project` for a few points, on Python floats.
+
+        The same element-wise operations in the same order (so the same IEEE results) and the first
+        nearest segment as ``argmin`` picks it; meant for a handful of points (the ego's corners on its
+        lane, every frame), where numpy's per-call cost is all the work.
+        Finite inputs only (numpy's NaN propagation through ``argmin`` is not reproduced).
+        """
+        stations, offsets = [], []
+        for qx, qy in zip(px, py, strict=True):
+            station, offset, _ = self._project_xy(qx, qy)
+            stations.append(station)
+            offsets.append(offset)
         return stations, offsets
+
+    def project_point(self, x_m: float, y_m: float) -> tuple[float, float, float]:
+        """:meth:`project` of one point on Python floats: (station, offset, heading); finite inputs only.
+        The heading is numpy's ``arctan2`` of the segment (tabulated once)."""
+        station, offset, i = self._project_xy(x_m, y_m)
+        headings = self._heading_l
+        if headings is None:
+            headings = self._heading_l = np.arctan2(self.sy, self.sx).tolist()
+        return station, offset, headings[i]
 
     def project(self, px: FloatArray, py: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """For points (M,): station along (m), signed lateral offset (left positive, m), segment heading (rad).

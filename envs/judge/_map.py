@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -33,6 +33,7 @@ TRACK_KINDS = (EdgeKind.LANE, EdgeKind.VIRTUAL, EdgeKind.UTURN)
 DEFAULT_HALF_WIDTH_M = 1.83
 CORRIDOR_AHEAD_M = 130.0
 _SHARED_BUNDLES_MAX = 4096  # a graph's bundle cache is emptied when it holds this many
+_SHARED_ROUTES_MAX = 256  # a graph's corridor cache is emptied when it holds this many routes
 
 
 class _GraphCaches:
@@ -40,7 +41,7 @@ class _GraphCaches:
     candidates), shared by every episode on the same graph object: an env keeps its graph across
     resets, and each episode's judge would otherwise build the same bundles again."""
 
-    __slots__ = ("areas", "bundles", "candidates", "graph_ref", "lines")
+    __slots__ = ("areas", "bundles", "candidates", "corridors", "graph_ref", "lines")
 
     def __init__(self, graph: RoadGraph) -> None:
         self.graph_ref = weakref.ref(graph)
@@ -49,6 +50,8 @@ class _GraphCaches:
         self.lines: dict[int, Polyline] = {}
         self.bundles: dict[tuple[int, ...], tuple[PolylineBundle, FloatArray]] = {}
         self.candidates: dict[int, tuple[int, ...]] = {}
+        # the route's edges (None without a route) -> (edge, route index or -1) -> corridor, see ``MapIndex.corridor``
+        self.corridors: dict[tuple[int, ...] | None, dict[tuple[int, int], Corridor]] = {}
 
 
 _GRAPH_CACHES: dict[int, _GraphCaches] = {}  # id(graph) -> caches (graphs compare by value, so no hashing)
@@ -87,6 +90,8 @@ class Corridor:
     line: Polyline
     start_edge: int
     half_width_m: float
+    #: (x, y, squared radius) of the discs around the line's 10 m pieces, see ``core._lead_candidates`` (filled there)
+    lead_pieces: list[tuple[float, float, float]] = field(default_factory=list, compare=False, repr=False)
 
 
 class MapIndex:
@@ -99,7 +104,15 @@ class MapIndex:
         self.p = params
         shared = _caches_of(graph)
         self._lines: dict[int, Polyline] = shared.lines
-        self._corridors: dict[tuple[int, int], Corridor] = {}
+        # a corridor is made of the graph and the route's edges alone: episodes on the same graph and route
+        # (an env's resets) share them, each would otherwise build the same polylines again
+        route_key = None if route is None else tuple(route.edges)
+        corridors = shared.corridors.get(route_key)
+        if corridors is None:
+            if len(shared.corridors) >= _SHARED_ROUTES_MAX:
+                shared.corridors.clear()
+            corridors = shared.corridors[route_key] = {}
+        self._corridors: dict[tuple[int, int], Corridor] = corridors
         self._candidates: dict[int, tuple[int, ...]] = shared.candidates
         self._bundles: dict[tuple[int, ...], tuple[PolylineBundle, FloatArray]] = shared.bundles
         self.route_pos: dict[int, list[int]] = {}
@@ -284,6 +297,10 @@ class MapIndex:
             np.cos(self.stop_heading).tolist(), np.sin(self.stop_heading).tolist(),
             (self.stop_hw + self.p.stop_gate_lateral_margin_m).tolist(), strict=True))
         self.stop_intersection_l: list[int] = self.stop_intersection.tolist()
+        #: (row, x, y) of the stop lines where precedence applies, in row order
+        self.precedence_stops: list[tuple[int, float, float]] = [
+            (row, x, y) for row, (x, y, prec) in enumerate(zip(self.stop_xy[:, 0].tolist(), self.stop_xy[:, 1].tolist(),
+                                                                self.stop_precedence.tolist(), strict=True)) if prec]
         self.stop_nodes_l: list[int] = self.stop_nodes.tolist()
 
     def stop_gate(self, fx: FloatArray, fy: FloatArray, yaw: FloatArray,

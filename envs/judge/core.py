@@ -96,6 +96,7 @@ class EpisodeJudge:
         self.min_ttc_s = math.inf
         self._ttc_steps = np.arange(1, round(self.p.ttc_horizon_s / self.p.ttc_step_s) + 1) * self.p.ttc_step_s
         self._ttc_first_s = float(self._ttc_steps[0]) if len(self._ttc_steps) else math.inf
+        self._ttc_steps_l: list[float] = self._ttc_steps.tolist()
         self.collisions: list[dict[str, object]] = []
         self._contact: dict[tuple[str, int], int] = {}  # key -> index into collisions
         self._static_polys: dict[int, Polygon] = {}
@@ -323,6 +324,16 @@ class EpisodeJudge:
         steps = self._ttc_steps
         if not _may_come_near(f, picked, signed_speed, float(steps[0]), float(steps[-1])):
             return  # no object's circumcircle meets the ego's at any step: the array test below finds none
+        first = _first_contact_step(f, picked, signed_speed, self._ttc_steps_l, self.p.ttc_step_s, self.min_ttc_s)
+        if first is None:
+            self._ttc_boxes(f, picked, signed_speed)  # a box pair too close to touching to tell: the array test
+        elif first >= 0:
+            self.min_ttc_s = min(self.min_ttc_s, float(steps[first]))
+
+    def _ttc_boxes(self, f: darpa.FrameView, picked: list[int], signed_speed: float) -> None:
+        """The box test of :meth:`_ttc` as arrays: the (step, object) pairs whose circumcircles meet before the
+        smallest TTC so far, their boxes overlapped (the reference :func:`_first_contact_step` stands for)."""
+        steps = self._ttc_steps
         k = np.array(picked, dtype=np.int64)
         ex = f.x_m + signed_speed * math.cos(f.yaw_rad) * steps
         ey = f.y_m + signed_speed * math.sin(f.yaw_rad) * steps
@@ -649,6 +660,113 @@ def _may_come_near(f: darpa.FrameView, picked: list[int], signed_speed: float, t
     return False
 
 
+_SAT_TOL_M = 1e-6  # box separations within this of zero (scaled up for large coordinates) go to the array test
+_SAT_MIN_HALF_M = 0.05  # boxes thinner than this go to the array test (its axes are corner differences)
+
+
+def _first_contact_step(f: darpa.FrameView, picked: list[int], signed_speed: float, steps_s: list[float],
+                        step_s: float, below_s: float) -> int | None:
+    """The first step index (time ``steps_s[i] < below_s``) at which :meth:`EpisodeJudge._ttc_boxes` finds a picked
+    object's box overlapping the ego's, -1 where it finds none, ``None`` where rounding could decide it.
+
+    Boxes overlap only where their centres are within the sum of the circumradii (the array form's circumcircle
+    test adds 1e-6 m to that), so the steps tested are those where the constant-velocity centres come that near
+    (a quadratic in time, its window padded by steps). Each pair gets the separating-axis test on the boxes'
+    own axes (centres and half extents: in exact arithmetic the corner projections' test), decided only where
+    every axis is farther than ``_SAT_TOL_M`` from touching: the corners, axes and projections of the array
+    form are within about ``16 * eps * coordinate**2`` of these values, far below that tolerance. A definite
+    overlap is within the circumcircle reach, so the array form tests that pair too and finds the same hit; a
+    definite separation is its miss as well; anything else answers ``None`` (the array form decides).
+    """
+    n = len(steps_s)
+    if not n or not picked:
+        return -1
+    c, s = math.cos(f.yaw_rad), math.sin(f.yaw_rad)
+    x, y = f.x_m, f.y_m
+    vx_e, vy_e = signed_speed * c, signed_speed * s
+    hl, hw = f.length_m / 2.0, f.width_m / 2.0
+    if hl < _SAT_MIN_HALF_M or hw < _SAT_MIN_HALF_M:
+        return None
+    r_ego = math.hypot(f.length_m, f.width_m) / 2.0
+    ox, oy, ov, oyaw = f.ox.tolist(), f.oy.tolist(), f.ov.tolist(), f.oyaw.tolist()
+    olen, owid = f.olen.tolist(), f.owid.tolist()
+    first_hit, first_ambiguous = n, n
+    for k in picked:
+        hlo, hwo = olen[k] / 2.0, owid[k] / 2.0
+        if hlo < _SAT_MIN_HALF_M or hwo < _SAT_MIN_HALF_M:
+            return None
+        cb, sb = math.cos(oyaw[k]), math.sin(oyaw[k])
+        vx, vy = ov[k] * cb, ov[k] * sb
+        px, py = ox[k] - x, oy[k] - y
+        qx, qy = vx - vx_e, vy - vy_e
+        reach = r_ego + math.hypot(olen[k], owid[k]) / 2.0 + 1e-6
+        r2 = reach * reach * (1.0 + 1e-7) + 1e-6  # above the circumcircle test's bound by far more than rounding
+        window = _near_window(px, py, qx, qy, r2, step_s, n)
+        if window is None:
+            continue
+        lo, hi = window
+        # the boxes' axes: the ego's (c, s), (-s, c), the object's (cb, sb), (-sb, cb); each box's half extent
+        # along the other's axes
+        dot, cross = c * cb + s * sb, c * sb - s * cb
+        ra_b = hl * abs(dot) + hw * abs(cross)  # the ego's half extent along the object's heading axis
+        ra_n = hl * abs(cross) + hw * abs(dot)  # ... along the object's lateral axis
+        rb_a = hlo * abs(dot) + hwo * abs(cross)  # the object's along the ego's heading axis
+        rb_n = hlo * abs(cross) + hwo * abs(dot)  # ... along the ego's lateral axis
+        reach_a, reach_n, reach_b, reach_bn = hl + rb_a, hw + rb_n, ra_b + hlo, ra_n + hwo
+        for i in range(lo, min(hi, first_hit, first_ambiguous + 1)):
+            t = steps_s[i]
+            if not t < below_s:
+                break
+            dx, dy = px + qx * t, py + qy * t  # object centre minus ego centre at this step
+            if dx * dx + dy * dy > r2:
+                continue
+            scale = max(abs(x + vx_e * t), abs(y + vy_e * t), abs(ox[k] + vx * t), abs(oy[k] + vy * t)) / 1e3
+            verdict = _sat_verdict((abs(dx * c + dy * s) - reach_a, abs(dy * c - dx * s) - reach_n,
+                                    abs(dx * cb + dy * sb) - reach_b, abs(dy * cb - dx * sb) - reach_bn),
+                                   _SAT_TOL_M * (1.0 + scale * scale))
+            if verdict == 0:
+                continue
+            if verdict < 0:
+                first_ambiguous = min(first_ambiguous, i)
+            else:
+                first_hit = i
+            break
+    if first_ambiguous < first_hit:
+        return None
+    return first_hit if first_hit < n else -1
+
+
+def _near_window(px: float, py: float, qx: float, qy: float, r2: float, step_s: float,
+                 n: int) -> tuple[int, int] | None:
+    """The step indices ``[lo, hi)`` (step i at ``(i + 1) * step_s``) around the times where ``|p + q t|^2 <= r2``,
+    padded by a step or more on each side (far more than the rounding of the roots); ``None`` where the
+    quadratic's minimum is beyond ``r2``. A slow relative motion gets every step."""
+    a = qx * qx + qy * qy
+    if not a > 1e-6:
+        return 0, n
+    tm = -(px * qx + py * qy) / a
+    mx, my = px + qx * tm, py + qy * tm
+    d2_min = mx * mx + my * my
+    if d2_min > r2 * (1.0 + 1e-6):
+        return None
+    half = math.sqrt(max(r2 - d2_min, 0.0) / a)
+    lo = max(int((tm - half) / step_s) - 2, 0)
+    hi = min(int((tm + half) / step_s) + 3, n) if tm + half > -step_s else 0
+    return lo, hi
+
+
+def _sat_verdict(gaps_m: tuple[float, float, float, float], tol_m: float) -> int:
+    """Separating-axis verdict from the four axes' gaps (centre distance along the axis less both half extents):
+    0 apart (a gap beyond ``tol_m``), 1 overlapping (every gap below ``-tol_m``), -1 too near touching to tell."""
+    ambiguous = False
+    for gap in gaps_m:
+        if gap > tol_m:
+            return 0
+        if not gap < -tol_m:  # near touching (or not a number)
+            ambiguous = True
+    return -1 if ambiguous else 1
+
+
 def _within_reach(x: float, y: float, length: float, width: float, ox: FloatArray, oy: FloatArray,
                   olen: FloatArray, owid: FloatArray) -> list[int]:
     """Indices k with ``np.hypot(ox - x, oy - y) < (length + olen) / 2 + (width + owid) / 2``, in order.
@@ -723,15 +841,18 @@ def _lead_candidates(corridor: Corridor, ego_s: float, ego_len: float, ox: list[
     if not ego_s < line.length_m:
         return []  # no station can be both past the ego and on the line
     end = min(ego_s + range_m + (ego_len + max(olen)) / 2.0 + _LEAD_MARGIN_M, line.length_m)
-    side = corridor.half_width_m / cos_turn + _LEAD_MARGIN_M
-    pieces = []
-    a = ego_s
-    while a < end:
-        b = min(a + _LEAD_PIECE_M, end)
-        px, py = line.point_at(0.5 * (a + b))
-        r = side + 0.5 * (b - a) + _LEAD_MARGIN_M
-        pieces.append((px, py, r * r))
-        a = b
+    grid = corridor.lead_pieces
+    if not grid:  # the corridor's pieces [10 i, 10 (i + 1)] (the last one up to the end), built once
+        side = corridor.half_width_m / cos_turn + _LEAD_MARGIN_M
+        a = 0.0
+        while a < line.length_m:
+            b = min(a + _LEAD_PIECE_M, line.length_m)
+            px, py = line.point_at(0.5 * (a + b))
+            r = side + 0.5 * (b - a) + _LEAD_MARGIN_M
+            grid.append((px, py, r * r))
+            a = b
+    # the grid's pieces that meet [ego_s, end] cover it: each object near that part of the line is in one
+    pieces = grid[max(int(ego_s // _LEAD_PIECE_M), 0):max(math.ceil(end / _LEAD_PIECE_M), 1)]
     return [j for j, (x, y) in enumerate(zip(ox, oy, strict=True))
             if any((x - px) * (x - px) + (y - py) * (y - py) <= r2 for px, py, r2 in pieces)]
 
@@ -745,7 +866,11 @@ def _lead(corridor: Corridor, ego_s: float, ego_len: float, ids: np.ndarray, ox:
     """
     if not len(ids):
         return None
-    near = _lead_candidates(corridor, ego_s, ego_len, ox.tolist(), oy.tolist(), olen.tolist(), range_m)
+    ox_l, oy_l, olen_l = ox.tolist(), oy.tolist(), olen.tolist()
+    near = _lead_candidates(corridor, ego_s, ego_len, ox_l, oy_l, olen_l, range_m)
+    if near is not None and len(near) <= _LEAD_SCALAR_MAX and \
+            all(math.isfinite(ox_l[j]) and math.isfinite(oy_l[j]) for j in near):
+        return _lead_scalar(corridor, ego_s, ego_len, near, ids, ox_l, oy_l, oyaw, ov, olen_l, range_m)
     if near is not None:
         if not near:
             return None
@@ -761,6 +886,33 @@ def _lead(corridor: Corridor, ego_s: float, ego_len: float, ids: np.ndarray, ox:
         return None
     k = int(np.flatnonzero(ok)[np.argmin(gap[ok])])
     return darpa.Lead(int(ids[k]), float(gap[k]), float(ov[k]), float(olen[k]), float(s[k]))
+
+
+_LEAD_SCALAR_MAX = 8  # candidate objects up to which :func:`_lead` runs on Python floats
+
+
+def _lead_scalar(corridor: Corridor, ego_s: float, ego_len: float, near: list[int], ids: np.ndarray, ox: list[float],
+                 oy: list[float], oyaw: FloatArray, ov: FloatArray, olen: list[float],
+                 range_m: float) -> darpa.Lead | None:
+    """:func:`_lead`'s projection and pick for the candidate objects ``near``, on Python floats: each object's
+    station, offset and heading are :meth:`Polyline.project`'s (see :meth:`Polyline.project_point`), the
+    tests its element-wise ones in the same order (``%`` on floats is numpy's ``remainder``), and the pick
+    the first smallest gap as ``argmin`` takes it."""
+    line = corridor.line
+    hw, end = corridor.half_width_m, line.length_m
+    limit = math.radians(45)
+    oyaw_l, ov_l = oyaw.tolist(), ov.tolist()
+    best: tuple[float, int, float] | None = None
+    for j in near:
+        s, o, h = line.project_point(ox[j], oy[j])
+        gap = s - ego_s - (ego_len + olen[j]) / 2.0
+        same = abs((oyaw_l[j] - h + math.pi) % (2.0 * math.pi) - math.pi) < limit or ov_l[j] < 0.5
+        if abs(o) <= hw and s > ego_s and gap <= range_m and same and s <= end and (best is None or gap < best[0]):
+            best = (gap, j, s)
+    if best is None:
+        return None
+    gap, k, s = best
+    return darpa.Lead(int(ids[k]), gap, ov_l[k], olen[k], s)
 
 
 def judge_episode(graph: RoadGraph, mission: Mission, route: Route | None, frames: Sequence[WorldSnapshot],

@@ -77,6 +77,17 @@ class FrameView:
     path_m: float  # ego path length since the episode start
 
 
+def _hypot_below(dx: float, dy: float, bound: float) -> bool:
+    """``np.hypot(dx, dy) < bound``: the squares decide where they are more than 1e-9 relative from the bound
+    (``hypot`` and the squares are within a few units of the last place), numpy's ``hypot`` the rest."""
+    d2, b2 = dx * dx + dy * dy, bound * bound
+    if d2 < b2 * (1.0 - 1e-9):
+        return True
+    if d2 > b2 * (1.0 + 1e-9):
+        return False
+    return bool(np.hypot(np.array([dx]), np.array([dy]))[0] < bound)
+
+
 # ---------------------------------------------------------------------------------------------
 # Stop lines, intersection delay, precedence
 # ---------------------------------------------------------------------------------------------
@@ -153,21 +164,25 @@ class IntersectionJudge:
             if not ok_k or a >= max(reg.stop_along_m + p.depart_m, p.depart_line_m) or a < -p.stop_window_back_m:
                 reg.departed_s = f.t_s
                 del self.active[oid]
-        if not len(f.ids) or not m.stop_precedence.any():
+        if not len(f.ids) or not m.precedence_stops:
             return
-        near = np.hypot(m.stop_xy[:, 0] - f.x_m, m.stop_xy[:, 1] - f.y_m) < 120.0
-        rows = np.flatnonzero(near & m.stop_precedence)
-        waiting = np.flatnonzero((f.ov < p.stop_speed_mps) & f.ovehicle)
-        if not len(rows) or not len(waiting):
+        # the stop lines of precedence intersections within 120 m (``np.hypot(...) < 120`` in row order, the
+        # squares deciding where beyond doubt) and the standing vehicles, on Python floats
+        x, y = f.x_m, f.y_m
+        row_l = [row for row, sx, sy in m.precedence_stops if _hypot_below(sx - x, sy - y, 120.0)]
+        stop = p.stop_speed_mps
+        waiting = [k for k, (v, veh) in enumerate(zip(f.ov.tolist(), f.ovehicle.tolist(), strict=True))
+                   if v < stop and veh]
+        if not row_l or not waiting:
             return
         # the gates on Python floats (:meth:`MapIndex.stop_gate_point`, the cosines are numpy's as before):
         # a few waiting vehicles against a few stop lines
         yaws = f.oyaw[waiting]
-        halves = (0.5 * f.olen[waiting]).tolist()
+        olen = f.olen.tolist()
+        halves = [0.5 * olen[k] for k in waiting]
         cos_l, sin_l = np.cos(yaws).tolist(), np.sin(yaws).tolist()
-        row_l = rows.tolist()
         back, front = -p.register_back_m, p.register_front_m
-        for k, yaw_k, half_k, c_k, s_k in zip(waiting.tolist(), yaws.tolist(), halves, cos_l, sin_l, strict=True):
+        for k, yaw_k, half_k, c_k, s_k in zip(waiting, yaws.tolist(), halves, cos_l, sin_l, strict=True):
             oid = int(f.ids[k])
             if oid in self.active:
                 continue

@@ -1,0 +1,198 @@
+"""The judge's per-frame fast paths against the forms they replace (kept here as reference implementations)."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from annieway_gym.routing import MissionPlanner
+from envs.judge._geometry import Polyline, box_corners, boxes_overlap
+from envs.judge._map import MapIndex
+from envs.judge.params import JudgeParams
+from tests.envs.test_judge_support import Path, sample_graph, sample_mission
+
+LANE = (1, 1)
+
+
+def _ttc_first_step_array(f: SimpleNamespace, picked: list[int], speed: float, steps: np.ndarray,
+                          below_s: float) -> int:
+    """``EpisodeJudge._ttc_boxes`` as a function: the first step index with an overlap among the (step, object)
+    pairs whose circumcircles meet before ``below_s``, -1 for none."""
+    k = np.array(picked, dtype=np.int64)
+    ex = f.x_m + speed * math.cos(f.yaw_rad) * steps
+    ey = f.y_m + speed * math.sin(f.yaw_rad) * steps
+    vx, vy = f.ov[k] * np.cos(f.oyaw[k]), f.ov[k] * np.sin(f.oyaw[k])
+    ox = f.ox[k][None] + vx[None] * steps[:, None]
+    oy = f.oy[k][None] + vy[None] * steps[:, None]
+    reach2 = (math.hypot(f.length_m, f.width_m) / 2.0 + np.hypot(f.olen[k], f.owid[k]) / 2.0 + 1e-6) ** 2
+    near = ((ox - ex[:, None]) ** 2 + (oy - ey[:, None]) ** 2 <= reach2[None]) & (steps < below_s)[:, None]
+    tn, mn = np.nonzero(near)
+    if not len(tn):
+        return -1
+    ego = box_corners(ex[tn], ey[tn], f.yaw_rad, f.length_m, f.width_m)
+    objs = box_corners(ox[tn, mn], oy[tn, mn], f.oyaw[k][mn], f.olen[k][mn], f.owid[k][mn])
+    hit = boxes_overlap(ego, objs)
+    return int(tn[hit].min()) if hit.any() else -1
+
+
+def _touching(f: SimpleNamespace, speed: float, t_s: float, gap_m: float, axis: int, sign: float) -> None:
+    """Put object 0 where, at time ``t_s``, its box is ``gap_m`` from the ego's along one of the four box axes."""
+    c, s = math.cos(f.yaw_rad), math.sin(f.yaw_rad)
+    cb, sb = math.cos(f.oyaw[0]), math.sin(f.oyaw[0])
+    dot, cross = c * cb + s * sb, c * sb - s * cb
+    hl, hw, hlo, hwo = f.length_m / 2, f.width_m / 2, f.olen[0] / 2, f.owid[0] / 2
+    u, r = [((c, s), hl + hlo * abs(dot) + hwo * abs(cross)), ((-s, c), hw + hlo * abs(cross) + hwo * abs(dot)),
+            ((cb, sb), hlo + hl * abs(dot) + hw * abs(cross)), ((-sb, cb), hwo + hl * abs(cross) + hw * abs(dot))][axis]
+    gx = f.x_m + speed * c * t_s + sign * (r + gap_m) * u[0]
+    gy = f.y_m + speed * s * t_s + sign * (r + gap_m) * u[1]
+    f.ox[0] = gx - f.ov[0] * math.cos(f.oyaw[0]) * t_s
+    f.oy[0] = gy - f.ov[0] * math.sin(f.oyaw[0]) * t_s
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_first_contact_step_is_the_array_box_test(seed: int) -> None:
+    """Where ``_first_contact_step`` answers, it is the array form's answer: boxes overlapping, apart and touching
+    within rounding along each axis, at map-sized coordinates, same-speed followers, with a TTC so far."""
+    from envs.judge.core import _first_contact_step
+
+    rng = np.random.default_rng(seed)
+    steps = np.arange(1, 51) * 0.1
+    answers = {"undecided": 0, "hit": 0, "miss": 0}
+    for _ in range(4000):
+        m = int(rng.integers(1, 6))
+        base = float(rng.choice([0.0, 300.0, 5000.0]))
+        f = SimpleNamespace(x_m=base + float(rng.uniform(-50, 50)), y_m=base + float(rng.uniform(-50, 50)),
+                            yaw_rad=float(rng.uniform(-math.pi, math.pi)), length_m=float(rng.uniform(4.0, 5.5)),
+                            width_m=float(rng.uniform(1.7, 2.2)), ox=base + rng.uniform(-60, 60, m),
+                            oy=base + rng.uniform(-60, 60, m), oyaw=rng.uniform(-math.pi, math.pi, m),
+                            ov=rng.choice([0.0, 5.0, 10.0], m), olen=rng.uniform(4.3, 5.0, m),
+                            owid=rng.uniform(1.8, 2.0, m))
+        speed = float(rng.choice([0.0, 3.0, 9.0, -2.0]))
+        if rng.random() < 0.3:  # parallel, at the ego's speed or another
+            f.oyaw[0] = f.yaw_rad + float(rng.choice([0.0, math.pi / 2, rng.uniform(-1, 1)]))
+            f.ov[0] = abs(speed) * float(rng.choice([1.0, rng.uniform(0, 2)]))
+        if rng.random() < 0.6:
+            gap = float(rng.choice([-0.3, -1e-9, 0.0, 1e-12, 1e-9, 1e-5, 0.3]))
+            _touching(f, speed, float(rng.choice(steps)), gap, int(rng.integers(4)), float(rng.choice([1.0, -1.0])))
+        picked = sorted(rng.choice(m, int(rng.integers(1, m + 1)), replace=False).tolist())
+        below = float(rng.choice([math.inf, 2.0, 0.35]))
+        got = _first_contact_step(f, picked, speed, steps.tolist(), 0.1, below)  # type: ignore[arg-type]
+        if got is None:
+            answers["undecided"] += 1
+            continue
+        want = _ttc_first_step_array(f, picked, speed, steps, below)
+        assert got == want
+        answers["hit" if want >= 0 else "miss"] += 1
+    assert answers["hit"] > 300 and answers["miss"] > 1000
+    assert answers["undecided"] < 0.15 * sum(answers.values())  # only pairs touching within rounding
+
+
+def test_ttc_fast_path_keeps_the_episode_report(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The episode judge with every TTC box test left to the array form gives the same report."""
+    import envs.judge.core as core
+    from tests.envs.test_judge import _rear_end
+
+    frames = _rear_end()
+    g = sample_graph()
+    fast = core.judge_episode(g, sample_mission((1, 2)), None, frames)
+    monkeypatch.setattr(core, "_first_contact_step", lambda *args: None)
+    slow = core.judge_episode(g, sample_mission((1, 2)), None, frames)
+    assert fast == slow and fast["min_ttc_s"] is not None
+
+
+def _random_line(rng: np.random.Generator, n: int) -> Polyline:
+    kind = int(rng.integers(4))
+    u = np.linspace(0.0, 1.0, n)
+    if kind == 0:
+        pts = np.cumsum(rng.uniform(-3, 5, (n, 2)), axis=0)
+    elif kind == 1:
+        a = rng.uniform(0.5, 6.0) * u
+        r = rng.uniform(5, 40)
+        pts = np.column_stack([r * np.sin(a), r * (1 - np.cos(a))])
+    elif kind == 2:  # doubling back on itself: equal distances to several segments
+        half = n // 2 + 1
+        pts = np.column_stack([np.concatenate([np.arange(half), np.arange(n - half)[::-1]]) * 2.0, np.zeros(n)])
+    else:
+        pts = np.column_stack([u * 100.0, np.zeros(n)])
+        pts[rng.integers(1, n, size=2)] = pts[rng.integers(1, n)]  # repeated vertices
+    pts = pts + rng.choice([0.0, 1000.0, -3000.0])
+    return Polyline(pts.astype(float))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_pruned_projection_is_project(seed: int) -> None:
+    """Stations, offsets and headings of the run-pruned scan are :meth:`Polyline.project`'s, on long lines
+    (straight, curved, random, doubling back, with repeated vertices) and points near, far and on them."""
+    rng = np.random.default_rng(seed)
+    for _ in range(150):
+        line = _random_line(rng, int(rng.integers(2, 90)))
+        base = line.points[rng.integers(len(line.points), size=6)]
+        xs = base + rng.normal(0, 1, (6, 2)) * rng.choice([0.0, 0.5, 5.0, 50.0], (6, 1))
+        s, o, h = line.project(xs[:, 0], xs[:, 1])
+        s2, o2 = line.project_points(xs[:, 0].tolist(), xs[:, 1].tolist())
+        assert s.tolist() == s2 and o.tolist() == o2
+        for j in range(len(xs)):
+            assert line.project_point(float(xs[j, 0]), float(xs[j, 1])) == (float(s[j]), float(o[j]), float(h[j]))
+
+
+def _point_at_reference(line: Polyline, station_m: float) -> tuple[float, float]:
+    """``Polyline.point_at`` on the arrays (the form the list tables replace)."""
+    import bisect
+
+    cum = line.cum.tolist()
+    i = min(max(bisect.bisect_right(cum, station_m) - 1, 0), len(cum) - 2)
+    f = (station_m - cum[i]) / float(line.seg_len[i])
+    return float(line.ax[i]) + f * float(line.sx[i]), float(line.ay[i]) + f * float(line.sy[i])
+
+
+def test_point_at_is_the_array_form() -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        line = _random_line(rng, int(rng.integers(2, 40)))
+        for st in rng.uniform(-5.0, line.length_m + 5.0, 10).tolist():
+            assert line.point_at(st) == _point_at_reference(line, st)
+
+
+def test_corridors_are_shared_by_episodes_on_a_graph_and_route() -> None:
+    """Indexes of one graph and route share corridors (the same as a fresh build); another route gets its own."""
+    g = sample_graph()
+    path = Path.lane(LANE)
+    mission = sample_mission((1, 2))
+    route = MissionPlanner(g).plan(mission, path.pose(120.0))
+    a = MapIndex(g, mission, route, JudgeParams())
+    b = MapIndex(g, mission, route, JudgeParams())
+    for i, e in enumerate(route.edges[:6]):
+        ca = a.corridor(e, i)
+        assert b.corridor(e, i) is ca
+        b._corridors.pop((e, i))
+        fresh = b.corridor(e, i)
+        assert fresh is not ca and np.array_equal(fresh.line.points, ca.line.points)
+        assert (fresh.start_edge, fresh.half_width_m) == (ca.start_edge, ca.half_width_m)
+    other = MapIndex(g, mission, None, JudgeParams())
+    assert other._corridors is not a._corridors
+    e = route.edges[0]
+    assert np.array_equal(other.corridor(e, None).line.points, a.corridor(e, None).line.points)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_hypot_below_is_numpys(seed: int) -> None:
+    from envs.judge.darpa import _hypot_below
+
+    rng = np.random.default_rng(seed)
+    for _ in range(3000):
+        bound = float(rng.uniform(1.0, 200.0))
+        ang = float(rng.uniform(-math.pi, math.pi))
+        d = bound * float(rng.choice([0.5, 1.0 - 1e-12, 1.0, 1.0 + 1e-12, 1.0 + 1e-9, 2.0]))
+        dx, dy = d * math.cos(ang), d * math.sin(ang)
+        want = bool(np.hypot(np.array([dx]), np.array([dy]))[0] < bound)
+        assert _hypot_below(dx, dy, bound) == want
+
+
+def test_precedence_stops_are_the_array_table() -> None:
+    m = MapIndex(sample_graph(), sample_mission((1,)), None, JudgeParams())
+    rows = np.flatnonzero(m.stop_precedence).tolist()
+    assert [r for r, _, _ in m.precedence_stops] == rows
+    assert all((x, y) == (float(m.stop_xy[r, 0]), float(m.stop_xy[r, 1])) for r, x, y in m.precedence_stops)
