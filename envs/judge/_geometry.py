@@ -17,6 +17,7 @@ _LON_SIGN = np.array([1.0, -1.0, -1.0, 1.0])
 _LAT_SIGN = np.array([1.0, 1.0, -1.0, -1.0])
 _CHUNK = 6  # segments per run of :meth:`Polyline._nearest_segment`'s scan
 _CHUNK_MARGIN_M = 1e-9  # far above the rounding of distances on map coordinates (~1e-12 m)
+_NEAR_MARGIN_M = 1e-6  # :meth:`Polyline.surely_near`'s margin over rounding
 
 
 def box_corners(x_m: npt.ArrayLike, y_m: npt.ArrayLike, yaw_rad: npt.ArrayLike, length_m: npt.ArrayLike,
@@ -200,6 +201,41 @@ class Polyline:
             stations.append(station)
             offsets.append(offset)
         return stations, offsets
+
+    def surely_near(self, px: list[float], py: list[float], bound_m: float, station_m: float) -> bool:
+        """True only where :meth:`project` surely gives every point ``|offset| <= bound_m`` and a station in
+        ``[0, length]`` (up to rounding), from the segments about ``station_m`` alone; False where it cannot tell.
+
+        A segment's distance bounds the nearest one's from above; the offset on the nearest segment is at most
+        its distance (the line through a segment is nearer than the segment), and its station is within the
+        line unless the nearest point is an end of the line with the foot beyond it, which it is not where
+        both ends are farther than that segment (by a margin far above rounding).
+        """
+        rows = self._seg_rows()
+        cum = self._cum_l
+        assert cum is not None
+        i = min(max(bisect.bisect_right(cum, station_m) - 1, 0), len(rows) - 1)
+        near = rows[max(i - 1, 0):i + 2]
+        x0, y0 = rows[0][0], rows[0][1]
+        x1, y1 = rows[-1][0] + rows[-1][2], rows[-1][1] + rows[-1][3]
+        limit = bound_m - _NEAR_MARGIN_M
+        for qx, qy in zip(px, py, strict=True):
+            best = math.inf
+            for ax, ay, sx, sy, l2 in near:
+                rx, ry = qx - ax, qy - ay
+                t = (rx * sx + ry * sy) / l2
+                t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+                ex, ey = rx - sx * t, ry - sy * t
+                d2 = ex * ex + ey * ey
+                best = d2 if d2 < best else best
+            d = math.sqrt(best)
+            if not d <= limit:
+                return False
+            reach2 = (d + _NEAR_MARGIN_M) * (d + _NEAR_MARGIN_M)
+            if not ((qx - x0) * (qx - x0) + (qy - y0) * (qy - y0) > reach2 and
+                    (qx - x1) * (qx - x1) + (qy - y1) * (qy - y1) > reach2):
+                return False
+        return True
 
     def project_point(self, x_m: float, y_m: float) -> tuple[float, float, float]:
         """:meth:`project` of one point on Python floats: (station, offset, heading); finite inputs only.

@@ -263,15 +263,9 @@ class EpisodeJudge:
 
     def _collisions(self, f: darpa.FrameView, snap: WorldSnapshot, reported: Sequence[CollisionEvent]) -> None:
         now: dict[tuple[str, int], tuple[bool, str]] = {}
-        if len(f.ids):
-            near_k = _within_reach(f.x_m, f.y_m, f.length_m, f.width_m, f.ox, f.oy, f.olen, f.owid)
-            if near_k:  # the ego's box only where something is near (most frames nothing is)
-                ego_box = box_corners(f.x_m, f.y_m, f.yaw_rad, f.length_m, f.width_m)
-                k = np.array(near_k, dtype=np.int64)
-                hit = boxes_overlap(ego_box[None], box_corners(f.ox[k], f.oy[k], f.oyaw[k], f.olen[k], f.owid[k]))
-                for j in k[hit].tolist():
-                    kind = "vehicle" if f.ovehicle[j] else self._kind(snap, j)
-                    now[("obj", int(f.ids[j]))] = (self._fault(f, j), kind)
+        for j in _object_contacts(f):
+            kind = "vehicle" if f.ovehicle[j] else self._kind(snap, j)
+            now[("obj", int(f.ids[j]))] = (self._fault(f, j), kind)
         if snap.static_obstacles:
             ego_poly = Polygon(box_corners(f.x_m, f.y_m, f.yaw_rad, f.length_m, f.width_m))
             for ob in snap.static_obstacles:
@@ -445,10 +439,13 @@ class EpisodeJudge:
         if all(inside_l):
             return
         edges = m.candidates(fix.edge) if fix is not None else ()
-        if fix is not None and fix.edge in edges and _within_lane(
-                m, fix.edge, [v for v, ok in zip(cx_l, inside_l, strict=True) if not ok],
-                [v for v, ok in zip(cy_l, inside_l, strict=True) if not ok], self.p.drivable_tolerance_m):
+        out_x = [v for v, ok in zip(cx_l, inside_l, strict=True) if not ok]
+        out_y = [v for v, ok in zip(cy_l, inside_l, strict=True) if not ok]
+        tol = self.p.drivable_tolerance_m
+        if fix is not None and fix.edge in edges and _within_lane(m, fix.edge, out_x, out_y, tol, fix.station_m):
             return  # the lane the ego is on alone holds every corner: the nearest candidate can only do better
+        if edges and _each_within_a_lane(m, edges, out_x, out_y, tol, x, y):
+            return  # a candidate lane holds each corner: no lane excess below is above the tolerance
         excess = m.lane_excess(edges, cx, cy) if edges else np.full(4, np.inf)
         outside = ~inside & (excess > self.p.drivable_tolerance_m)
         if outside.any():  # a second, global look before calling it off road
@@ -736,6 +733,59 @@ def _first_contact_step(f: darpa.FrameView, picked: list[int], signed_speed: flo
     return first_hit if first_hit < n else -1
 
 
+def _object_contacts(f: darpa.FrameView) -> list[int]:
+    """The objects (in order) whose boxes overlap the ego's: the box test only for those within reach (most frames
+    none is), on Python floats where they are not touching within rounding (:func:`_overlapping`)."""
+    if not len(f.ids):
+        return []
+    near_k = _within_reach(f.x_m, f.y_m, f.length_m, f.width_m, f.ox, f.oy, f.olen, f.owid)
+    if not near_k:
+        return []
+    hits = _overlapping(f, near_k)
+    if hits is None:  # a box pair touching within rounding: the array test decides
+        ego_box = box_corners(f.x_m, f.y_m, f.yaw_rad, f.length_m, f.width_m)
+        k = np.array(near_k, dtype=np.int64)
+        hit = boxes_overlap(ego_box[None], box_corners(f.ox[k], f.oy[k], f.oyaw[k], f.olen[k], f.owid[k]))
+        hits = k[hit].tolist()
+    return hits
+
+
+def _box_gaps(dx: float, dy: float, c: float, s: float, hl: float, hw: float, cb: float, sb: float, hlo: float,
+              hwo: float) -> tuple[float, float, float, float]:
+    """The separating-axis gaps of two boxes (centre offset ``(dx, dy)`` from the first to the second; headings'
+    cosines and sines, half lengths and widths): along each of the four box axes, the centre distance less
+    both half extents (in exact arithmetic the corner projections' test: apart where one gap is positive)."""
+    dot, cross = c * cb + s * sb, c * sb - s * cb
+    return (abs(dx * c + dy * s) - hl - (hlo * abs(dot) + hwo * abs(cross)),
+            abs(dy * c - dx * s) - hw - (hlo * abs(cross) + hwo * abs(dot)),
+            abs(dx * cb + dy * sb) - hlo - (hl * abs(dot) + hw * abs(cross)),
+            abs(dy * cb - dx * sb) - hwo - (hl * abs(cross) + hw * abs(dot)))
+
+
+def _overlapping(f: darpa.FrameView, near: list[int]) -> list[int] | None:
+    """The objects among ``near`` (in order) whose boxes overlap the ego's, as ``boxes_overlap`` on their corners
+    finds them; ``None`` where a pair is too near touching for rounding to be ruled out (see
+    :func:`_first_contact_step` for the tolerance)."""
+    hl, hw = f.length_m / 2.0, f.width_m / 2.0
+    if hl < _SAT_MIN_HALF_M or hw < _SAT_MIN_HALF_M:
+        return None
+    c, s = math.cos(f.yaw_rad), math.sin(f.yaw_rad)
+    ox, oy, oyaw, olen, owid = f.ox.tolist(), f.oy.tolist(), f.oyaw.tolist(), f.olen.tolist(), f.owid.tolist()
+    out = []
+    for k in near:
+        hlo, hwo = olen[k] / 2.0, owid[k] / 2.0
+        if hlo < _SAT_MIN_HALF_M or hwo < _SAT_MIN_HALF_M:
+            return None
+        scale = max(abs(f.x_m), abs(f.y_m), abs(ox[k]), abs(oy[k])) / 1e3
+        verdict = _sat_verdict(_box_gaps(ox[k] - f.x_m, oy[k] - f.y_m, c, s, hl, hw, math.cos(oyaw[k]),
+                                         math.sin(oyaw[k]), hlo, hwo), _SAT_TOL_M * (1.0 + scale * scale))
+        if verdict < 0:
+            return None
+        if verdict:
+            out.append(k)
+    return out
+
+
 def _near_window(px: float, py: float, qx: float, qy: float, r2: float, step_s: float,
                  n: int) -> tuple[int, int] | None:
     """The step indices ``[lo, hi)`` (step i at ``(i + 1) * step_s``) around the times where ``|p + q t|^2 <= r2``,
@@ -787,14 +837,46 @@ def _within_reach(x: float, y: float, length: float, width: float, ox: FloatArra
     return out
 
 
+def _each_within_a_lane(m: MapIndex, edges: tuple[int, ...], xs: list[float], ys: list[float], tolerance_m: float,
+                        x_m: float, y_m: float) -> bool:
+    """Whether each point is within ``tolerance_m`` outside one of ``edges``' lanes by :meth:`MapIndex.lane_excess`'s
+    measure (so the smallest excess over the edges is within it too); False also where that is not shown.
+
+    Per point the edges are tried in order: on an edge where the lane fix projected the ego centre
+    ``(x_m, y_m)``, :meth:`Polyline.surely_near` about that station first; otherwise (or where it cannot tell)
+    the point's projection on the edge, on Python floats (:meth:`Polyline.project_points`, each edge's values
+    those of the bundle's projection).
+    """
+    known = m.last_projection if m.last_point == (x_m, y_m) else {}
+    for qx, qy in zip(xs, ys, strict=True):
+        for e in edges:
+            line = m.line(e)
+            hw = m.half_width(e)
+            projection = known.get(e)
+            if projection is not None and line.surely_near([qx], [qy], hw + tolerance_m, projection[0]):
+                break
+            (station,), (offset,) = line.project_points([qx], [qy])
+            if station >= -0.5 and station <= line.length_m + 0.5 and abs(offset) - hw <= tolerance_m:
+                break
+        else:
+            return False
+    return True
+
+
 _SCALAR_PROJECTION_MAX = 256  # points x segments up to which a projection runs on Python floats
 
 
-def _within_lane(m: MapIndex, edge: int, xs: list[float], ys: list[float], tolerance_m: float) -> bool:
+def _within_lane(m: MapIndex, edge: int, xs: list[float], ys: list[float], tolerance_m: float,
+                 station_m: float = 0.0) -> bool:
     """Whether every point is within ``tolerance_m`` outside ``edge``'s lane, by :meth:`MapIndex.lane_excess`'s
-    measure for that one edge (a lane excess over several edges is the smallest, so it is as small or smaller)."""
+    measure for that one edge (a lane excess over several edges is the smallest, so it is as small or smaller).
+
+    ``station_m`` (the ego's on the edge) is where :meth:`Polyline.surely_near` looks first: points well inside
+    the lane there pass the test whatever their exact projection (every frame on a lane, most of them)."""
     line = m.line(edge)
     hw = m.half_width(edge)
+    if line.surely_near(xs, ys, hw + tolerance_m, station_m):
+        return True
     if len(xs) * len(line.sx) <= _SCALAR_PROJECTION_MAX:  # the same values as the array form, see project_points
         stations, offsets = line.project_points(xs, ys)
         end = line.length_m + 0.5

@@ -196,3 +196,90 @@ def test_precedence_stops_are_the_array_table() -> None:
     rows = np.flatnonzero(m.stop_precedence).tolist()
     assert [r for r, _, _ in m.precedence_stops] == rows
     assert all((x, y) == (float(m.stop_xy[r, 0]), float(m.stop_xy[r, 1])) for r, x, y in m.precedence_stops)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_overlapping_is_the_corner_box_test(seed: int) -> None:
+    """``_overlapping`` picks the objects ``boxes_overlap`` finds on the corners (where it answers): boxes apart,
+    overlapping and touching within rounding along each axis, at map-sized coordinates."""
+    from envs.judge.core import _overlapping
+
+    rng = np.random.default_rng(seed)
+    answers = {"undecided": 0, "hit": 0, "miss": 0}
+    for _ in range(3000):
+        m = int(rng.integers(1, 5))
+        base = float(rng.choice([0.0, 300.0, 5000.0]))
+        f = SimpleNamespace(x_m=base + float(rng.uniform(-5, 5)), y_m=base + float(rng.uniform(-5, 5)),
+                            yaw_rad=float(rng.uniform(-math.pi, math.pi)), length_m=float(rng.uniform(4.0, 5.5)),
+                            width_m=float(rng.uniform(1.7, 2.2)), ox=base + rng.uniform(-8, 8, m),
+                            oy=base + rng.uniform(-8, 8, m), oyaw=rng.uniform(-math.pi, math.pi, m),
+                            ov=np.zeros(m), olen=rng.uniform(0.5, 5.0, m), owid=rng.uniform(0.5, 2.0, m))
+        if rng.random() < 0.6:
+            gap = float(rng.choice([-0.3, -1e-9, 0.0, 1e-12, 1e-9, 1e-5, 0.3]))
+            _touching(f, 0.0, 0.0, gap, int(rng.integers(4)), float(rng.choice([1.0, -1.0])))
+        near = sorted(rng.choice(m, int(rng.integers(1, m + 1)), replace=False).tolist())
+        got = _overlapping(f, near)  # type: ignore[arg-type]
+        k = np.array(near)
+        ego = box_corners(f.x_m, f.y_m, f.yaw_rad, f.length_m, f.width_m)
+        hit = boxes_overlap(ego[None], box_corners(f.ox[k], f.oy[k], f.oyaw[k], f.olen[k], f.owid[k]))
+        if got is None:
+            answers["undecided"] += 1
+            continue
+        assert got == k[hit].tolist()
+        answers["hit" if got else "miss"] += 1
+    assert answers["hit"] > 300 and answers["miss"] > 300
+    assert answers["undecided"] < 0.25 * sum(answers.values())
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_surely_near_only_where_the_projection_is_within(seed: int) -> None:
+    """``surely_near`` says yes only where the projection gives every point an offset within the bound and a
+    station on the line: points inside, outside and at the bound, beyond the ends, with wrong station hints."""
+    rng = np.random.default_rng(seed)
+    said_yes = 0
+    for _ in range(300):
+        line = _random_line(rng, int(rng.integers(2, 60)))
+        bound = float(rng.uniform(1.0, 3.0))
+        st = float(rng.uniform(-3.0, line.length_m + 3.0)) + rng.uniform(-3.0, 3.0, 4)  # a footprint's corners
+        feet = np.array([line.point_at(float(v)) for v in st])
+        ang = rng.uniform(-math.pi, math.pi, 4)
+        weights = [0.3, 0.3, 0.2, 0.05, 0.05, 0.05, 0.05]
+        dist = bound * rng.choice([0.2, 0.5, 0.9, 1.0 - 1e-7, 1.0, 1.1, 3.0], 4, p=weights)
+        xs, ys = feet[:, 0] + dist * np.cos(ang), feet[:, 1] + dist * np.sin(ang)
+        hint = float(st[0] + rng.choice([0.0, 0.0, 5.0, -20.0]))
+        if line.surely_near(xs.tolist(), ys.tolist(), bound, hint):
+            said_yes += 1
+            s, o, _ = line.project(xs, ys)
+            assert np.all(np.abs(o) <= bound) and np.all(s >= -1e-9) and np.all(s <= line.length_m + 1e-9)
+    assert said_yes > 20
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_each_within_a_lane_is_the_lane_excess_test(seed: int) -> None:
+    """``_each_within_a_lane`` says yes exactly where ``lane_excess`` over the candidate edges is within the
+    tolerance at every point: footprint corners about lanes of the sample graph, inside, beside and beyond
+    them, with and without the lane fix's projections of the centre."""
+    from envs.judge.core import _each_within_a_lane
+
+    m = MapIndex(sample_graph(), sample_mission((1,)), None, JudgeParams())
+    rng = np.random.default_rng(seed)
+    lanes = [e.index for e in m.graph.edges if len(e.polyline) >= 2 and m.candidates(e.index)]
+    tol = JudgeParams().drivable_tolerance_m
+    yes = 0
+    for _ in range(300):
+        edge = int(rng.choice(lanes))
+        edges = m.candidates(edge)
+        line = m.line(edge)
+        st = float(rng.uniform(-5.0, line.length_m + 5.0))
+        x, y = line.point_at(st)
+        x, y = x + float(rng.normal(0, 1.5)), y + float(rng.normal(0, 1.5))
+        if rng.random() < 0.8:
+            m.fix_on(edges, x, y, 0.0)  # the centre's projections on the edges
+        else:
+            m.last_point = None
+        xs = (x + rng.uniform(-2.7, 2.7, 4)).tolist()
+        ys = (y + rng.uniform(-2.7, 2.7, 4)).tolist()
+        want = bool(np.all(m.lane_excess(edges, np.array(xs), np.array(ys)) <= tol))
+        assert _each_within_a_lane(m, edges, xs, ys, tol, x, y) == want
+        yes += want
+    assert 30 < yes < 270
