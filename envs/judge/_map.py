@@ -34,6 +34,11 @@ DEFAULT_HALF_WIDTH_M = 1.83
 CORRIDOR_AHEAD_M = 130.0
 _SHARED_BUNDLES_MAX = 4096  # a graph's bundle cache is emptied when it holds this many
 _SHARED_ROUTES_MAX = 256  # a graph's corridor cache is emptied when it holds this many routes
+_AREA_CELL_M = 2.0  # the grid of :meth:`MapIndex.in_areas_xy` (a power of two, so cell indices are exact)
+_AREA_CELL_INV_M = 0.5
+_AREA_CELL_MARGIN_M = 1e-3  # a cell is classified with this margin around it, far above any rounding
+_AREA_CELLS_MAX = 200_000  # a tolerance's cell cache is emptied when it holds this many
+_CELL_OUTSIDE, _CELL_INSIDE, _CELL_MIXED = 0, 1, 2
 
 
 class _GraphCaches:
@@ -41,12 +46,14 @@ class _GraphCaches:
     candidates), shared by every episode on the same graph object: an env keeps its graph across
     resets, and each episode's judge would otherwise build the same bundles again."""
 
-    __slots__ = ("areas", "bundles", "candidates", "corridors", "graph_ref", "lines")
+    __slots__ = ("area_cells", "areas", "bundles", "candidates", "corridors", "graph_ref", "lines")
 
     def __init__(self, graph: RoadGraph) -> None:
         self.graph_ref = weakref.ref(graph)
         # drivable tolerance -> (the union of areas, the zone polygons), see ``MapIndex._build_areas``
         self.areas: dict[float, tuple[Any, dict[int, Polygon]]] = {}
+        # drivable tolerance -> grid cell -> whether the united areas hold it, see ``MapIndex.in_areas_xy``
+        self.area_cells: dict[float, dict[tuple[int, int], int]] = {}
         self.lines: dict[int, Polyline] = {}
         self.bundles: dict[tuple[int, ...], tuple[PolylineBundle, FloatArray]] = {}
         self.candidates: dict[int, tuple[int, ...]] = {}
@@ -92,6 +99,8 @@ class Corridor:
     half_width_m: float
     #: (x, y, squared radius) of the discs around the line's 10 m pieces, see ``core._lead_candidates`` (filled there)
     lead_pieces: list[tuple[float, float, float]] = field(default_factory=list, compare=False, repr=False)
+    #: per level p, the bounding boxes (x min, x max, y min, y max) of ``2**p`` consecutive lead pieces' discs
+    lead_boxes: list[list[tuple[float, float, float, float]]] = field(default_factory=list, compare=False, repr=False)
 
 
 class MapIndex:
@@ -348,6 +357,9 @@ class MapIndex:
         if cached is None:
             cached = shared[key] = self._union_areas()
         self.area, self.zone_polys = cached
+        self._area_cells = shared_cells = _caches_of(self.graph).area_cells.setdefault(key, {})
+        if len(shared_cells) >= _AREA_CELLS_MAX:
+            shared_cells.clear()
 
     def _union_areas(self) -> tuple[Any, dict[int, Polygon]]:
         g = self.graph
@@ -390,6 +402,45 @@ class MapIndex:
         if self.area is None:
             return np.zeros(len(xs), dtype=bool)
         return np.asarray(shapely.contains_xy(self.area, xs, ys))
+
+    def in_areas_xy(self, xs: list[float], ys: list[float]) -> list[bool]:
+        """:meth:`in_areas` of a few points: from a grid of cells, each classified once per graph and tolerance
+        as surely outside or surely inside the united areas where it is (a margin of ``_AREA_CELL_MARGIN_M`` around
+        the cell apart from, or inside, them: every point of the cell gets that answer from ``contains_xy``);
+        ``contains_xy`` itself for points in cells the areas' boundary passes through."""
+        if self.area is None:
+            return [False] * len(xs)
+        cells = self._area_cells
+        out = []
+        rest = []
+        for k, (x, y) in enumerate(zip(xs, ys, strict=True)):
+            if not (math.isfinite(x) and math.isfinite(y)):
+                rest.append(k)
+                out.append(False)
+                continue
+            key = (math.floor(x * _AREA_CELL_INV_M), math.floor(y * _AREA_CELL_INV_M))  # a power of two: exact
+            state = cells.get(key)
+            if state is None:
+                state = cells[key] = self._classify_cell(key)
+            if state == _CELL_MIXED:
+                rest.append(k)
+            out.append(state == _CELL_INSIDE)
+        if rest:
+            found = shapely.contains_xy(self.area, [xs[k] for k in rest], [ys[k] for k in rest]).tolist()
+            for k, inside in zip(rest, found, strict=True):
+                out[k] = inside
+        return out
+
+    def _classify_cell(self, key: tuple[int, int]) -> int:
+        lo_x, lo_y = key[0] * _AREA_CELL_M - _AREA_CELL_MARGIN_M, key[1] * _AREA_CELL_M - _AREA_CELL_MARGIN_M
+        hi_x = (key[0] + 1) * _AREA_CELL_M + _AREA_CELL_MARGIN_M
+        hi_y = (key[1] + 1) * _AREA_CELL_M + _AREA_CELL_MARGIN_M
+        cell = shapely.box(lo_x, lo_y, hi_x, hi_y)
+        if not shapely.intersects(self.area, cell):
+            return _CELL_OUTSIDE
+        if shapely.contains_properly(self.area, cell):
+            return _CELL_INSIDE
+        return _CELL_MIXED
 
     def zone_of(self, x_m: float, y_m: float) -> int | None:
         for zid, poly in self.zone_polys.items():

@@ -433,9 +433,7 @@ class EpisodeJudge:
         lons, lats = (hl, -hl, -hl, hl), (hw, hw, -hw, -hw)
         cx_l = [x + lon * c - lat * s for lon, lat in zip(lons, lats, strict=True)]
         cy_l = [y + lon * s + lat * c for lon, lat in zip(lons, lats, strict=True)]
-        cx, cy = np.array(cx_l), np.array(cy_l)
-        inside = m.in_areas(cx, cy)
-        inside_l = inside.tolist()
+        inside_l = m.in_areas_xy(cx_l, cy_l)
         if all(inside_l):
             return
         edges = m.candidates(fix.edge) if fix is not None else ()
@@ -446,6 +444,7 @@ class EpisodeJudge:
             return  # the lane the ego is on alone holds every corner: the nearest candidate can only do better
         if edges and _each_within_a_lane(m, edges, out_x, out_y, tol, x, y):
             return  # a candidate lane holds each corner: no lane excess below is above the tolerance
+        cx, cy, inside = np.array(cx_l), np.array(cy_l), np.array(inside_l)
         excess = m.lane_excess(edges, cx, cy) if edges else np.full(4, np.inf)
         outside = ~inside & (excess > self.p.drivable_tolerance_m)
         if outside.any():  # a second, global look before calling it off road
@@ -848,13 +847,15 @@ def _each_within_a_lane(m: MapIndex, edges: tuple[int, ...], xs: list[float], ys
     those of the bundle's projection).
     """
     known = m.last_projection if m.last_point == (x_m, y_m) else {}
+    # the edges nearest the centre first (only the order of the tries: any edge holding a point will do)
+    order = sorted(((abs(known[e][1]) - m.half_width(e) if e in known else math.inf, i, e)
+                    for i, e in enumerate(edges)))
+    tries = [(m.line(e), m.half_width(e), known[e][0] if e in known else None) for _, _, e in order]
     for qx, qy in zip(xs, ys, strict=True):
-        for e in edges:
-            line = m.line(e)
-            hw = m.half_width(e)
-            projection = known.get(e)
-            if projection is not None and line.surely_near([qx], [qy], hw + tolerance_m, projection[0]):
-                break
+        if any(station is not None and line.surely_near([qx], [qy], hw + tolerance_m, station)
+               for line, hw, station in tries):
+            continue
+        for line, hw, _ in tries:
             (station,), (offset,) = line.project_points([qx], [qy])
             if station >= -0.5 and station <= line.length_m + 0.5 and abs(offset) - hw <= tolerance_m:
                 break
@@ -924,19 +925,43 @@ def _lead_candidates(corridor: Corridor, ego_s: float, ego_len: float, ox: list[
         return []  # no station can be both past the ego and on the line
     end = min(ego_s + range_m + (ego_len + max(olen)) / 2.0 + _LEAD_MARGIN_M, line.length_m)
     grid = corridor.lead_pieces
-    if not grid:  # the corridor's pieces [10 i, 10 (i + 1)] (the last one up to the end), built once
-        side = corridor.half_width_m / cos_turn + _LEAD_MARGIN_M
-        a = 0.0
-        while a < line.length_m:
-            b = min(a + _LEAD_PIECE_M, line.length_m)
-            px, py = line.point_at(0.5 * (a + b))
-            r = side + 0.5 * (b - a) + _LEAD_MARGIN_M
-            grid.append((px, py, r * r))
-            a = b
-    # the grid's pieces that meet [ego_s, end] cover it: each object near that part of the line is in one
-    pieces = grid[max(int(ego_s // _LEAD_PIECE_M), 0):max(math.ceil(end / _LEAD_PIECE_M), 1)]
+    if not grid:
+        _build_lead_pieces(corridor, cos_turn)
+    # the grid's pieces that meet [ego_s, end] cover it: each object near that part of the line is in one, and
+    # within the bounding box of their discs (most objects are not: their discs are not looked at)
+    i0, i1 = max(int(ego_s // _LEAD_PIECE_M), 0), min(max(math.ceil(end / _LEAD_PIECE_M), 1), len(grid))
+    pieces = grid[i0:i1]
+    level = (i1 - i0).bit_length() - 1
+    boxes = corridor.lead_boxes[level]
+    (ax0, ax1, ay0, ay1), (bx0, bx1, by0, by1) = boxes[i0], boxes[i1 - (1 << level)]
+    x0, x1, y0, y1 = min(ax0, bx0), max(ax1, bx1), min(ay0, by0), max(ay1, by1)
     return [j for j, (x, y) in enumerate(zip(ox, oy, strict=True))
-            if any((x - px) * (x - px) + (y - py) * (y - py) <= r2 for px, py, r2 in pieces)]
+            if x >= x0 and x <= x1 and y >= y0 and y <= y1 and
+            any((x - px) * (x - px) + (y - py) * (y - py) <= r2 for px, py, r2 in pieces)]
+
+
+def _build_lead_pieces(corridor: Corridor, cos_turn: float) -> None:
+    """The corridor's pieces [10 i, 10 (i + 1)] (the last one up to the end) as discs (centre, squared radius), and
+    the bounding boxes of runs of ``2**p`` consecutive discs (two of them cover any run), built once."""
+    line = corridor.line
+    side = corridor.half_width_m / cos_turn + _LEAD_MARGIN_M
+    grid = corridor.lead_pieces
+    level0 = []
+    a = 0.0
+    while a < line.length_m:
+        b = min(a + _LEAD_PIECE_M, line.length_m)
+        px, py = line.point_at(0.5 * (a + b))
+        r = side + 0.5 * (b - a) + _LEAD_MARGIN_M
+        grid.append((px, py, r * r))
+        q = r + _LEAD_MARGIN_M  # the box holds every point the squared test lets through
+        level0.append((px - q, px + q, py - q, py + q))
+        a = b
+    levels = [level0]
+    while 2 ** len(levels) <= len(level0):
+        prev, half = levels[-1], 2 ** (len(levels) - 1)
+        levels.append([(min(p[0], q[0]), max(p[1], q[1]), min(p[2], q[2]), max(p[3], q[3]))
+                       for p, q in zip(prev[:-half], prev[half:], strict=True)])
+    corridor.lead_boxes.extend(levels)
 
 
 def _lead(corridor: Corridor, ego_s: float, ego_len: float, ids: np.ndarray, ox: FloatArray, oy: FloatArray,

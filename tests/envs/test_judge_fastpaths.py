@@ -283,3 +283,27 @@ def test_each_within_a_lane_is_the_lane_excess_test(seed: int) -> None:
         assert _each_within_a_lane(m, edges, xs, ys, tol, x, y) == want
         yes += want
     assert 30 < yes < 270
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_in_areas_xy_is_contains_xy(seed: int) -> None:
+    """The cell-classified area test is ``in_areas`` (``contains_xy``): points all over the map, on and within
+    rounding of the areas' boundary, on cell borders, and not finite."""
+    import shapely
+
+    m = MapIndex(sample_graph(), sample_mission((1,)), None, JudgeParams())
+    assert m.area is not None
+    rng = np.random.default_rng(seed)
+    x0, y0, x1, y1 = m.area.bounds
+    boundary = shapely.get_coordinates(shapely.boundary(m.area))
+    pts = [rng.uniform([x0 - 20, y0 - 20], [x1 + 20, y1 + 20], (4000, 2)),
+           boundary[rng.integers(len(boundary), size=2000)] + rng.normal(0, 1, (2000, 2)) *
+           rng.choice([0.0, 1e-12, 1e-6, 1e-3, 0.5], (2000, 1)),
+           np.round(rng.uniform([x0, y0], [x1, y1], (500, 2)) / 2.0) * 2.0]  # on cell borders
+    xy = np.vstack(pts)
+    xs, ys = xy[:, 0].tolist(), xy[:, 1].tolist()
+    got = [v for k in range(0, len(xs), 4) for v in m.in_areas_xy(xs[k:k + 4], ys[k:k + 4])]
+    assert got == m.in_areas(xy[:, 0], xy[:, 1]).tolist()
+    assert 0 < sum(got) < len(got)
+    assert m.in_areas_xy([math.nan, 1e300], [0.0, math.inf]) == m.in_areas(np.array([math.nan, 1e300]),
+                                                                          np.array([0.0, math.inf])).tolist()
