@@ -166,14 +166,20 @@ class IntersectionJudge:
                 del self.active[oid]
         if not len(f.ids) or not m.precedence_stops:
             return
-        # the stop lines of precedence intersections within 120 m (``np.hypot(...) < 120`` in row order, the
-        # squares deciding where beyond doubt) and the standing vehicles, on Python floats
-        x, y = f.x_m, f.y_m
-        row_l = [row for row, sx, sy in m.precedence_stops if _hypot_below(sx - x, sy - y, 120.0)]
+        # the standing vehicles and the stop lines of precedence intersections within 120 m (``np.hypot(...) < 120``
+        # in row order, the squares deciding where beyond doubt), on Python floats; nothing to do where every
+        # standing vehicle is registered already (most frames)
         stop = p.stop_speed_mps
         waiting = [k for k, (v, veh) in enumerate(zip(f.ov.tolist(), f.ovehicle.tolist(), strict=True))
                    if v < stop and veh]
-        if not row_l or not waiting:
+        if not waiting:
+            return
+        ids = f.ids.tolist()
+        if all(ids[k] in self.active for k in waiting):
+            return
+        x, y = f.x_m, f.y_m
+        row_l = [row for row, sx, sy in m.precedence_stops if _hypot_below(sx - x, sy - y, 120.0)]
+        if not row_l:
             return
         # the gates on Python floats (:meth:`MapIndex.stop_gate_point`, the cosines are numpy's as before):
         # a few waiting vehicles against a few stop lines

@@ -11,6 +11,7 @@ import pytest
 from annieway_gym.routing import MissionPlanner
 from envs.judge._geometry import Polyline, box_corners, boxes_overlap
 from envs.judge._map import MapIndex
+from envs.judge.darpa import FrameView, IntersectionJudge, _Registration
 from envs.judge.params import JudgeParams
 from tests.envs.test_judge_support import Path, sample_graph, sample_mission
 
@@ -307,3 +308,78 @@ def test_in_areas_xy_is_contains_xy(seed: int) -> None:
     assert 0 < sum(got) < len(got)
     assert m.in_areas_xy([math.nan, 1e300], [0.0, math.inf]) == m.in_areas(np.array([math.nan, 1e300]),
                                                                           np.array([0.0, math.inf])).tolist()
+
+
+def _update_objects_reference(self: IntersectionJudge, f: FrameView) -> None:
+    """``IntersectionJudge._update_objects`` with the array selections (the form the float paths replace)."""
+    m, p = self.m, self.p
+    active = self.active
+    for oid, reg in list(active.items()):
+        k = f.id_index.get(oid)
+        if k is None:
+            reg.departed_s = f.t_s
+            del active[oid]
+            continue
+        yaw_k, half_k = float(f.oyaw[k]), 0.5 * float(f.olen[k])
+        a, ok_k = m.stop_gate_point(float(f.ox[k]) + half_k * math.cos(yaw_k),
+                                    float(f.oy[k]) + half_k * math.sin(yaw_k), yaw_k, reg.row)
+        if not ok_k or a >= max(reg.stop_along_m + p.depart_m, p.depart_line_m) or a < -p.stop_window_back_m:
+            reg.departed_s = f.t_s
+            del active[oid]
+    if not len(f.ids) or not m.stop_precedence.any():
+        return
+    near = np.hypot(m.stop_xy[:, 0] - f.x_m, m.stop_xy[:, 1] - f.y_m) < 120.0
+    rows = np.flatnonzero(near & m.stop_precedence)
+    waiting = np.flatnonzero((f.ov < p.stop_speed_mps) & f.ovehicle)
+    if not len(rows) or not len(waiting):
+        return
+    yaws = f.oyaw[waiting]
+    halves = (0.5 * f.olen[waiting]).tolist()
+    cos_l, sin_l = np.cos(yaws).tolist(), np.sin(yaws).tolist()
+    back, front = -p.register_back_m, p.register_front_m
+    for k, yaw_k, half_k, c_k, s_k in zip(waiting.tolist(), yaws.tolist(), halves, cos_l, sin_l, strict=True):
+        oid = int(f.ids[k])
+        if oid in active:
+            continue
+        fx, fy = float(f.ox[k]) + half_k * c_k, float(f.oy[k]) + half_k * s_k
+        best_row, best_a = -1, 0.0
+        for row in rows.tolist():
+            a, ok = m.stop_gate_point(fx, fy, yaw_k, row)
+            if ok and a >= back and a <= front and (best_row < 0 or abs(a) < abs(best_a)):
+                best_row, best_a = row, a
+        if best_row < 0:
+            continue
+        reg = _Registration(oid, best_row, m.stop_intersection_l[best_row], f.t_s, best_a)
+        active[oid] = reg
+        self.history.append(reg)
+
+
+@pytest.mark.parametrize("departs_s", [None, 10.0, 3.0])
+def test_registrations_are_the_array_forms(departs_s: float | None, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Stop-line registrations of other vehicles (waiting, departing, several at once) and the report are those
+    of the array selections, frame by frame."""
+    from envs.judge.core import EpisodeJudge
+    from tests.envs.test_judge_support import Actor, Motion, episode, lane_station, stop_at
+
+    lane, other_lane = (4, 1), (13, 1)
+    pieces: tuple[tuple[float, float], ...] = ((departs_s, 0.0), (20.0, 2.0)) if departs_s else ()
+    others = (Actor(Path.lane(other_lane), Motion(lane_station(other_lane, "13.1.7") - 0.5, 0.0, pieces), object_id=7),
+              Actor(Path.lane(other_lane), Motion(lane_station(other_lane, "13.1.7") - 9.0, 0.0), object_id=8))
+    s_stop = lane_station(lane, "4.1.4")
+    ego = Actor(Path.lane(lane), stop_at(s_stop - 40.0, 5.0, s_stop - 0.3, wait_s=2.0, then_accel_mps2=1.5,
+                                         then_s=6.0))
+    frames = episode(ego, others, 25.0)
+
+    def run() -> tuple[list[tuple[object, ...]], dict[str, object]]:
+        judge = EpisodeJudge(sample_graph(), sample_mission((1, 2)))
+        seen: list[tuple[object, ...]] = []
+        for snap in frames:
+            judge.add_frame(snap)
+            seen.append(tuple((r.object_id, r.row, r.arrival_s, r.stop_along_m, r.departed_s)
+                              for r in judge._inter.history))
+        return seen, judge.report()
+
+    fast = run()
+    monkeypatch.setattr(IntersectionJudge, "_update_objects", _update_objects_reference)
+    assert run() == fast
+    assert fast[0][-1]  # registrations happened
