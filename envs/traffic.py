@@ -16,6 +16,9 @@ route says which edge a station is on. Per frame the manager
    and room behind the exit;
 3. integrates the IDM acceleration of all NPCs at once (no negative speeds, ballistic stop).
 
+The per-NPC loops of steps 1 and 3 are compiled (:mod:`envs.traffic_kernels`, the same floats as
+their Python forms); the rules of step 2 stay in Python.
+
 Parameters are per instance (drawn at spawn from the env's seeded generator): nothing is written
 to a class, unlike highway-env's ``IntersectionEnv`` that mutates ``IDMVehicle``'s class attributes.
 """
@@ -533,8 +536,11 @@ class TrafficManager:
     def step(self, dt_s: float, ego: EgoView | None) -> list[int]:
         """Advance all NPCs by ``dt_s``; returns the ids of NPCs the ego overlaps after the step.
 
-        The frame runs on Python floats (``tolist`` once, ``np.array`` once at the end): with up to a
-        few tens of NPCs a numpy call costs more than the arithmetic it does.
+        The per-NPC loops run compiled (:mod:`envs.traffic_kernels`): the route leaders, then the
+        intersection rules and the ego-lead path checks in Python, then the pair sweep, the IDM update
+        and the frame's end tests in one kernel call. Python reads the kernels' rows as lists
+        (``tolist`` once per kernel): with up to a few tens of NPCs a numpy call costs more than the
+        arithmetic it does.
         """
         self.time_s += dt_s
         n = len(self.vehicles)
