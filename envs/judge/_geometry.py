@@ -51,6 +51,26 @@ def ego_frame(x_m: float, y_m: float, yaw_rad: float, px: FloatArray, py: FloatA
     return dx * c + dy * s, -dx * s + dy * c
 
 
+def _scan(rows: list[tuple[float, float, float, float, float]], j0: int, j1: int, qx: float, qy: float,
+          pick: tuple[float, int, float, float, float, float]) -> tuple[float, int, float, float, float, float]:
+    """``pick`` (squared distance, index, raw t, clamped t, rx, ry) after segments ``j0:j1``: a nearer segment,
+    or an equally near one of lower index, replaces it (so the pick is the first nearest of a full scan
+    whatever order the runs are scanned in). :meth:`Polyline.project`'s element-wise operations in order."""
+    best, bi, btr, bt, brx, bry = pick
+    j = j0
+    for ax, ay, sx, sy, l2 in rows[j0:j1]:
+        rx, ry = qx - ax, qy - ay
+        tr = (rx * sx + ry * sy) / l2
+        t = 0.0 if tr < 0.0 else tr  # np.maximum(tr, 0.0)
+        t = 1.0 if t > 1.0 else t  # np.minimum(t, 1.0)
+        ex, ey = qx - (ax + sx * t), qy - (ay + sy * t)
+        d2 = ex * ex + ey * ey
+        if d2 < best or (d2 == best and j < bi):
+            best, bi, btr, bt, brx, bry = d2, j, tr, t, rx, ry
+        j += 1
+    return best, bi, btr, bt, brx, bry
+
+
 class Polyline:
     """A polyline with its arc lengths, projecting many points at once."""
 
@@ -132,21 +152,9 @@ class Polyline:
         so the pick is the full scan's.
         """
         rows = self._seg_rows()
-        best = math.inf
-        bi, btr, bt, brx, bry = 0, 0.0, 0.0, 0.0, 0.0
+        pick = (math.inf, 0, 0.0, 0.0, 0.0, 0.0)
         if len(rows) <= 2 * _CHUNK:
-            j = 0
-            for ax, ay, sx, sy, l2 in rows:
-                rx, ry = qx - ax, qy - ay
-                tr = (rx * sx + ry * sy) / l2
-                t = 0.0 if tr < 0.0 else tr  # np.maximum(tr, 0.0)
-                t = 1.0 if t > 1.0 else t  # np.minimum(t, 1.0)
-                ex, ey = qx - (ax + sx * t), qy - (ay + sy * t)
-                d2 = ex * ex + ey * ey
-                if d2 < best:
-                    best, bi, btr, bt, brx, bry = d2, j, tr, t, rx, ry
-                j += 1
-            return bi, btr, bt, brx, bry
+            return _scan(rows, 0, len(rows), qx, qy, pick)[1:]
         sqrt = math.sqrt
         chunks = self._segment_chunks()
         bounds = [sqrt((qx - cx) * (qx - cx) + (qy - cy) * (qy - cy)) - r for _, _, cx, cy, r in chunks]
@@ -157,20 +165,9 @@ class Polyline:
                 continue  # scanned first
             if bounds[c] > reach:
                 continue
-            j0, j1 = chunks[c][0], chunks[c][1]
-            j = j0
-            for ax, ay, sx, sy, l2 in rows[j0:j1]:
-                rx, ry = qx - ax, qy - ay
-                tr = (rx * sx + ry * sy) / l2
-                t = 0.0 if tr < 0.0 else tr  # np.maximum(tr, 0.0)
-                t = 1.0 if t > 1.0 else t  # np.minimum(t, 1.0)
-                ex, ey = qx - (ax + sx * t), qy - (ay + sy * t)
-                d2 = ex * ex + ey * ey
-                if d2 < best or (d2 == best and j < bi):
-                    best, bi, btr, bt, brx, bry = d2, j, tr, t, rx, ry
-                    reach = sqrt(best) + _CHUNK_MARGIN_M
-                j += 1
-        return bi, btr, bt, brx, bry
+            pick = _scan(rows, chunks[c][0], chunks[c][1], qx, qy, pick)
+            reach = sqrt(pick[0]) + _CHUNK_MARGIN_M
+        return pick[1:]
 
     def _project_xy(self, qx: float, qy: float) -> tuple[float, float, int]:
         """(station, offset, segment index) of one point as :meth:`project` gives them (finite inputs)."""

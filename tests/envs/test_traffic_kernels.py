@@ -17,18 +17,11 @@ from envs import traffic_kernels
 from envs.intersection import IntersectionEnv
 from envs.traffic import _COS_40, LOOKAHEAD_M, MAX_DECEL_MPS2, EgoView, TrafficManager
 from tests.envs import traffic_reference as ref
+from tests.envs.helpers import traffic_manager
 
 
 def _manager(n: int, seed: int) -> TrafficManager:
-    env = IntersectionEnv(config={"vehicles_count": 0, "traffic_density": 0.0, "judge": False})
-    env.reset(seed=seed)
-    tm = env.traffic
-    rng = np.random.default_rng(seed)
-    for _ in range(n):
-        arm = int(rng.integers(4))
-        edges = env.npc_route(arm, (arm + 1 + int(rng.integers(3))) % 4)
-        tm.spawn(edges, rng, station_m=float(rng.uniform(0.0, 60.0)), clearance_m=0.0)
-    tm._positions()
+    tm: TrafficManager = traffic_manager(n, seed)
     return tm
 
 
