@@ -65,8 +65,6 @@ class GraphLane(AbstractLane):
         self.cum = cumulative_length(pts)
         self.cum_list: list[float] = self.cum.tolist()
         seg = np.diff(pts, axis=0)
-        self._a = pts[:-1]
-        self._seg = seg
         self._l2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12)
         # the same vectors as contiguous columns, for :meth:`local_xy`
         self._ax, self._ay = pts[:-1, 0].copy(), pts[:-1, 1].copy()

@@ -480,10 +480,8 @@ class TrafficManager:
                                           p.length_m, p.pose_table())
             self._bank.append(entry)
             base += p.length_m + 1000.0
-        self._len = np.array([veh.path.length_m for veh in self.vehicles])
         self._length = np.array([veh.LENGTH for veh in self.vehicles])
         self._width = np.array([veh.WIDTH for veh in self.vehicles])
-        self._len_l: list[float] = self._len.tolist()
         self._length_l: list[float] = self._length.tolist()
         self._width_l: list[float] = self._width.tolist()
         self._half_l: list[float] = [w / 2 for w in self._length_l]

@@ -122,7 +122,8 @@ def test_frame_update_matches_the_pair_sweep_and_idm_forms(seed: int) -> None:
         assert sorted((a, c) for a, c in contacts.tolist()) == (calls[0] if calls else [])
         s_new, v_new = ref.integrate(tm, tm._s_list, tm._v_list, g_ref, lv_ref, v0, stop_gap, cap, dt_s)
         assert new.tolist() == [s_new, v_new, tm._x, tm._y, tm._cos, tm._sin, tm._h]
-        assert done.tolist() == [i for i, (si, li) in enumerate(zip(s_new, tm._len_l, strict=True)) if si >= li - 0.5]
+        ends_m = [veh.path.length_m for veh in tm.vehicles]
+        assert done.tolist() == [i for i, (si, li) in enumerate(zip(s_new, ends_m, strict=True)) if si >= li - 0.5]
         ends += len(done)
         held += sum(1 for sg, v in zip(stop_gap, tm._v_list, strict=True) if sg < 1.0 and v < 0.5)
     assert held > 0 and ends > 0  # the stop-line hold branch ran, NPCs reached their route's end
