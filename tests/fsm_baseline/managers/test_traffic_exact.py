@@ -20,7 +20,6 @@ from fsm_baseline.managers.traffic import (
     _least_per_run,
     _Resampled,
     _sorted_unique,
-    _stops_first,
     conflicts_with,
     ego_clear_time,
     ego_clear_times,
@@ -28,6 +27,7 @@ from fsm_baseline.managers.traffic import (
     predicted_paths,
     resample,
 )
+from tests.fsm_baseline.managers.conflict_reference import path_conflict
 
 
 @pytest.fixture(scope="module", params=["priority", "all_way_stop"])
@@ -210,16 +210,9 @@ def plain_conflicts(ego_path: np.ndarray, clear: np.ndarray, graph: RoadGraph, o
                 lines = [graph.edges[e].polyline for e in b.edges]
                 parts = [np.array([b.xy_m]), lines[0][b.first_vertex:], *(line[1:] for line in lines[1:])]
                 path = resample_polyline(np.vstack(parts), 2.0)
-            d = np.hypot(ego_path[:, None, 0] - path[None, :, 0], ego_path[:, None, 1] - path[None, :, 1])
-            close = d < radius_m + 0.5 * obj.width_m
-            if not close.any():
-                continue
-            i, j = np.argwhere(close)[0]
-            if len(stops) and _stops_first(path, j, stops, obj):
-                continue
-            dist = max(float(cumulative_length(path)[j]) - 0.5 * obj.length_m, 0.0)
-            arrival = dist / speed if speed > 0.1 else (0.0 if dist <= radius_m else math.inf)
-            out.append((obj.object_id, float(ego_s[i]), dist, arrival, float(clear[i])))
+            hit = path_conflict(ego_path, ego_s, clear, path, obj, speed, radius_m, stops)
+            if hit is not None:
+                out.append(hit)
     return out
 
 

@@ -15,11 +15,11 @@ from annieway_gym.world.road_graph import MATCHABLE_KINDS, RoadGraph
 from envs.maps import graph_from_text, intersection_rndf
 from fsm_baseline.managers.traffic import (
     _lane_index,
-    _stops_first,
     conflicts_with,
     ego_clear_times,
     predicted_paths,
 )
+from tests.fsm_baseline.managers.conflict_reference import path_conflict
 
 
 @pytest.fixture(scope="module", params=["priority", "all_way_stop"])
@@ -100,16 +100,9 @@ def all_conflicts(ego_path: np.ndarray, clear: np.ndarray, graph: RoadGraph, obj
     for obj in objects:
         speed = max(obj.speed_mps, 0.0)
         for path in predicted_paths(graph, obj, max(speed * horizon_s, 2.0 * radius_m)):
-            d = np.hypot(ego_path[:, None, 0] - path[None, :, 0], ego_path[:, None, 1] - path[None, :, 1])
-            close = d < radius_m + 0.5 * obj.width_m
-            if not close.any():
-                continue
-            i, j = np.argwhere(close)[0]
-            if len(stops) and _stops_first(path, j, stops, obj):
-                continue
-            dist = max(float(cumulative_length(path)[j]) - 0.5 * obj.length_m, 0.0)
-            arrival = dist / speed if speed > 0.1 else (0.0 if dist <= radius_m else math.inf)
-            out.append((obj.object_id, float(ego_s[i]), dist, arrival, float(clear[i])))
+            hit = path_conflict(ego_path, ego_s, clear, path, obj, speed, radius_m, stops)
+            if hit is not None:
+                out.append(hit)
     return out
 
 
