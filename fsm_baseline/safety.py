@@ -25,6 +25,7 @@ import numpy as np
 
 from annieway_gym.types import Pose2D, TrackedObject, Trajectory, WorldSnapshot
 from annieway_gym.world.geometry import FloatArray, cumulative_length
+from fsm_baseline import safety_kernels as kernels
 from fsm_baseline.context import PlannerContext, controlled_stop
 from fsm_baseline.managers.traffic import predicted_path
 from fsm_baseline.planning.collision_check import LowLevelCollisionCheck, _boxes, boxes_overlap, shifted
@@ -91,6 +92,7 @@ class LanePath:
     seg_len2_list: list[float]
     seg_list: list[list[float]]
     signed_zero: bool  # a coordinate is -0.0: interpolate with np.interp itself (LaneTables)
+    seg_table: FloatArray  # rows of ``safety_kernels.SEG_*``: segment starts, vectors, squared lengths, stations
 
     @classmethod
     def of(cls, path: FloatArray, stations_m: FloatArray | None = None) -> LanePath:
@@ -111,8 +113,12 @@ class LanePath:
         keys = np.zeros(len(path), dtype=np.complex128)
         keys.imag = stations
         signed_zero = bool(np.signbit(path[path == 0.0]).any())
+        seg_table = np.empty((6, len(seg)))
+        seg_table[kernels.SEG_AX:kernels.SEG_AY + 1] = a.T
+        seg_table[kernels.SEG_SX:kernels.SEG_SY + 1] = seg.T
+        seg_table[kernels.SEG_LEN2], seg_table[kernels.SEG_STATION] = seg_len2, stations[:-1]
         return cls(path, stations, a, seg, seg_len2, table, keys, stations.tolist(), seg_len2.tolist(),
-                   seg.tolist(), signed_zero)
+                   seg.tolist(), signed_zero, seg_table)
 
     @property
     def length_m(self) -> float:
@@ -120,15 +126,9 @@ class LanePath:
 
     def project(self, x_m: float, y_m: float) -> tuple[float, float, float]:
         """(distance, station, heading) of the closest point: the arithmetic of
-        :func:`annieway_gym.world.geometry.project_on_polyline`, the same floats."""
-        p = np.array([x_m, y_m])
-        seg, seg_len2 = self.seg, self.seg_len2
-        t = np.minimum(np.maximum(np.einsum("ij,ij->i", p - self.a, seg) / seg_len2, 0.0), 1.0)
-        closest = self.a + seg * t[:, None]
-        dist = np.hypot(*(p - closest).T)
-        i = int(np.argmin(dist))
-        station = float(self.stations[i] + t[i] * math.sqrt(seg_len2[i]))
-        return float(dist[i]), station, math.atan2(seg[i, 1], seg[i, 0])
+        :func:`annieway_gym.world.geometry.project_on_polyline`, the same floats
+        (:func:`fsm_baseline.safety_kernels.project_lanes`)."""
+        return kernels.project_lane(self.seg_table, 0, len(self.seg_len2_list), x_m, y_m)
 
     def locate(self, x_m: float, y_m: float) -> float:
         """Arc length of the closest point (the first of equally near segments)."""
@@ -137,51 +137,34 @@ class LanePath:
         return self.project(x_m, y_m)[1]
 
 
-_Segments = tuple[list[int], np.ndarray, FloatArray, FloatArray, FloatArray]
-_last_segments: list[tuple[tuple[LanePath, ...], _Segments]] = []
+_last_segments: list[tuple[tuple[LanePath, ...], tuple[FloatArray, np.ndarray, np.ndarray]]] = []
 
 
-def _segments_end_to_end(lanes: Sequence[LanePath]) -> _Segments:
-    """Per lane its segment count, and the segments' owners, starts, vectors and squared lengths
-    end to end; those of the last call again when its lanes are the same objects (the cached lane
-    paths last many cycles, and a :class:`LanePath` never changes)."""
+def _segments_end_to_end(lanes: Sequence[LanePath]) -> tuple[FloatArray, np.ndarray, np.ndarray]:
+    """The lanes' segment tables end to end and each lane's first and end column; those of the last
+    call again when its lanes are the same objects (the cached lane paths last many cycles, and a
+    :class:`LanePath` never changes)."""
     if _last_segments and len(_last_segments[0][0]) == len(lanes) and \
             all(a is b for a, b in zip(_last_segments[0][0], lanes, strict=True)):
         return _last_segments[0][1]
-    counts = [len(lane.seg_len2_list) for lane in lanes]
-    out = (counts, np.repeat(np.arange(len(lanes)), counts), np.concatenate([lane.a for lane in lanes]),
-           np.concatenate([lane.seg for lane in lanes]), np.concatenate([lane.seg_len2 for lane in lanes]))
+    counts = np.array([len(lane.seg_len2_list) for lane in lanes], dtype=np.int64)
+    hi = np.cumsum(counts)
+    out = (np.concatenate([lane.seg_table for lane in lanes], axis=1), hi - counts, hi)
     _last_segments[:] = [(tuple(lanes), out)]
     return out
 
 
 def project_many(lanes: Sequence[LanePath], points: Sequence[tuple[float, float]]) -> list[tuple[float, float, float]]:
-    """``lanes[k].project(*points[k])`` for every k, all segments measured in one array pass.
-
-    Row by row the arithmetic of :meth:`LanePath.project` (and its choice among equally near
-    segments, the first), so the same floats; the choice per lane and the station in Python
-    floats (``list.index`` of the ``min``: the first nearest).
-    """
+    """``lanes[k].project(*points[k])`` for every k, in one compiled call
+    (:func:`fsm_baseline.safety_kernels.project_lanes`): the same floats."""
     if not lanes:
         return []
     if len(lanes) == 1:
         return [lanes[0].project(*points[0])]
-    counts, owner, a, seg, seg_len2 = _segments_end_to_end(lanes)
-    p = np.asarray(points, dtype=np.float64)[owner]
-    t = np.minimum(np.maximum(np.einsum("ij,ij->i", p - a, seg) / seg_len2, 0.0), 1.0)
-    closest = a + seg * t[:, None]
-    dist = np.hypot(*(p - closest).T).tolist()
-    along = t.tolist()
-    out = []
-    start = 0
-    for lane, n in zip(lanes, counts, strict=True):
-        near = dist[start:start + n]
-        i = near.index(min(near))
-        station = lane.stations_list[i] + along[start + i] * math.sqrt(lane.seg_len2_list[i])
-        dx, dy = lane.seg_list[i]
-        out.append((near[i], station, math.atan2(dy, dx)))
-        start += n
-    return out
+    table, lo, hi = _segments_end_to_end(lanes)
+    xy = np.array(points, dtype=np.float64)
+    out = kernels.project_lanes(table, lo, hi, xy[:, 0].copy(), xy[:, 1].copy())
+    return list(zip(*out.tolist(), strict=True))
 
 
 class LaneTables:
@@ -198,7 +181,10 @@ class LaneTables:
 
     def __init__(self, lanes: Sequence[LanePath]) -> None:
         self.lanes = tuple(lanes)
-        self._exact = not any(lane.signed_zero for lane in lanes)
+        self.exact = not any(lane.signed_zero for lane in lanes)  # see :meth:`at`
+        counts = np.array([len(lane.keys) for lane in lanes], dtype=np.int64)
+        self.hi = np.cumsum(counts)  # each lane's rows of ``table``: ``lo[n]:hi[n]``
+        self.lo = self.hi - counts
         if len(lanes) == 1:
             self.table, self.keys = lanes[0].table, lanes[0].keys
         else:
@@ -211,7 +197,7 @@ class LaneTables:
 
     def at(self, lane: np.ndarray, station_m: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(x, y) at ``station_m`` (T, L) on the lanes ``lane`` (L,); every station lies within its lane's."""
-        if not self._exact:
+        if not self.exact:
             x, y = np.empty(np.shape(station_m)), np.empty(np.shape(station_m))
             for c, k in enumerate(lane.tolist()):
                 path, st = self.lanes[k].path, self.lanes[k].stations
@@ -242,18 +228,7 @@ class ObjectPrediction:
                  lanes: Mapping[int, LanePath | FloatArray] | None = None,
                  stations_m: Mapping[int, float] | None = None, tables: LaneTables | None = None) -> None:
         """``tables``: the :class:`LaneTables` of an earlier prediction, used again if its lanes are these."""
-        t = np.asarray(times_s, dtype=np.float64)[:, None]
-        state = np.array([(o.speed_mps, o.pose.x_m, o.pose.y_m, o.pose.yaw_rad, math.cos(o.pose.yaw_rad),
-                           math.sin(o.pose.yaw_rad)) for o in objects], dtype=np.float64).reshape(-1, 6)
-        speed = state[:, 0]
-        dist = speed * t
-        accel = [o.accel_mps2 for o in objects]
-        if any(a < 0 for a in accel):
-            a = np.array(accel, dtype=np.float64)
-            dist = np.where(a < 0, np.maximum(0.0, speed * t + 0.5 * a * t * t), dist)
-        self.yaw0 = state[:, 3]
-        self.x = state[:, 1] + state[:, 4] * dist
-        self.y = state[:, 2] + state[:, 5] * dist
+        t = np.asarray(times_s, dtype=np.float64)
         cols, paths, starts = [], [], []
         for m, o in enumerate(objects):
             lane = None if lanes is None else lanes.get(o.object_id)
@@ -265,16 +240,37 @@ class ObjectPrediction:
             cols.append(m)
             paths.append(lane)
             starts.append(lane.locate(o.pose.x_m, o.pose.y_m) if s0 is None else s0)
-        self._cols = cols
-        self._yaw: FloatArray | None = None
         self.tables = tables
-        if cols:
-            if tables is None or not tables.same_lanes(paths):
-                self.tables = LaneTables(paths)
-            self._lane = np.arange(len(cols))
-            self._length = np.array([lane.stations_list[-1] for lane in paths])
-            self._station = np.minimum(np.maximum(np.array(starts) + dist[:, cols], 0.0), self._length)
-            self.x[:, cols], self.y[:, cols] = self._tables().at(self._lane, self._station)
+        if cols and (tables is None or not tables.same_lanes(paths)):
+            self.tables = LaneTables(paths)
+        state = np.array([(o.speed_mps, o.pose.x_m, o.pose.y_m, o.pose.yaw_rad, math.cos(o.pose.yaw_rad),
+                           math.sin(o.pose.yaw_rad), o.accel_mps2) for o in objects], dtype=np.float64).reshape(-1, 7)
+        self.yaw0 = state[:, 3]
+        self._yaw: FloatArray | None
+        if not cols or self._tables().exact:
+            lane_of = np.full(len(objects), -1, dtype=np.int64)
+            lane_of[cols] = np.arange(len(cols))
+            start = np.zeros(len(objects))
+            start[cols] = starts
+            tab = self.tables
+            table, lo, hi = (tab.table, tab.lo, tab.hi) if cols and tab is not None else (_NO_TABLE, _NO_ROWS, _NO_ROWS)
+            self.x, self.y, self._yaw = kernels.predict(t, state.T.copy(), lane_of, start, table, lo, hi)
+            return
+        # a lane coordinate of -0.0 (see :class:`LaneTables`): the array form, with np.interp per lane
+        t = t[:, None]
+        speed = state[:, 0]
+        dist = speed * t
+        if (state[:, 6] < 0).any():
+            a = state[:, 6]
+            dist = np.where(a < 0, np.maximum(0.0, speed * t + 0.5 * a * t * t), dist)
+        self.x = state[:, 1] + state[:, 4] * dist
+        self.y = state[:, 2] + state[:, 5] * dist
+        self._cols = cols
+        self._yaw = None
+        self._lane = np.arange(len(cols))
+        self._length = np.array([lane.stations_list[-1] for lane in paths])
+        self._station = np.minimum(np.maximum(np.array(starts) + dist[:, cols], 0.0), self._length)
+        self.x[:, cols], self.y[:, cols] = self._tables().at(self._lane, self._station)
 
     def _tables(self) -> LaneTables:
         assert self.tables is not None
@@ -282,16 +278,19 @@ class ObjectPrediction:
 
     @property
     def yaw(self) -> FloatArray:
-        """Headings (T, M), computed once when first needed."""
+        """Headings (T, M) (computed with the centres, or in the array form when first needed)."""
         if self._yaw is None:
             yaw = np.broadcast_to(self.yaw0, self.x.shape).copy()
             cols = self._cols
-            if cols:
-                xa, ya = self._tables().at(self._lane, np.minimum(self._station + 0.5, self._length))
-                dx, dy = xa - self.x[:, cols], ya - self.y[:, cols]
-                yaw[:, cols] = np.where(np.hypot(dx, dy) > 1e-6, np.arctan2(dy, dx), self.yaw0[cols])
+            xa, ya = self._tables().at(self._lane, np.minimum(self._station + 0.5, self._length))
+            dx, dy = xa - self.x[:, cols], ya - self.y[:, cols]
+            yaw[:, cols] = np.where(np.hypot(dx, dy) > 1e-6, np.arctan2(dy, dx), self.yaw0[cols])
             self._yaw = yaw
         return self._yaw
+
+
+_NO_TABLE = np.zeros((5, 0))
+_NO_ROWS = np.zeros(0, dtype=np.int64)
 
 
 def predict_objects(objects: Sequence[TrackedObject], times_s: FloatArray,
@@ -585,6 +584,25 @@ def _standing(traj: Trajectory, pose: Pose2D) -> Trajectory:
                       start_time_s=traj.start_time_s)
 
 
+class _Prediction(NamedTuple):
+    """The objects' predicted footprints over the check's horizon: centres and headings (T, M), half
+    extents (M,), and each footprint's circumradius (M,)."""
+
+    x: FloatArray
+    y: FloatArray
+    yaw: FloatArray
+    half_length_m: FloatArray
+    half_width_m: FloatArray
+    radius_m: FloatArray
+
+
+_NO_SHIFTS = np.zeros(0)
+
+
+def _f64(a: FloatArray) -> FloatArray:
+    return np.asarray(a, dtype=np.float64)
+
+
 class CollisionCheckStage:
     """Callable stage for :class:`fsm_baseline.planner.AnnieWayPlanner` (``collision_check=``).
 
@@ -603,8 +621,11 @@ class CollisionCheckStage:
         self._lanes: dict[int, LanePath] = {}  # object id -> its last predicted lane path
         self._cut_at_stop: set[int] = set()  # object ids whose path ends at a stop line
         self._tables: LaneTables | None = None  # the last prediction's lanes, end to end
+        self._last_prediction: tuple[tuple[tuple[TrackedObject, ...], tuple[LanePath, ...], tuple[float, ...]],
+                                     _Prediction] | None = None
         self._stops_graph: object | None = None
         self._times = np.arange(0.0, self.params.horizon_s + 1e-9, self.params.time_step_s)
+        self._shifts = np.array(self.params.lateral_shifts_m, dtype=np.float64).reshape(-1)
         self.last_action = "keep"
         self.last_candidates = 0  # objects the reach filter let through this cycle (their lanes known)
 
@@ -685,40 +706,49 @@ class CollisionCheckStage:
                 ) -> tuple[str, Trajectory, tuple[float | None, int | None]]:
         """``check``'s decision without an area: keep, the first free shift, or a stop.
 
-        The objects' footprints are predicted once (:class:`ObjectPrediction`) and the trajectory's
-        overlaps found by :class:`TrajectoryOverlaps`, then, if it has any, those of all lateral
-        shifts in one pass. When one of the trajectory's overlaps survives every shift
-        (:func:`overlap_survives_shifts`), the shifts, which would all conflict, are not tried:
-        the answer is the stop. The first overlap alone (:meth:`TrajectoryOverlaps.first_overlap`)
-        decides a stop when no shift is allowed or it survives every shift: the conflict is that
-        first overlap either way, and any one surviving overlap suffices. Otherwise all overlaps
-        are found as before.
+        The objects' footprints are predicted once per cycle (:class:`ObjectPrediction`), and one
+        compiled pass (:func:`fsm_baseline.safety_kernels.decide`) finds the trajectory's first
+        overlap, then, unless one of its overlaps survives every shift (a stop, see
+        :func:`overlap_survives_shifts`), the first lateral shift without any: the decision of
+        :class:`TrajectoryOverlaps` and ``check``'s box test on the same pairs.
         """
         times = self._times
-        pred = ObjectPrediction(objects, times, lanes, stations, self._tables)
+        pred = self._prediction(objects, lanes, stations)
+        params, margin = checker.vehicle, self.params.object_margin_m
+        e_hl, e_hw = 0.5 * params.length_m + margin, 0.5 * params.width_m + margin
+        x, y, yaw, plain = kernels.ego_samples(times, _f64(traj.t_s), _f64(traj.x_m), _f64(traj.y_m),
+                                               _f64(traj.yaw_rad))
+        if not plain:  # a heading step of pi or more: np.unwrap's corrections
+            yaw = np.interp(times, traj.t_s, np.unwrap(traj.yaw_rad))
+        reach = np.hypot(e_hl, e_hw) + pred.radius_m + BOUND_EPS_M  # TrajectoryOverlaps' circle bound
+        shifts = self.params.lateral_shifts_m if allow_shift else ()
+        k, m, free = kernels.decide(x, y, yaw, params.rear_axle_to_centre_m, e_hl, e_hw, pred.x, pred.y, pred.yaw,
+                                    pred.half_length_m, pred.half_width_m, reach,
+                                    self._shifts if allow_shift else _NO_SHIFTS, BOUND_EPS_M)
+        if k < 0:
+            return "keep", traj, (None, None)
+        conflict = (float(times[k]), objects[m].object_id)
+        if free >= 0:
+            return "shift", shifted(traj, shifts[free]), conflict
+        return "stop", checker.stop_profile(traj, conflict[0]), conflict
+
+    def _prediction(self, objects: list[TrackedObject], lanes: Mapping[int, LanePath], stations: Mapping[int, float]
+                    ) -> _Prediction:
+        """The objects' footprints over the horizon, once per cycle (the stop-only states check up to
+        three trajectories against them)."""
+        key = (tuple(objects), tuple(lanes.values()), tuple(stations.values()))
+        last = self._last_prediction
+        if last is not None and len(last[0][0]) == len(objects) and \
+                all(a is b for a, b in zip(last[0][0], key[0], strict=True)) and \
+                all(a is b for a, b in zip(last[0][1], key[1], strict=True)) and last[0][2] == key[2]:
+            return last[1]
+        pred = ObjectPrediction(objects, self._times, lanes, stations, self._tables)
         self._tables = pred.tables
         hl = np.array([0.5 * o.length_m for o in objects])
         hw = np.array([0.5 * o.width_m for o in objects])
-        scene = TrajectoryOverlaps(traj, times, pred, hl, hw, checker.vehicle, self.params.object_margin_m)
-        shifts = self.params.lateral_shifts_m if allow_shift else ()
-        first = scene.first_overlap()
-        if first is None:
-            return "keep", traj, (None, None)
-        if first is not ...:
-            conflict = (float(times[first[0]]), objects[first[1]].object_id)
-            if not shifts or survives_shifts_scalar(*scene.pair_floats(*first), max(abs(d) for d in shifts)):
-                return "stop", checker.stop_profile(traj, conflict[0]), conflict
-        k, m = scene.pairs((0.0,))[0]
-        if not len(k):
-            return "keep", traj, (None, None)
-        conflict = (float(times[k[0]]), objects[int(m[0])].object_id)
-        # an overlap no shift within the lane can undo: every shift conflicts, so the check stops
-        if shifts and not overlap_survives_shifts(scene.ego_boxes(k), scene.object_boxes(k, m),
-                                                  max(abs(d) for d in shifts)):
-            for shift, (k_shifted, _) in zip(shifts, scene.pairs(shifts), strict=True):
-                if not len(k_shifted):
-                    return "shift", shifted(traj, shift), conflict
-        return "stop", checker.stop_profile(traj, conflict[0]), conflict
+        out = _Prediction(pred.x, pred.y, pred.yaw, hl, hw, np.hypot(hl, hw))
+        self._last_prediction = (key, out)
+        return out
 
     def _lane_of(self, ctx: PlannerContext, obj: TrackedObject, reach_m: float, stops: FloatArray,
                  projected: tuple[LanePath, tuple[float, float, float]] | None = None) -> tuple[LanePath, float] | None:
@@ -774,16 +804,12 @@ class CollisionCheckStage:
         """
         assert ctx.graph is not None
         p, v = self.params, checker.vehicle
-        ex, ey = traj.x_m, traj.y_m
-        ego_half_seg = 0.5 * float(np.hypot(np.diff(ex), np.diff(ey)).max()) if len(ex) > 1 else 0.0
-        ego_radius = (math.hypot(0.5 * v.length_m + p.object_margin_m, 0.5 * v.width_m + p.object_margin_m)
-                      + max((abs(x) for x in p.lateral_shifts_m), default=0.0) + abs(v.rear_axle_to_centre_m)
-                      + ego_half_seg + 1e-6)
-        reach = np.array([(o.pose.x_m, o.pose.y_m,
-                         ego_radius + math.hypot(0.5 * o.length_m, 0.5 * o.width_m) + abs(o.speed_mps) * p.horizon_s
-                         + 1.0) for o in near])  # x, y, how far away it can still reach a footprint
-        gap = np.hypot(ex[None, :] - reach[:, 0:1], ey[None, :] - reach[:, 1:2]).min(axis=1)
-        far = (gap > reach[:, 2]).tolist()
+        ego_base = (math.hypot(0.5 * v.length_m + p.object_margin_m, 0.5 * v.width_m + p.object_margin_m)
+                    + max((abs(x) for x in p.lateral_shifts_m), default=0.0) + abs(v.rear_axle_to_centre_m))
+        reach = np.array([(o.pose.x_m, o.pose.y_m, math.hypot(0.5 * o.length_m, 0.5 * o.width_m),
+                           abs(o.speed_mps) * p.horizon_s) for o in near]).T  # x, y, radius, travel
+        far = kernels.beyond_reach(np.asarray(traj.x_m, dtype=np.float64), np.asarray(traj.y_m, dtype=np.float64),
+                                   ego_base, reach.copy()).tolist()
         lanes: dict[int, LanePath] = {}
         stations: dict[int, float] = {}
         stops = self._stop_points(ctx)

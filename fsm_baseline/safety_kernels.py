@@ -1,0 +1,355 @@
+"""Compiled loops of the collision check stage (:mod:`fsm_baseline.safety`).
+
+The stage runs every cycle with traffic: the objects' projections onto their cached lane paths,
+their predicted centres and headings at every time of the horizon, and the box test of every
+(time, object) pair the circle bound lets through, for the trajectory and each lateral shift. In
+numpy these were some forty array calls a cycle on arrays of a few hundred elements, half the
+planner's cycle, nearly all of it per-call overhead (measured in ``benchmarks/bench_planner.py``).
+Compiled, each is one call of a few µs.
+
+numba compiles without fast-math, so every operation is the IEEE operation of the array form it
+replaces, in the same order (``np.interp``'s ``slope * (s - s_j) + x_j``, the corners
+``c + cos * lx - sin * ly``, the projections ``x * nx + y * ny``, numpy's ``maximum``/``minimum``
+on ties and signed zeros), and ``cos``, ``sin``, ``atan2`` and ``hypot`` are the C library's, as
+numpy's are for float64 on this platform: ``tests/fsm_baseline/test_safety_kernels.py`` checks each
+kernel against the form it replaced. The kernels are compiled on first use and cached next to this
+file; :func:`warm_up` loads them (the planner calls it when it is built, so no cycle compiles).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# rows of a lane segment table (``LanePath.seg_table``, lanes end to end)
+SEG_AX, SEG_AY, SEG_SX, SEG_SY, SEG_LEN2, SEG_STATION = range(6)
+# rows of a lane interpolation table (``LanePath.table``): station, x, y, slope of x, slope of y
+TAB_S, TAB_X, TAB_Y, TAB_SLOPE_X, TAB_SLOPE_Y = range(5)
+
+
+@njit(cache=True)
+def project_lane(seg: np.ndarray, lo: int, hi: int, x_m: float, y_m: float) -> tuple[float, float, float]:
+    """(distance, station, heading) of the point's projection onto segments ``lo:hi`` of ``seg``, as
+    :meth:`fsm_baseline.safety.LanePath.project` computed it in numpy.
+
+    ``t = min(max((p - a) . s / |s|^2, 0), 1)``, the foot ``a + s t``, the distance ``hypot(p - foot)``;
+    the first of equally near segments (``argmin``); the station ``station_i + t sqrt(|s|^2)``.
+    """
+    best = np.inf
+    bi = lo
+    bt = 0.0
+    for i in range(lo, hi):
+        ax, ay, sx, sy = seg[SEG_AX, i], seg[SEG_AY, i], seg[SEG_SX, i], seg[SEG_SY, i]
+        t = ((x_m - ax) * sx + (y_m - ay) * sy) / seg[SEG_LEN2, i]
+        t = t if t >= 0.0 else 0.0  # np.maximum(t, 0.0)
+        t = t if t <= 1.0 else 1.0  # np.minimum(t, 1.0)
+        d = math.hypot(x_m - (ax + sx * t), y_m - (ay + sy * t))
+        if d < best:
+            best, bi, bt = d, i, t
+    return best, seg[SEG_STATION, bi] + bt * math.sqrt(seg[SEG_LEN2, bi]), math.atan2(seg[SEG_SY, bi],
+                                                                                     seg[SEG_SX, bi])
+
+
+@njit(cache=True)
+def project_lanes(seg: np.ndarray, lo: np.ndarray, hi: np.ndarray, x_m: np.ndarray, y_m: np.ndarray
+                  ) -> np.ndarray:
+    """:func:`project_lane` of point ``n`` onto lane ``n`` (segments ``lo[n]:hi[n]``) for every ``n``:
+    rows (distance, station, heading)."""
+    out = np.empty((3, len(lo)))
+    for n in range(len(lo)):
+        out[0, n], out[1, n], out[2, n] = project_lane(seg, lo[n], hi[n], x_m[n], y_m[n])
+    return out
+
+
+@njit(cache=True)
+def _row_at(table: np.ndarray, lo: int, hi: int, station_m: float) -> int:
+    """The last row of ``lo:hi`` whose station is at or before ``station_m`` (``lo`` before the first):
+    ``np.interp``'s interval, as ``searchsorted(..., side="right") - 1`` finds it."""
+    a, b = lo, hi
+    while a < b:
+        mid = (a + b) // 2
+        if station_m < table[TAB_S, mid]:
+            b = mid
+        else:
+            a = mid + 1
+    return a - 1 if a > lo else lo
+
+
+@njit(cache=True)
+def predict(times_s: np.ndarray, state: np.ndarray, lane: np.ndarray, start_m: np.ndarray,
+            table: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Predicted centres x, y and headings (T, M) of :class:`fsm_baseline.safety.ObjectPrediction`.
+
+    ``state`` rows: speed, x, y, yaw, cos yaw, sin yaw, acceleration. ``lane[m]`` is the object's lane
+    (rows ``lo:hi`` of ``table``) or -1 for none, ``start_m[m]`` its station there. The distance is
+    ``v t`` (``max(0, v t + a t^2 / 2)`` when braking); on a lane the station ``min(max(s0 + d, 0),
+    length)`` interpolated, the heading towards the point half a metre further on (the object's own
+    heading where that is within 1e-6 m); off a lane straight along the heading.
+    """
+    n_t, n_obj = len(times_s), state.shape[1]
+    x = np.empty((n_t, n_obj))
+    y = np.empty((n_t, n_obj))
+    yaw = np.empty((n_t, n_obj))
+    for m in range(n_obj):
+        speed, x0, y0, yaw0, c0, s0 = state[0, m], state[1, m], state[2, m], state[3, m], state[4, m], state[5, m]
+        accel = state[6, m]
+        k_lane = lane[m]
+        for k in range(n_t):
+            t = times_s[k]
+            dist = speed * t
+            if accel < 0.0:
+                braked = speed * t + 0.5 * accel * t * t
+                dist = braked if braked > 0.0 else 0.0  # np.maximum(0.0, braked): +0.0 at a tie
+            if k_lane < 0:
+                x[k, m] = x0 + c0 * dist
+                y[k, m] = y0 + s0 * dist
+                yaw[k, m] = yaw0
+                continue
+            a, b = lo[k_lane], hi[k_lane]
+            length = table[TAB_S, b - 1]
+            st = start_m[m] + dist
+            st = st if st >= 0.0 else 0.0  # np.maximum(st, 0.0)
+            st = st if st <= length else length  # np.minimum(st, length)
+            j = _row_at(table, a, b, st)
+            xk = table[TAB_SLOPE_X, j] * (st - table[TAB_S, j]) + table[TAB_X, j]
+            yk = table[TAB_SLOPE_Y, j] * (st - table[TAB_S, j]) + table[TAB_Y, j]
+            x[k, m] = xk
+            y[k, m] = yk
+            ahead = st + 0.5
+            ahead = ahead if ahead <= length else length
+            j = _row_at(table, a, b, ahead)
+            dx = table[TAB_SLOPE_X, j] * (ahead - table[TAB_S, j]) + table[TAB_X, j] - xk
+            dy = table[TAB_SLOPE_Y, j] * (ahead - table[TAB_S, j]) + table[TAB_Y, j] - yk
+            yaw[k, m] = math.atan2(dy, dx) if math.hypot(dx, dy) > 1e-6 else yaw0
+    return x, y, yaw
+
+
+@njit(cache=True)
+def _corners(cx: float, cy: float, c: float, s: float, hl: float, hw: float, out: np.ndarray) -> None:
+    """The four corners (rows x, y), counter-clockwise from the rear right, as ``_boxes`` computes them."""
+    out[0, 0] = cx + c * -hl - s * -hw
+    out[1, 0] = cy + s * -hl + c * -hw
+    out[0, 1] = cx + c * hl - s * -hw
+    out[1, 1] = cy + s * hl + c * -hw
+    out[0, 2] = cx + c * hl - s * hw
+    out[1, 2] = cy + s * hl + c * hw
+    out[0, 3] = cx + c * -hl - s * hw
+    out[1, 3] = cy + s * -hl + c * hw
+
+
+@njit(cache=True)
+def _separated(a: np.ndarray, b: np.ndarray, nx: float, ny: float) -> bool:
+    """Whether axis (nx, ny) separates corner sets ``a`` and ``b`` (the test of ``boxes_overlap``)."""
+    a_lo = a_hi = a[0, 0] * nx + a[1, 0] * ny
+    b_lo = b_hi = b[0, 0] * nx + b[1, 0] * ny
+    for i in range(1, 4):
+        pa = a[0, i] * nx + a[1, i] * ny
+        pb = b[0, i] * nx + b[1, i] * ny
+        a_lo = pa if pa < a_lo else a_lo
+        a_hi = pa if pa > a_hi else a_hi
+        b_lo = pb if pb < b_lo else b_lo
+        b_hi = pb if pb > b_hi else b_hi
+    return not (a_hi >= b_lo and b_hi >= a_lo)
+
+
+@njit(cache=True)
+def _overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """``boxes_overlap`` of one pair: no normal of either rectangle's first two edges separates them."""
+    for corners in (a, b):
+        for e in range(2):
+            ex = corners[0, e + 1] - corners[0, e]
+            ey = corners[1, e + 1] - corners[1, e]
+            if _separated(a, b, -ey, ex):
+                return False
+    return True
+
+
+@njit(cache=True)
+def _survives(ex: float, ey: float, c: float, s: float, ox: float, oy: float, co: float, so: float,
+              e_hl: float, e_hw: float, o_hl: float, o_hw: float, shift_m: float) -> bool:
+    """``overlap_survives_shifts`` of one pair, its half extents already narrowed by the margins."""
+    if not (e_hl > 0.0 and e_hw > 0.0):
+        return False
+    dx, dy = ox - ex, oy - ey
+    lon = dx * c + dy * s
+    lon = lon if lon >= -e_hl else -e_hl  # np.maximum(lon, -e_hl)
+    lon = lon if lon <= e_hl else e_hl  # np.minimum(lon, e_hl)
+    lat = -dx * s + dy * c
+    lat = lat if lat >= -e_hw else -e_hw
+    lat = lat if lat <= e_hw else e_hw
+    qx, qy = ex + c * lon - s * lat, ey + s * lon + c * lat
+    for side in (-shift_m, shift_m):
+        px, py = qx - s * side - ox, qy + c * side - oy
+        if not (abs(px * co + py * so) <= o_hl and abs(-px * so + py * co) <= o_hw):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _first_hit(ex: np.ndarray, ey: np.ndarray, cos_e: np.ndarray, sin_e: np.ndarray, off_m: float,
+               shift_m: float, e_hl: float, e_hw: float, px: np.ndarray, py: np.ndarray, pyaw: np.ndarray,
+               cos_o: np.ndarray, sin_o: np.ndarray, hl: np.ndarray, hw: np.ndarray, reach_m: np.ndarray,
+               start: int, ego: np.ndarray, obj: np.ndarray) -> int:
+    """The first overlapping pair, row-major from flat index ``start`` (time * M + object), or -1.
+
+    The ego's centre is ``TrajectoryOverlaps.centres``' (shifted left by ``shift_m``, then ``off_m``
+    forward); only pairs whose centres are within ``reach_m`` (the circumcircles' bound) are box-tested.
+    ``cos_o``/``sin_o`` cache the objects' heading cosines and sines (NaN: not yet computed).
+    """
+    n_t, n_obj = px.shape
+    for flat in range(start, n_t * n_obj):
+        k, m = flat // n_obj, flat % n_obj
+        c, s = cos_e[k], sin_e[k]
+        cx = ex[k] - s * shift_m + c * off_m
+        cy = ey[k] + c * shift_m + s * off_m
+        if math.hypot(px[k, m] - cx, py[k, m] - cy) > reach_m[m]:
+            continue
+        if math.isnan(cos_o[k, m]):  # the object's heading, for the pairs within the bound only
+            cos_o[k, m] = math.cos(pyaw[k, m])
+            sin_o[k, m] = math.sin(pyaw[k, m])
+        _corners(cx, cy, c, s, e_hl, e_hw, ego)
+        _corners(px[k, m], py[k, m], cos_o[k, m], sin_o[k, m], hl[m], hw[m], obj)
+        if _overlap(ego, obj):
+            return flat
+    return -1
+
+
+@njit(cache=True)
+def decide(ex: np.ndarray, ey: np.ndarray, eyaw: np.ndarray, off_m: float, e_hl: float, e_hw: float,
+           px: np.ndarray, py: np.ndarray, pyaw: np.ndarray, hl: np.ndarray, hw: np.ndarray, reach_m: np.ndarray,
+           shifts_m: np.ndarray, eps_m: float) -> tuple[int, int, int]:
+    """The collision check's decision for one trajectory: ``(time index, object index, shift)`` of
+    ``CollisionCheckStage._decide``.
+
+    ``(-1, -1, -1)``: no overlap (keep). Else the first overlap in row-major order and the index of
+    the first lateral shift of ``shifts_m`` with no overlap at all, -1 when none is tried or free (a
+    stop): shifts are not tried when one overlapping pair survives every shift up to the largest
+    (``overlap_survives_shifts`` with ``eps_m``).
+    """
+    n_obj = px.shape[1]
+    cos_e, sin_e = np.cos(eyaw), np.sin(eyaw)
+    cos_o = np.full(px.shape, np.nan)
+    sin_o = np.full(px.shape, np.nan)
+    ego = np.empty((2, 4))
+    obj = np.empty((2, 4))
+    first = _first_hit(ex, ey, cos_e, sin_e, off_m, 0.0, e_hl, e_hw, px, py, pyaw, cos_o, sin_o, hl, hw, reach_m,
+                       0, ego, obj)
+    if first < 0:
+        return -1, -1, -1
+    k0, m0 = first // n_obj, first % n_obj
+    if not len(shifts_m):
+        return k0, m0, -1
+    widest = 0.0
+    for d in shifts_m:
+        widest = abs(d) if abs(d) > widest else widest
+    hit = first
+    while hit >= 0:  # every overlap of the trajectory: one that no shift can clear decides the stop
+        k, m = hit // n_obj, hit % n_obj
+        c, s = cos_e[k], sin_e[k]
+        if _survives(ex[k] - s * 0.0 + c * off_m, ey[k] + c * 0.0 + s * off_m, c, s, px[k, m], py[k, m],
+                     cos_o[k, m], sin_o[k, m], e_hl - 2.0 * eps_m, e_hw - 2.0 * eps_m, hl[m] - eps_m,
+                     hw[m] - eps_m, widest):
+            return k0, m0, -1
+        hit = _first_hit(ex, ey, cos_e, sin_e, off_m, 0.0, e_hl, e_hw, px, py, pyaw, cos_o, sin_o, hl, hw, reach_m,
+                         hit + 1, ego, obj)
+    for i in range(len(shifts_m)):
+        if _first_hit(ex, ey, cos_e, sin_e, off_m, shifts_m[i], e_hl, e_hw, px, py, pyaw, cos_o, sin_o, hl, hw,
+                      reach_m, 0, ego, obj) < 0:
+            return k0, m0, i
+    return k0, m0, -1
+
+
+@njit(cache=True)
+def _interp(x: float, xp: np.ndarray, fp: np.ndarray) -> float:
+    """``np.interp(x, xp, fp)`` at one point, numpy's arithmetic and special cases (``xp`` ascending,
+    two or more): ``fp[0]`` before the first, ``fp[-1]`` from the last on, ``fp[j]`` on a vertex, else
+    ``slope * (x - xp[j]) + fp[j]`` (from the right end of the interval if that is NaN)."""
+    n = len(xp)
+    if math.isnan(x):
+        return x
+    if x < xp[0]:
+        return fp[0]
+    if x >= xp[n - 1]:
+        return fp[n - 1]
+    a, b = 0, n
+    while a < b:  # the last j with xp[j] <= x
+        mid = (a + b) // 2
+        if x < xp[mid]:
+            b = mid
+        else:
+            a = mid + 1
+    j = a - 1
+    if xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    out = slope * (x - xp[j]) + fp[j]
+    if math.isnan(out):
+        out = slope * (x - xp[j + 1]) + fp[j + 1]
+        if math.isnan(out) and fp[j] == fp[j + 1]:
+            out = fp[j]
+    return out
+
+
+@njit(cache=True)
+def ego_samples(times_s: np.ndarray, t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, yaw_rad: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """The trajectory's x, y and unwrapped heading at ``times_s`` (``np.interp`` of each, the heading
+    ``safety.unwrapped``'s: ``yaw + 0.0`` after the first sample), and whether that unwrapping holds
+    (no heading step of pi or more; else the headings returned are not the unwrapped ones)."""
+    n = len(t_s)
+    uw = np.empty(n)
+    plain = True
+    for i in range(n):
+        uw[i] = yaw_rad[i] if i == 0 else yaw_rad[i] + 0.0
+        if i and not abs(yaw_rad[i] - yaw_rad[i - 1]) < math.pi:
+            plain = False
+    x = np.empty(len(times_s))
+    y = np.empty(len(times_s))
+    yaw = np.empty(len(times_s))
+    for k in range(len(times_s)):
+        t = times_s[k]
+        x[k] = _interp(t, t_s, x_m)
+        y[k] = _interp(t, t_s, y_m)
+        yaw[k] = _interp(t, t_s, uw)
+    return x, y, yaw, plain
+
+
+@njit(cache=True)
+def beyond_reach(x_m: np.ndarray, y_m: np.ndarray, ego_base_m: float, obj: np.ndarray) -> np.ndarray:
+    """Per object (columns of ``obj``: x, y, circumradius, distance it can travel), whether it is farther
+    from every trajectory vertex than it can reach: ``ego_base_m`` plus half the longest trajectory
+    segment plus 1e-6 m is the ego's reach, to which the object's radius, travel and a metre add."""
+    longest = 0.0
+    for i in range(len(x_m) - 1):
+        h = math.hypot(x_m[i + 1] - x_m[i], y_m[i + 1] - y_m[i])
+        longest = h if h > longest else longest
+    ego_radius = ego_base_m + 0.5 * longest + 1e-6
+    far = np.empty(obj.shape[1], dtype=np.bool_)
+    for m in range(obj.shape[1]):
+        reach = ego_radius + obj[2, m] + obj[3, m] + 1.0
+        gap = np.inf
+        for i in range(len(x_m)):
+            d = math.hypot(x_m[i] - obj[0, m], y_m[i] - obj[1, m])
+            gap = d if d < gap else gap
+        far[m] = gap > reach
+    return far
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) every kernel of this module on a tiny case."""
+    seg = np.array([[0.0], [0.0], [1.0], [0.0], [1.0], [0.0]])
+    one = np.zeros(1, dtype=np.int64)
+    project_lane(seg, 0, 1, 0.0, 0.0)
+    project_lanes(seg, one, one + 1, np.zeros(1), np.zeros(1))
+    table = np.array([[0.0, 1.0], [0.0, 1.0], [0.0, 0.0], [1.0, -1.0], [0.0, -1.0]])
+    state = np.array([[1.0, 1.0], [0.0, 0.0], [0.0, 3.0], [0.0, 0.0], [1.0, 1.0], [0.0, 0.0], [0.0, -1.0]])
+    times = np.array([0.0, 0.5])
+    x, y, yaw = predict(times, state, np.array([0, -1], dtype=np.int64), np.zeros(2), table, one,
+                        one + 2)
+    ego_samples(times, times, times, times, times)
+    beyond_reach(times, times, 1.0, np.ones((4, 2)))
+    half = np.ones(2)
+    decide(x[:, 0].copy(), y[:, 0].copy(), yaw[:, 0].copy(), 0.0, 1.0, 1.0, x, y, yaw, half, half, half * 4.0,
+           np.array([0.5, -0.5]), 1e-6)
