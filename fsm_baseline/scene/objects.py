@@ -1,6 +1,6 @@
 """Tracked objects and static obstacles in route coordinates (station along, offset across).
 
-All objects are projected onto the route-ahead polyline at once with numpy, once per cycle;
+All objects are projected onto the route-ahead polyline at once (one compiled scan), once per cycle;
 the states and managers then ask cheap questions: which object leads in my lane, what blocks it.
 """
 
@@ -15,6 +15,7 @@ import numpy as np
 from annieway_gym.types import StaticObstacle, TrackedObject
 from annieway_gym.world.geometry import FloatArray
 from fsm_baseline.array_cache import ReadOnlyArrayCache
+from fsm_baseline.scene import projection_kernels as K
 from fsm_baseline.scene.route_tracker import RouteAhead
 
 
@@ -40,24 +41,13 @@ class ObstacleOnRoute:
 
 @dataclass(frozen=True, slots=True)
 class _Segments:
-    """What projecting points on a polyline needs of it, as separate x and y arrays.
-
-    ``project_points`` works on the x and y planes of (points x segments) arrays rather than on
-    (points x segments x 2) ones: the same element-wise operations in the same order, without the
-    strided broadcasts that cost more than the arithmetic (measured in bench_planner).
-    """
+    """What projecting points on a polyline needs of it: its segment table (rows of
+    :mod:`fsm_baseline.scene.projection_kernels`: starts, vectors, squared lengths at least 1e-12,
+    lengths, headings) and the bounding box of its vertices."""
 
     line: FloatArray
-    ax: FloatArray  # segment starts
-    ay: FloatArray
-    sx: FloatArray  # segment vectors
-    sy: FloatArray
-    seg_len2: FloatArray  # squared segment lengths, at least 1e-12
-    sx_l: list[float]  # the segment vectors, the roots of seg_len2 and the segment headings as lists
-    sy_l: list[float]
-    seg_len: list[float]
-    heading: list[float]
-    lo_x: float  # the bounding box of the vertices
+    table: FloatArray
+    lo_x: float
     lo_y: float
     hi_x: float
     hi_y: float
@@ -68,9 +58,10 @@ class _Segments:
         seg = line[1:] - a
         seg_len2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12)
         lo, hi = line.min(axis=0).tolist(), line.max(axis=0).tolist()
-        sx, sy = seg[:, 0].copy(), seg[:, 1].copy()
-        return cls(line, a[:, 0].copy(), a[:, 1].copy(), sx, sy, seg_len2, sx.tolist(), sy.tolist(),
-                   np.sqrt(seg_len2).tolist(), np.arctan2(sy, sx).tolist(), lo[0], lo[1], hi[0], hi[1])
+        table = np.empty((7, len(seg)))
+        table[K.AX], table[K.AY], table[K.SX], table[K.SY] = a[:, 0], a[:, 1], seg[:, 0], seg[:, 1]
+        table[K.LEN2], table[K.LENGTH], table[K.HEADING] = seg_len2, np.sqrt(seg_len2), np.arctan2(seg[:, 1], seg[:, 0])
+        return cls(line, table, lo[0], lo[1], hi[0], hi[1])
 
 
 _SEGMENTS: ReadOnlyArrayCache[_Segments] = ReadOnlyArrayCache(_Segments.of, size=32)
@@ -93,28 +84,12 @@ def project_points(ahead: RouteAhead, points: FloatArray) -> tuple[FloatArray, F
 
 
 def _project(g: _Segments, stations: FloatArray, points: FloatArray) -> tuple[list[float], list[float], list[float]]:
-    """:func:`project_points` on a polyline's segments, as lists.
-
-    The closest point on every segment and its distance are array work; what follows for the one
-    nearest segment of each point (the first of equally near ones, as ``argmin`` picks it) is a
-    few Python floats per point, the same operations as on arrays.
-    """
-    px, py = points[:, 0:1], points[:, 1:2]  # (N, 1)
-    dot = (px - g.ax) * g.sx + (py - g.ay) * g.sy  # (N, M)
-    t = np.minimum(np.maximum(dot / g.seg_len2, 0.0), 1.0)  # np.clip, less overhead
-    cx, cy = g.ax + t * g.sx, g.ay + t * g.sy  # the closest point on each segment
-    ex, ey = px - cx, py - cy
-    dist = np.hypot(ex, ey)
-    j = dist.argmin(axis=1)
-    rows = np.arange(len(points))
-    t_j, ex_j, ey_j, dist_j = t[rows, j].tolist(), ex[rows, j].tolist(), ey[rows, j].tolist(), dist[rows, j].tolist()
-    station, offset, head = [], [], []
-    sx, sy, seg_len, heading = g.sx_l, g.sy_l, g.seg_len, g.heading
-    for k, i in enumerate(j.tolist()):
-        station.append(float(stations[i]) + t_j[k] * seg_len[i])
-        offset.append(math.copysign(dist_j[k], sx[i] * ey_j[k] - sy[i] * ex_j[k]))
-        head.append(heading[i])
-    return station, offset, head
+    """:func:`project_points` on a polyline's segments, as lists: the nearest segment of each point
+    (the first of equally near ones, as ``argmin`` picks it), in one compiled scan
+    (:func:`fsm_baseline.scene.projection_kernels.project_points`)."""
+    out = K.project_points(g.table, np.asarray(stations, dtype=np.float64), np.ascontiguousarray(points[:, 0]),
+                           np.ascontiguousarray(points[:, 1])).tolist()
+    return out[0], out[1], out[2]
 
 
 def objects_on_route(ahead: RouteAhead, objects: Sequence[TrackedObject], lane_width_m: float,

@@ -1,0 +1,59 @@
+"""Compiled projection of the cycle's objects onto the route-ahead polyline (:mod:`.objects`).
+
+Every cycle with traffic projects about ten objects onto the route ahead's hundred-odd segments.
+As (objects x segments) numpy arrays that was a dozen array calls, about a fifth of the scene
+building (measured in ``benchmarks/bench_planner.py``); compiled it is one call of a few µs.
+numba compiles without fast-math, so the scan does the element-wise operations of the array form
+as the same IEEE operations in the same order (``hypot`` and ``atan2`` are the C library's, as
+numpy's are) and picks the first nearest segment as ``argmin`` does: the same floats
+(``tests/fsm_baseline/scene/test_projection_kernels.py``). :func:`warm_up` loads the kernel before
+the planner's first cycle.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# rows of a segment table (``objects._Segments.table``)
+AX, AY, SX, SY, LEN2, LENGTH, HEADING = range(7)
+
+
+@njit(cache=True)
+def project_points(seg: np.ndarray, stations_m: np.ndarray, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+    """Rows (station, signed offset, segment heading) of each point's projection on the polyline
+    (segments ``seg``, vertex stations ``stations_m``).
+
+    Per segment ``t = min(max((p - a) . s / |s|^2, 0), 1)``, the foot ``a + t s`` and the distance
+    ``hypot(p - foot)``; on the first nearest segment the station ``station_i + t |s|``, the distance
+    signed by the side (``s x (p - foot)``, left positive) and the segment's heading.
+    """
+    n_seg = seg.shape[1]
+    out = np.empty((3, len(x_m)))
+    for n in range(len(x_m)):
+        px, py = x_m[n], y_m[n]
+        best = np.inf
+        bi = 0
+        bt = bex = bey = 0.0
+        for i in range(n_seg):
+            ax, ay, sx, sy = seg[AX, i], seg[AY, i], seg[SX, i], seg[SY, i]
+            t = ((px - ax) * sx + (py - ay) * sy) / seg[LEN2, i]
+            t = t if t >= 0.0 else 0.0  # np.maximum(t, 0.0)
+            t = t if t <= 1.0 else 1.0  # np.minimum(t, 1.0)
+            ex = px - (ax + t * sx)
+            ey = py - (ay + t * sy)
+            d = math.hypot(ex, ey)
+            if d < best:
+                best, bi, bt, bex, bey = d, i, t, ex, ey
+        out[0, n] = stations_m[bi] + bt * seg[LENGTH, bi]
+        out[1, n] = math.copysign(best, seg[SX, bi] * bey - seg[SY, bi] * bex)
+        out[2, n] = seg[HEADING, bi]
+    return out
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) the kernel on a tiny case."""
+    seg = np.array([[0.0], [0.0], [1.0], [0.0], [1.0], [1.0], [0.0]])
+    project_points(seg, np.array([0.0, 1.0]), np.zeros(1), np.ones(1))
