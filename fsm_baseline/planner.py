@@ -20,6 +20,7 @@ from annieway_gym.types import EpisodeInit, OperatorSignal, Trajectory, TurnSign
 from fsm_baseline.context import PlannerContext, controlled_stop
 from fsm_baseline.hsm.engine import Chart, Machine, TransitionRecord
 from fsm_baseline.hsm.events import EvError, EvMissionLoaded, EvPause, EvProcess, EvRun
+from fsm_baseline.kernels import warm_up
 from fsm_baseline.params import PlannerParams
 from fsm_baseline.scene.scene import build_scene
 
@@ -51,6 +52,7 @@ class AnnieWayPlanner:
     low_level_check: bool = True
 
     def __post_init__(self) -> None:
+        warm_up()  # the compiled loops are ready before the first cycle (fsm_baseline.kernels)
         if self.collision_check is None and self.low_level_check:
             from fsm_baseline.safety import CollisionCheckStage
 

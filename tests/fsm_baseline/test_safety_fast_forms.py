@@ -17,18 +17,19 @@ from annieway_gym.world.geometry import FloatArray, cumulative_length
 from fsm_baseline.planning.collision_check import LowLevelCollisionCheck, _boxes, boxes_overlap
 from fsm_baseline.planning.params import LowLevelCheckParams, VehicleParams
 from fsm_baseline.safety import (
-    Boxes,
     LanePath,
-    LaneTables,
     ObjectPrediction,
-    TrajectoryOverlaps,
     _until_stop_line,
-    overlap_survives_shifts,
     predict_objects,
     project_many,
-    unwrapped,
 )
 from tests.fsm_baseline import safety_reference as ref
+from tests.fsm_baseline.safety_array_forms import (
+    Boxes,
+    TrajectoryOverlaps,
+    overlap_survives_shifts,
+    unwrapped,
+)
 
 TIMES = np.arange(0.0, 6.0 + 1e-9, 0.1)
 
@@ -36,30 +37,6 @@ TIMES = np.arange(0.0, 6.0 + 1e-9, 0.1)
 def _bits(a: FloatArray) -> np.ndarray:
     """The bytes of the floats: equal only if bit for bit equal (the sign of a zero included)."""
     return np.ascontiguousarray(a, dtype=np.float64).view(np.int64)
-
-
-def _stations_with_ties(rng: np.random.Generator, lane: LanePath, n: int) -> FloatArray:
-    """Random stations within the lane, a third of them exactly on vertices (both ends included)."""
-    s = rng.uniform(0.0, lane.length_m, n)
-    on_vertex = rng.random(n) < 0.33
-    s[on_vertex] = rng.choice(lane.stations, int(on_vertex.sum()))
-    s[:2] = 0.0, lane.length_m
-    return s
-
-
-def test_lane_tables_interpolate_as_np_interp() -> None:
-    rng = np.random.default_rng(11)
-    for _ in range(100):
-        lanes = [LanePath.of(ref.random_path(rng, int(rng.integers(2, 40)))) for _ in range(int(rng.integers(1, 8)))]
-        if rng.random() < 0.2:  # a lane through the origin, one coordinate -0.0 (np.interp keeps its sign)
-            path = ref.random_path(rng, 6)
-            path[2] = (-0.0, 0.0)
-            lanes[0] = LanePath.of(path)
-        s = np.column_stack([_stations_with_ties(rng, lane, 61) for lane in lanes])
-        x, y = LaneTables(lanes).at(np.arange(len(lanes)), s)
-        for c, lane in enumerate(lanes):
-            assert np.array_equal(_bits(x[:, c]), _bits(np.interp(s[:, c], lane.stations, lane.path[:, 0])))
-            assert np.array_equal(_bits(y[:, c]), _bits(np.interp(s[:, c], lane.stations, lane.path[:, 1])))
 
 
 def test_locate_on_the_first_vertex_and_projections_of_vertices() -> None:

@@ -18,13 +18,15 @@ import pytest
 from fsm_baseline.planning.collision_check import _boxes, boxes_overlap
 from fsm_baseline.planning.params import LowLevelCheckParams, VehicleParams
 from fsm_baseline.safety import (
+    LanePath,
+    project_many,
+)
+from tests.fsm_baseline.safety_array_forms import (
     SCALAR_TOL_M,
     Boxes,
-    LanePath,
     TrajectoryOverlaps,
     boxes_apart_scalar,
     overlap_survives_shifts,
-    project_many,
     survives_shifts_scalar,
 )
 from tests.fsm_baseline.safety_reference import random_path

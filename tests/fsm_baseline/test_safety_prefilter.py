@@ -25,18 +25,20 @@ from fsm_baseline.planning.collision_check import LowLevelCollisionCheck, _boxes
 from fsm_baseline.planning.collision_check import predict_objects as shapely_predict
 from fsm_baseline.planning.params import LowLevelCheckParams, VehicleParams
 from fsm_baseline.safety import (
-    Boxes,
     CollisionCheckStage,
     LanePath,
     ObjectPrediction,
-    TrajectoryOverlaps,
-    covering_discs,
-    overlap_survives_shifts,
     predict_objects,
     project_many,
 )
 from tests.conftest import NQE_MDFS, NQE_RNDF
 from tests.fsm_baseline.planner_loop import run
+from tests.fsm_baseline.safety_array_forms import (
+    Boxes,
+    TrajectoryOverlaps,
+    covering_discs,
+    overlap_survives_shifts,
+)
 from tests.fsm_baseline.safety_reference import random_path
 
 TIMES = np.arange(0.0, 6.0 + 1e-9, 0.1)

@@ -1,0 +1,120 @@
+"""The collision check's compiled loops give what the array forms they replaced give.
+
+``decide`` against the array-form decision (:mod:`tests.fsm_baseline.safety_array_forms`, itself
+tested against the check's box test on every pair), pair for pair; the projections, the ego's
+samples and the reach filter against their numpy forms, bit for bit; on random scenes with ties
+(points on vertices, repeated vertices, wrapped headings, times beyond the trajectory's end).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from annieway_gym.world.geometry import FloatArray
+from fsm_baseline import kernels, safety_kernels
+from fsm_baseline.planning.params import LowLevelCheckParams, VehicleParams
+from fsm_baseline.safety import BOUND_EPS_M, LanePath
+from tests.fsm_baseline.safety_array_forms import decision, unwrapped
+from tests.fsm_baseline.safety_reference import random_path
+from tests.fsm_baseline.test_safety_fast_forms import TIMES, _overlap_scene, _traj
+
+
+def _bits(a: FloatArray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64).view(np.int64)
+
+
+def _numpy_project(lane: LanePath, x_m: float, y_m: float) -> tuple[float, float, float]:
+    """``LanePath.project`` as it was in numpy."""
+    p = np.array([x_m, y_m])
+    t = np.minimum(np.maximum(np.einsum("ij,ij->i", p - lane.a, lane.seg) / lane.seg_len2, 0.0), 1.0)
+    closest = lane.a + lane.seg * t[:, None]
+    dist = np.hypot(*(p - closest).T)
+    i = int(np.argmin(dist))
+    station = float(lane.stations[i] + t[i] * math.sqrt(lane.seg_len2[i]))
+    return float(dist[i]), station, math.atan2(lane.seg[i, 1], lane.seg[i, 0])
+
+
+def test_lane_projection_is_the_array_form() -> None:
+    rng = np.random.default_rng(31)
+    for _ in range(300):
+        lane = LanePath.of(random_path(rng, int(rng.integers(2, 40))))
+        k = int(rng.integers(len(lane.path)))
+        for x, y in ((float(lane.path[k, 0]), float(lane.path[k, 1])),  # on a vertex: two segments tie
+                     tuple(lane.path[k] + rng.normal(0.0, 3.0, 2))):
+            got = lane.project(x, y)
+            assert np.array_equal(_bits(np.array(got)), _bits(np.array(_numpy_project(lane, x, y))))
+
+
+@pytest.mark.parametrize(("offset_m", "shifts"), [(0.0, True), (0.0, False), (1.3, True)])
+def test_decision_is_the_array_form_decision(offset_m: float, shifts: bool) -> None:
+    """The first overlap, and the first free shift unless an overlap survives every shift."""
+    rng = np.random.default_rng(32)
+    params = LowLevelCheckParams()
+    vehicle = VehicleParams(length_m=4.8, width_m=1.8, wheelbase_m=2.8, rear_overhang_m=2.4 - offset_m)
+    shifts_m = params.lateral_shifts_m if shifts else ()
+    e_hl, e_hw = 0.5 * vehicle.length_m + params.object_margin_m, 0.5 * vehicle.width_m + params.object_margin_m
+    seen = set()
+    for _ in range(400):
+        traj, pred, hl, hw = _overlap_scene(rng, vehicle)
+        expected = decision(traj, TIMES, pred, hl, hw, vehicle, params.object_margin_m, shifts_m)
+        x, y, yaw, plain = safety_kernels.ego_samples(TIMES, traj.t_s, traj.x_m, traj.y_m, traj.yaw_rad)
+        if not plain:
+            yaw = np.interp(TIMES, traj.t_s, np.unwrap(traj.yaw_rad))
+        reach = np.hypot(e_hl, e_hw) + np.hypot(hl, hw) + BOUND_EPS_M
+        got = safety_kernels.decide(x, y, yaw, vehicle.rear_axle_to_centre_m, e_hl, e_hw, pred.x, pred.y, pred.yaw,
+                                    hl, hw, reach, np.array(shifts_m, dtype=np.float64), BOUND_EPS_M)
+        assert got == expected
+        seen.add("keep" if got[0] < 0 else "shift" if got[2] >= 0 else "stop")
+    assert seen == ({"keep", "shift", "stop"} if shifts else {"keep", "stop"})
+
+
+def test_ego_samples_are_np_interp_of_the_unwrapped_headings() -> None:
+    rng = np.random.default_rng(33)
+    times = np.arange(0.0, 7.0 + 1e-9, 0.1)  # beyond the trajectory's 6 s end, and on its samples
+    wrapped = 0
+    for _ in range(200):
+        traj = _traj(rng)
+        x, y, yaw, plain = safety_kernels.ego_samples(times, traj.t_s, traj.x_m, traj.y_m, traj.yaw_rad)
+        assert np.array_equal(_bits(x), _bits(np.interp(times, traj.t_s, traj.x_m)))
+        assert np.array_equal(_bits(y), _bits(np.interp(times, traj.t_s, traj.y_m)))
+        step = float(np.max(np.abs(np.diff(traj.yaw_rad))))
+        assert plain == (step < math.pi)
+        if plain:
+            assert np.array_equal(_bits(yaw), _bits(np.interp(times, traj.t_s, unwrapped(traj.yaw_rad))))
+        wrapped += not plain
+    assert wrapped > 10
+
+
+def _numpy_beyond_reach(ex: FloatArray, ey: FloatArray, ego_base_m: float, obj: FloatArray) -> list[bool]:
+    """The reach filter of ``CollisionCheckStage._in_reach`` as it was in numpy."""
+    half = 0.5 * float(np.hypot(np.diff(ex), np.diff(ey)).max()) if len(ex) > 1 else 0.0
+    radius = ego_base_m + half + 1e-6
+    reach = radius + obj[2] + obj[3] + 1.0
+    gap = np.hypot(ex[None, :] - obj[0][:, None], ey[None, :] - obj[1][:, None]).min(axis=1)
+    return (gap > reach).tolist()
+
+
+def test_reach_filter_is_the_array_form() -> None:
+    rng = np.random.default_rng(34)
+    far = near = 0
+    for _ in range(300):
+        traj = _traj(rng)
+        n = int(rng.integers(1, 12))
+        obj = np.vstack([rng.uniform(-80, 80, (2, n)), rng.uniform(2.0, 3.5, n), rng.uniform(0.0, 60.0, n)])
+        base = float(rng.uniform(3.0, 5.0))
+        got = safety_kernels.beyond_reach(traj.x_m, traj.y_m, base, obj).tolist()
+        assert got == _numpy_beyond_reach(traj.x_m, traj.y_m, base, obj)
+        far += sum(got)
+        near += len(got) - sum(got)
+    assert far > 50 and near > 50
+
+
+def test_warm_up_loads_every_kernel_module() -> None:
+    kernels.warm_up()
+    assert kernels._warm
+    for name in kernels.KERNEL_MODULES:
+        module = __import__(name, fromlist=["warm_up"])
+        module.warm_up()  # each module's own warm-up runs on its tiny case
