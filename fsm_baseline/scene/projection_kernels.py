@@ -53,7 +53,37 @@ def project_points(seg: np.ndarray, stations_m: np.ndarray, x_m: np.ndarray, y_m
     return out
 
 
+# rows of a route segment table (``route_tracker._RouteSegments.table``): AX..LEN2 as above, then
+ROUTE_STATION = 5  # the segment's start station on its edge
+
+
+@njit(cache=True)
+def project_on_edges(seg: np.ndarray, offsets: np.ndarray, lo: int, hi: int, x_m: float, y_m: float
+                     ) -> np.ndarray:
+    """Rows (distance, station, heading) of the point's projection on each route edge ``lo..hi-1``
+    (edge ``i``'s segments are columns ``offsets[i]:offsets[i + 1]`` of ``seg``): per edge its first
+    nearest segment, the arithmetic of ``project_on_polyline``."""
+    out = np.empty((3, hi - lo))
+    for e in range(lo, hi):
+        best = np.inf
+        bi = offsets[e]
+        bt = 0.0
+        for i in range(offsets[e], offsets[e + 1]):
+            ax, ay, sx, sy = seg[AX, i], seg[AY, i], seg[SX, i], seg[SY, i]
+            t = ((x_m - ax) * sx + (y_m - ay) * sy) / seg[LEN2, i]
+            t = t if t >= 0.0 else 0.0  # np.maximum(t, 0.0)
+            t = t if t <= 1.0 else 1.0  # np.minimum(t, 1.0)
+            d = math.hypot(x_m - (ax + sx * t), y_m - (ay + sy * t))
+            if d < best:
+                best, bi, bt = d, i, t
+        out[0, e - lo] = best
+        out[1, e - lo] = seg[ROUTE_STATION, bi] + bt * math.sqrt(seg[LEN2, bi])
+        out[2, e - lo] = math.atan2(seg[SY, bi], seg[SX, bi])
+    return out
+
+
 def warm_up() -> None:
-    """Compile (or load from the cache) the kernel on a tiny case."""
+    """Compile (or load from the cache) the kernels on tiny cases."""
     seg = np.array([[0.0], [0.0], [1.0], [0.0], [1.0], [1.0], [0.0]])
     project_points(seg, np.array([0.0, 1.0]), np.zeros(1), np.ones(1))
+    project_on_edges(seg[:6].copy(), np.array([0, 1], dtype=np.int64), 0, 1, 0.0, 1.0)

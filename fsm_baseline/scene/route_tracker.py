@@ -18,6 +18,7 @@ from annieway_gym.routing import Route
 from annieway_gym.types import Maneuver, Pose2D
 from annieway_gym.world.geometry import FloatArray, cumulative_length, project_on_polyline, wrap_angle
 from annieway_gym.world.road_graph import EdgeKind, RoadGraph
+from fsm_baseline.scene import projection_kernels as K
 
 GOAL_RUNOUT_M = 8.0  # straight extension past the route's end, so the car can stop over the goal
 JUMP_SLACK_M = 20.0  # route length the car may cover between two locates without a penalty
@@ -171,9 +172,8 @@ class RouteTracker:
     def _project(self, lo: int, hi: int, pose: Pose2D) -> list[tuple[float, float, float]]:
         """``project_on_polyline`` of the pose onto route edges ``lo..hi-1``: (distance, station, heading).
 
-        All the segments are measured in one array pass, with the arithmetic of
-        ``project_on_polyline`` and its choice among equally near segments (the first); the pick
-        of each edge's nearest segment is Python (a few edges: less than numpy's per-call cost).
+        One compiled scan of the edges' segments (:func:`fsm_baseline.scene.projection_kernels.project_on_edges`),
+        with the arithmetic of ``project_on_polyline`` and its choice among equally near segments (the first).
         """
         assert self._segments is not None
         rs = self._segments
@@ -184,21 +184,8 @@ class RouteTracker:
                                                                 pose.x_m, pose.y_m)
                 out.append((dist, station, heading))
             return out
-        first, last = rs.offsets_list[lo], rs.offsets_list[hi]
-        x, y = pose.x_m, pose.y_m
-        ax, ay, sx, sy = rs.ax[first:last], rs.ay[first:last], rs.sx[first:last], rs.sy[first:last]
-        t = np.minimum(np.maximum(((x - ax) * sx + (y - ay) * sy) / rs.seg_len2[first:last], 0.0), 1.0)
-        dist = np.hypot(x - (ax + sx * t), y - (ay + sy * t)).tolist()
-        t_l = t.tolist()
-        out = []
-        for i in range(lo, hi):
-            start, end = rs.offsets_list[i] - first, rs.offsets_list[i + 1] - first
-            part = dist[start:end]
-            k = start + part.index(min(part))  # the first nearest segment
-            j = first + k
-            station, length, heading = rs.picked(j)
-            out.append((dist[k], station + t_l[k] * length, heading))
-        return out
+        out = K.project_on_edges(rs.table, rs.offsets, lo, hi, pose.x_m, pose.y_m).tolist()
+        return list(zip(*out, strict=True))
 
     def rebase(self, route: Route) -> None:
         """Follow a new route (after a reroute) from its start."""
@@ -341,19 +328,11 @@ class _RouteSegments:
         self.seg_len2 = np.maximum(np.einsum("ij,ij->i", self.seg, self.seg), 1e-12)
         self.cum0 = np.concatenate([cumulative_length(line)[:-1] for line in multi]) if multi else np.zeros(0)
         self.offsets_list: list[int] = self.offsets.tolist()
-        self.ax, self.ay = self.a[:, 0].copy(), self.a[:, 1].copy()
-        self.sx, self.sy = self.seg[:, 0].copy(), self.seg[:, 1].copy()
-        self._picked: dict[int, tuple[float, float, float]] = {}
+        self.table = np.empty((6, len(self.seg)))  # rows of projection_kernels' route segment table
+        self.table[K.AX], self.table[K.AY] = self.a[:, 0], self.a[:, 1]
+        self.table[K.SX], self.table[K.SY] = self.seg[:, 0], self.seg[:, 1]
+        self.table[K.LEN2], self.table[K.ROUTE_STATION] = self.seg_len2, self.cum0
         self.boxes = _boxes(lines)
-
-    def picked(self, j: int) -> tuple[float, float, float]:
-        """Segment ``j``'s station, length and heading as Python floats, computed when first picked
-        (the route has thousands of segments, a cycle picks a few)."""
-        hit = self._picked.get(j)
-        if hit is None:
-            hit = self._picked[j] = (float(self.cum0[j]), math.sqrt(float(self.seg_len2[j])),
-                                     math.atan2(float(self.sy[j]), float(self.sx[j])))
-        return hit
 
     def box_distances(self, lo: int, hi: int, x_m: float, y_m: float) -> list[float]:
         """Distances from a point to the bounding boxes of route edges ``lo..hi-1``, each no more
