@@ -23,6 +23,8 @@ import math
 import numpy as np
 from numba import njit
 
+from fsm_baseline.geometry_kernels import surely_farther
+
 # rows of a lane segment table (``LanePath.seg_table``, lanes end to end)
 SEG_AX, SEG_AY, SEG_SX, SEG_SY, SEG_LEN2, SEG_STATION = range(6)
 # rows of a lane interpolation table (``LanePath.table``): station, x, y, slope of x, slope of y
@@ -37,7 +39,7 @@ def project_lane(seg: np.ndarray, lo: int, hi: int, x_m: float, y_m: float) -> t
     ``t = min(max((p - a) . s / |s|^2, 0), 1)``, the foot ``a + s t``, the distance ``hypot(p - foot)``;
     the first of equally near segments (``argmin``); the station ``station_i + t sqrt(|s|^2)``.
     """
-    best = np.inf
+    best = best_sq = np.inf
     bi = lo
     bt = 0.0
     for i in range(lo, hi):
@@ -45,9 +47,13 @@ def project_lane(seg: np.ndarray, lo: int, hi: int, x_m: float, y_m: float) -> t
         t = ((x_m - ax) * sx + (y_m - ay) * sy) / seg[SEG_LEN2, i]
         t = t if t >= 0.0 else 0.0  # np.maximum(t, 0.0)
         t = t if t <= 1.0 else 1.0  # np.minimum(t, 1.0)
-        d = math.hypot(x_m - (ax + sx * t), y_m - (ay + sy * t))
+        ex, ey = x_m - (ax + sx * t), y_m - (ay + sy * t)
+        sq = ex * ex + ey * ey
+        if surely_farther(sq, best_sq):
+            continue
+        d = math.hypot(ex, ey)
         if d < best:
-            best, bi, bt = d, i, t
+            best, best_sq, bi, bt = d, sq, i, t
     return best, seg[SEG_STATION, bi] + bt * math.sqrt(seg[SEG_LEN2, bi]), math.atan2(seg[SEG_SY, bi],
                                                                                      seg[SEG_SX, bi])
 

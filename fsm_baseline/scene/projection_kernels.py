@@ -17,6 +17,8 @@ import math
 import numpy as np
 from numba import njit
 
+from fsm_baseline.geometry_kernels import surely_farther
+
 # rows of a segment table (``objects._Segments.table``)
 AX, AY, SX, SY, LEN2, LENGTH, HEADING = range(7)
 
@@ -34,7 +36,7 @@ def project_points(seg: np.ndarray, stations_m: np.ndarray, x_m: np.ndarray, y_m
     out = np.empty((3, len(x_m)))
     for n in range(len(x_m)):
         px, py = x_m[n], y_m[n]
-        best = np.inf
+        best = best_sq = np.inf
         bi = 0
         bt = bex = bey = 0.0
         for i in range(n_seg):
@@ -44,9 +46,12 @@ def project_points(seg: np.ndarray, stations_m: np.ndarray, x_m: np.ndarray, y_m
             t = t if t <= 1.0 else 1.0  # np.minimum(t, 1.0)
             ex = px - (ax + t * sx)
             ey = py - (ay + t * sy)
+            sq = ex * ex + ey * ey
+            if surely_farther(sq, best_sq):
+                continue
             d = math.hypot(ex, ey)
             if d < best:
-                best, bi, bt, bex, bey = d, i, t, ex, ey
+                best, best_sq, bi, bt, bex, bey = d, sq, i, t, ex, ey
         out[0, n] = stations_m[bi] + bt * seg[LENGTH, bi]
         out[1, n] = math.copysign(best, seg[SX, bi] * bey - seg[SY, bi] * bex)
         out[2, n] = seg[HEADING, bi]
@@ -65,7 +70,7 @@ def project_on_edges(seg: np.ndarray, offsets: np.ndarray, lo: int, hi: int, x_m
     nearest segment, the arithmetic of ``project_on_polyline``."""
     out = np.empty((3, hi - lo))
     for e in range(lo, hi):
-        best = np.inf
+        best = best_sq = np.inf
         bi = offsets[e]
         bt = 0.0
         for i in range(offsets[e], offsets[e + 1]):
@@ -73,9 +78,13 @@ def project_on_edges(seg: np.ndarray, offsets: np.ndarray, lo: int, hi: int, x_m
             t = ((x_m - ax) * sx + (y_m - ay) * sy) / seg[LEN2, i]
             t = t if t >= 0.0 else 0.0  # np.maximum(t, 0.0)
             t = t if t <= 1.0 else 1.0  # np.minimum(t, 1.0)
-            d = math.hypot(x_m - (ax + sx * t), y_m - (ay + sy * t))
+            ex, ey = x_m - (ax + sx * t), y_m - (ay + sy * t)
+            sq = ex * ex + ey * ey
+            if surely_farther(sq, best_sq):
+                continue
+            d = math.hypot(ex, ey)
             if d < best:
-                best, bi, bt = d, i, t
+                best, best_sq, bi, bt = d, sq, i, t
         out[0, e - lo] = best
         out[1, e - lo] = seg[ROUTE_STATION, bi] + bt * math.sqrt(seg[LEN2, bi])
         out[2, e - lo] = math.atan2(seg[SY, bi], seg[SX, bi])

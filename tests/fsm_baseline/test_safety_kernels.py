@@ -15,6 +15,7 @@ import pytest
 
 from annieway_gym.world.geometry import FloatArray
 from fsm_baseline import kernels, safety_kernels
+from fsm_baseline.geometry_kernels import surely_farther
 from fsm_baseline.planning.params import LowLevelCheckParams, VehicleParams
 from fsm_baseline.safety import BOUND_EPS_M, LanePath
 from tests.fsm_baseline.safety_array_forms import decision, unwrapped
@@ -118,3 +119,19 @@ def test_warm_up_loads_every_kernel_module() -> None:
     for name in kernels.KERNEL_MODULES:
         module = __import__(name, fromlist=["warm_up"])
         module.warm_up()  # each module's own warm-up runs on its tiny case
+
+
+def test_a_surely_farther_square_has_the_larger_hypot() -> None:
+    """Near ties (relative 1e-13 to 1e-11), tiny and huge magnitudes: every skip the scans take is one
+    the ``hypot`` comparison agrees with."""
+    rng = np.random.default_rng(35)
+    skipped = 0
+    for scale in (1e-160, 1e-3, 1.0, 1e3, 1e150):
+        a = rng.normal(0.0, scale, (20000, 2))
+        b = a * (1.0 + rng.choice([0.0, 1e-13, 1e-12, 3e-12, 1e-11], (20000, 1))) + rng.normal(0.0, scale * 1e-12,
+                                                                                                 (20000, 2))
+        for (ax, ay), (bx, by) in zip(a.tolist(), b.tolist(), strict=True):
+            if surely_farther(bx * bx + by * by, ax * ax + ay * ay):
+                skipped += 1
+                assert np.hypot(bx, by) > np.hypot(ax, ay)  # the C library's hypot, as the kernels use
+    assert skipped > 1000
