@@ -49,79 +49,48 @@ BOUND_EPS_M = 1e-6  # float slack on the circle bound (box corners are computed 
 def _until_stop_line(path: FloatArray, stops: FloatArray, stations_m: FloatArray | None = None) -> FloatArray:
     """A vehicle's predicted lane path ends at the first stop line more than a metre ahead of it.
 
-    ``stations_m`` may give the path's :func:`cumulative_length` when known. Only the stop points
-    within the radius (plus ``BOUND_EPS_M``) of the path's bounding box are measured: any other is
-    farther than the radius from every vertex (a distance is at least either coordinate difference).
+    ``stations_m`` may give the path's :func:`cumulative_length` when known
+    (:func:`fsm_baseline.safety_kernels.stop_line_cut`).
     """
     if not len(stops) or len(path) < 2:
         return path
-    reach_m = STOP_LINE_RADIUS_M + BOUND_EPS_M
-    lo_x, lo_y = (float(v) - reach_m for v in path.min(axis=0))
-    hi_x, hi_y = (float(v) + reach_m for v in path.max(axis=0))
-    near = [k for k, (sx, sy) in enumerate(stops.tolist()) if lo_x <= sx <= hi_x and lo_y <= sy <= hi_y]
-    if not near:
-        return path
-    close = stops[near]
-    d = np.hypot(path[:, None, 0] - close[None, :, 0], path[:, None, 1] - close[None, :, 1]).min(axis=1)
     station = cumulative_length(path) if stations_m is None else stations_m
-    hit = np.flatnonzero((d < STOP_LINE_RADIUS_M) & (station > 1.0))
-    return path[: int(hit[0]) + 1] if len(hit) else path
+    keep = kernels.stop_line_cut(np.ascontiguousarray(path, dtype=np.float64), station, stops, STOP_LINE_RADIUS_M)
+    return path[:keep] if keep < len(path) else path
 
 
 @dataclass(frozen=True, slots=True)
 class LanePath:
-    """A predicted lane path (at least two vertices) with its segments precomputed once.
+    """A predicted lane path (at least two vertices) with its tables made once
+    (:func:`fsm_baseline.safety_kernels.lane_tables`).
 
     ``table`` holds in its rows the vertices' stations, x, y and the slopes of x and y by station
-    towards the next vertex: what ``np.interp`` computes on every call, once per path.
-    The lists hold the same floats for scalar use (indexing numpy arrays element by element costs
-    more than the arithmetic).
+    towards the next vertex: what ``np.interp`` computes on every call, once per path;
+    ``seg_table`` the segments' starts, vectors, squared lengths (at least 1e-12) and stations.
     """
 
     path: FloatArray
     stations: FloatArray
-    a: FloatArray
-    seg: FloatArray
-    seg_len2: FloatArray
     table: FloatArray
-    stations_list: list[float]
-    seg_len2_list: list[float]
+    seg_table: FloatArray
+    n_seg: int
+    length_m: float
     signed_zero: bool  # a coordinate is -0.0: interpolate with np.interp itself (LaneTables)
-    seg_table: FloatArray  # rows of ``safety_kernels.SEG_*``: segment starts, vectors, squared lengths, stations
 
     @classmethod
     def of(cls, path: FloatArray, stations_m: FloatArray | None = None) -> LanePath:
         """``stations_m``: the path's :func:`cumulative_length`, when known."""
-        path = np.asarray(path, dtype=np.float64)
-        stations = cumulative_length(path) if stations_m is None else stations_m
-        a = path[:-1]
-        seg = path[1:] - a
-        seg_len2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12)
-        table = np.empty((5, len(path)))
-        table[0], table[1:3] = stations, path.T
-        step = np.diff(stations)
-        # np.interp's slope, (y[j + 1] - y[j]) / (s[j + 1] - s[j]); a repeated vertex spans no
-        # station, so its slope is never looked up. At the last vertex the slope -1 times a
-        # distance of +0.0 adds -0.0, which leaves every value as it is (+0.0 would turn -0.0 into +0.0)
-        table[3:, :-1] = seg.T / np.where(step > 0.0, step, 1.0)
-        table[3:, -1] = -1.0
-        signed_zero = bool(np.signbit(path[path == 0.0]).any())
-        seg_table = np.empty((6, len(seg)))
-        seg_table[kernels.SEG_AX:kernels.SEG_AY + 1] = a.T
-        seg_table[kernels.SEG_SX:kernels.SEG_SY + 1] = seg.T
-        seg_table[kernels.SEG_LEN2], seg_table[kernels.SEG_STATION] = seg_len2, stations[:-1]
-        return cls(path, stations, a, seg, seg_len2, table, stations.tolist(), seg_len2.tolist(), signed_zero,
-                   seg_table)
-
-    @property
-    def length_m(self) -> float:
-        return float(self.stations[-1])
+        path = np.ascontiguousarray(path, dtype=np.float64)
+        stations = cumulative_length(path) if stations_m is None else np.ascontiguousarray(stations_m,
+                                                                                            dtype=np.float64)
+        table, seg_table, signed_zero = kernels.lane_tables(path, stations)
+        return cls(path, stations, table, seg_table, len(path) - 1, float(stations[-1]), signed_zero)
 
     def project(self, x_m: float, y_m: float) -> tuple[float, float, float]:
         """(distance, station, heading) of the closest point: the arithmetic of
         :func:`annieway_gym.world.geometry.project_on_polyline`, the same floats
         (:func:`fsm_baseline.safety_kernels.project_lanes`)."""
-        return kernels.project_lane(self.seg_table, 0, len(self.seg_len2_list), x_m, y_m)
+        return kernels.project_lane(self.seg_table, 0, self.n_seg, x_m, y_m)
 
     def locate(self, x_m: float, y_m: float) -> float:
         """Arc length of the closest point (the first of equally near segments)."""
@@ -140,7 +109,7 @@ def _segments_end_to_end(lanes: Sequence[LanePath]) -> tuple[FloatArray, np.ndar
     if _last_segments and len(_last_segments[0][0]) == len(lanes) and \
             all(a is b for a, b in zip(_last_segments[0][0], lanes, strict=True)):
         return _last_segments[0][1]
-    counts = np.array([len(lane.seg_len2_list) for lane in lanes], dtype=np.int64)
+    counts = np.array([lane.n_seg for lane in lanes], dtype=np.int64)
     hi = np.cumsum(counts)
     out = (np.concatenate([lane.seg_table for lane in lanes], axis=1), hi - counts, hi)
     _last_segments[:] = [(tuple(lanes), out)]
@@ -172,7 +141,7 @@ class LaneTables:
     def __init__(self, lanes: Sequence[LanePath]) -> None:
         self.lanes = tuple(lanes)
         self.exact = not any(lane.signed_zero for lane in lanes)
-        counts = np.array([len(lane.stations_list) for lane in lanes], dtype=np.int64)
+        counts = np.array([lane.n_seg + 1 for lane in lanes], dtype=np.int64)
         self.hi = np.cumsum(counts)
         self.lo = self.hi - counts
         self.table = lanes[0].table if len(lanes) == 1 else np.concatenate([lane.table for lane in lanes], axis=1)
@@ -246,7 +215,7 @@ class ObjectPrediction:
         self._cols = cols
         self._yaw = None
         self._lane = np.arange(len(cols))
-        self._length = np.array([lane.stations_list[-1] for lane in paths])
+        self._length = np.array([lane.length_m for lane in paths])
         self._station = np.minimum(np.maximum(np.array(starts) + dist[:, cols], 0.0), self._length)
         self.x[:, cols], self.y[:, cols] = self._tables().at(self._lane, self._station)
 
@@ -487,7 +456,7 @@ class CollisionCheckStage:
             # a path cut at a stop line would end at that line again: it lasts while the object follows it,
             # but not into the last CUT_PATH_RENEW_M before its end, where a new search may go past the line
             # (one from within a metre of the line does): a car pulling out is predicted as a new search would
-            left_m = cached.stations[-1] - station
+            left_m = cached.length_m - station
             enough = left_m >= reach_m or (obj.object_id in self._cut_at_stop and left_m > CUT_PATH_RENEW_M)
             if dist <= LANE_REUSE_M and aligned and enough:
                 return cached, station

@@ -343,10 +343,60 @@ def beyond_reach(x_m: np.ndarray, y_m: np.ndarray, ego_base_m: float, obj: np.nd
     return far
 
 
+@njit(cache=True)
+def lane_tables(path: np.ndarray, stations_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+    """A lane path's interpolation table (rows ``TAB_*``), segment table (rows ``SEG_*``) and whether
+    one of its coordinates is -0.0 (see ``LaneTables``).
+
+    The slopes are ``np.interp``'s, ``(x[j + 1] - x[j]) / (s[j + 1] - s[j])``; a repeated vertex spans
+    no station and its slope (divided by 1) is never looked up. At the last vertex the slope -1 times
+    a distance of +0.0 adds -0.0, which leaves every value as it is (+0.0 would turn -0.0 into +0.0).
+    """
+    n = len(path)
+    table = np.empty((5, n))
+    seg = np.empty((6, n - 1))
+    signed_zero = False
+    for i in range(n):
+        x, y = path[i, 0], path[i, 1]
+        table[TAB_S, i], table[TAB_X, i], table[TAB_Y, i] = stations_m[i], x, y
+        signed_zero = signed_zero or (x == 0.0 and math.copysign(1.0, x) < 0.0) or \
+            (y == 0.0 and math.copysign(1.0, y) < 0.0)
+    for i in range(n - 1):
+        sx, sy = path[i + 1, 0] - path[i, 0], path[i + 1, 1] - path[i, 1]
+        len2 = sx * sx + sy * sy
+        step = stations_m[i + 1] - stations_m[i]
+        den = step if step > 0.0 else 1.0
+        table[TAB_SLOPE_X, i], table[TAB_SLOPE_Y, i] = sx / den, sy / den
+        seg[SEG_AX, i], seg[SEG_AY, i], seg[SEG_SX, i], seg[SEG_SY, i] = path[i, 0], path[i, 1], sx, sy
+        seg[SEG_LEN2, i] = len2 if len2 >= 1e-12 else 1e-12  # np.maximum(len2, 1e-12)
+        seg[SEG_STATION, i] = stations_m[i]
+    table[TAB_SLOPE_X, n - 1] = table[TAB_SLOPE_Y, n - 1] = -1.0
+    return table, seg, signed_zero
+
+
+@njit(cache=True)
+def stop_line_cut(path: np.ndarray, stations_m: np.ndarray, stops: np.ndarray, radius_m: float) -> int:
+    """How many vertices of a predicted path to keep: up to the first one more than a metre along it
+    within ``radius_m`` (``hypot``) of a stop point, that one included; all when there is none."""
+    for i in range(len(path)):
+        if not stations_m[i] > 1.0:
+            continue
+        x, y = path[i, 0], path[i, 1]
+        for k in range(len(stops)):
+            dx, dy = x - stops[k, 0], y - stops[k, 1]
+            # hypot is at least either leg, so a leg of the radius or more rules the point out
+            if abs(dx) < radius_m and abs(dy) < radius_m and math.hypot(dx, dy) < radius_m:
+                return i + 1
+    return len(path)
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel of this module on a tiny case."""
     seg = np.array([[0.0], [0.0], [1.0], [0.0], [1.0], [0.0]])
     one = np.zeros(1, dtype=np.int64)
+    path = np.array([[0.0, 0.0], [3.0, 0.0]])
+    lane_tables(path, np.array([0.0, 3.0]))
+    stop_line_cut(path, np.array([0.0, 3.0]), np.array([[3.0, 0.5]]), 2.5)
     project_lane(seg, 0, 1, 0.0, 0.0)
     project_lanes(seg, one, one + 1, np.zeros(1), np.zeros(1))
     table = np.array([[0.0, 1.0], [0.0, 1.0], [0.0, 0.0], [1.0, -1.0], [0.0, -1.0]])

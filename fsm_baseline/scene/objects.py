@@ -56,7 +56,7 @@ class _Segments:
     def of(cls, line: FloatArray) -> _Segments:
         a = line[:-1]
         seg = line[1:] - a
-        seg_len2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12)
+        seg_len2 = np.maximum(seg[:, 0] * seg[:, 0] + seg[:, 1] * seg[:, 1], 1e-12)  # (no fused multiply-add)
         lo, hi = line.min(axis=0).tolist(), line.max(axis=0).tolist()
         table = np.empty((7, len(seg)))
         table[K.AX], table[K.AY], table[K.SX], table[K.SY] = a[:, 0], a[:, 1], seg[:, 0], seg[:, 1]

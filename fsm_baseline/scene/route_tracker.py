@@ -325,7 +325,7 @@ class _RouteSegments:
         multi = [line for line in lines if len(line) >= 2]
         self.a = np.vstack([line[:-1] for line in multi]) if multi else np.zeros((0, 2))
         self.seg = np.vstack([line[1:] - line[:-1] for line in multi]) if multi else np.zeros((0, 2))
-        self.seg_len2 = np.maximum(np.einsum("ij,ij->i", self.seg, self.seg), 1e-12)
+        self.seg_len2 = np.maximum(self.seg[:, 0] * self.seg[:, 0] + self.seg[:, 1] * self.seg[:, 1], 1e-12)
         self.cum0 = np.concatenate([cumulative_length(line)[:-1] for line in multi]) if multi else np.zeros(0)
         self.offsets_list: list[int] = self.offsets.tolist()
         self.table = np.empty((6, len(self.seg)))  # rows of projection_kernels' route segment table

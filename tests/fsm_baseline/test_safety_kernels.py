@@ -28,14 +28,19 @@ def _bits(a: FloatArray) -> np.ndarray:
 
 
 def _numpy_project(lane: LanePath, x_m: float, y_m: float) -> tuple[float, float, float]:
-    """``LanePath.project`` as it was in numpy."""
+    """``LanePath.project`` as it was in numpy (its two-term dot products written out: ``einsum`` may
+    fuse them into one multiply-add on some CPUs, the kernels never do)."""
     p = np.array([x_m, y_m])
-    t = np.minimum(np.maximum(np.einsum("ij,ij->i", p - lane.a, lane.seg) / lane.seg_len2, 0.0), 1.0)
-    closest = lane.a + lane.seg * t[:, None]
+    a = lane.path[:-1]
+    seg = lane.path[1:] - a
+    seg_len2 = np.maximum(seg[:, 0] * seg[:, 0] + seg[:, 1] * seg[:, 1], 1e-12)
+    r = p - a
+    t = np.minimum(np.maximum((r[:, 0] * seg[:, 0] + r[:, 1] * seg[:, 1]) / seg_len2, 0.0), 1.0)
+    closest = a + seg * t[:, None]
     dist = np.hypot(*(p - closest).T)
     i = int(np.argmin(dist))
-    station = float(lane.stations[i] + t[i] * math.sqrt(lane.seg_len2[i]))
-    return float(dist[i]), station, math.atan2(lane.seg[i, 1], lane.seg[i, 0])
+    station = float(lane.stations[i] + t[i] * math.sqrt(seg_len2[i]))
+    return float(dist[i]), station, math.atan2(seg[i, 1], seg[i, 0])
 
 
 def test_lane_projection_is_the_array_form() -> None:
@@ -135,3 +140,29 @@ def test_a_surely_farther_square_has_the_larger_hypot() -> None:
                 skipped += 1
                 assert np.hypot(bx, by) > np.hypot(ax, ay)  # the C library's hypot, as the kernels use
     assert skipped > 1000
+
+
+def test_lane_tables_are_the_array_form() -> None:
+    """``LanePath.of``'s tables as numpy built them, repeated vertices and -0.0 coordinates included."""
+    rng = np.random.default_rng(36)
+    zeros = 0
+    for _ in range(300):
+        path = random_path(rng, int(rng.integers(2, 40)))
+        if rng.random() < 0.2:
+            path[int(rng.integers(len(path)))] = (-0.0, 0.0)
+        lane = LanePath.of(path)
+        stations = lane.stations
+        seg = path[1:] - path[:-1]
+        step = np.diff(stations)
+        table = np.empty((5, len(path)))
+        table[0], table[1:3] = stations, path.T
+        table[3:, :-1] = seg.T / np.where(step > 0.0, step, 1.0)
+        table[3:, -1] = -1.0
+        seg_table = np.vstack([path[:-1].T, seg.T, np.maximum(seg[:, 0] * seg[:, 0] + seg[:, 1] * seg[:, 1], 1e-12),
+                               stations[:-1]])
+        assert np.array_equal(_bits(lane.table), _bits(table))
+        assert np.array_equal(_bits(lane.seg_table), _bits(seg_table))
+        assert lane.signed_zero == bool(np.signbit(path[path == 0.0]).any())
+        assert lane.n_seg == len(path) - 1 and lane.length_m == float(stations[-1])
+        zeros += lane.signed_zero
+    assert zeros > 20

@@ -14,10 +14,11 @@ from tests.fsm_baseline.safety_reference import random_path
 
 def _numpy_project(line: FloatArray, stations: FloatArray, points: FloatArray
                    ) -> tuple[list[float], list[float], list[float]]:
-    """``objects._project`` as it was: (points x segments) arrays, then the nearest segment's floats."""
+    """``objects._project`` as it was: (points x segments) arrays, then the nearest segment's floats
+    (its squared lengths' dot product written out)."""
     a = line[:-1]
     seg = line[1:] - a
-    seg_len2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12)
+    seg_len2 = np.maximum(seg[:, 0] * seg[:, 0] + seg[:, 1] * seg[:, 1], 1e-12)  # (einsum may fuse a multiply-add)
     ax, ay, sx, sy = a[:, 0], a[:, 1], seg[:, 0], seg[:, 1]
     px, py = points[:, 0:1], points[:, 1:2]
     t = np.minimum(np.maximum(((px - ax) * sx + (py - ay) * sy) / seg_len2, 0.0), 1.0)
