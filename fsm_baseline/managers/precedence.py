@@ -43,8 +43,7 @@ class PrecedenceRegistry:
         up to its line when the ego stopped came later and has to wait for the ego.
         """
         self.waiting = {}
-        for obj in objects:
-            node = self.stop_line_of(obj)
+        for obj, node in zip(objects, self.stop_lines_of(objects), strict=True):
             if node is None or node == self.ego_entry or abs(obj.speed_mps) > self.stopped_speed_mps:
                 continue
             if arrivals_s is not None and ego_arrival_s is not None:
@@ -57,8 +56,7 @@ class PrecedenceRegistry:
                          standing_mps: float = 0.15) -> None:
         """Record when each vehicle first stands at one of the other stop lines (forget it when it leaves)."""
         here = set()
-        for obj in objects:
-            node = self.stop_line_of(obj)
+        for obj, node in zip(objects, self.stop_lines_of(objects), strict=True):
             if node is None or node == self.ego_entry:
                 continue
             here.add(obj.object_id)
@@ -67,6 +65,23 @@ class PrecedenceRegistry:
         for oid in list(arrivals_s):
             if oid not in here:
                 del arrivals_s[oid]
+
+    def stop_lines_of(self, objects: Sequence[TrackedObject]) -> list[int | None]:
+        """:meth:`stop_line_of` of each object; an object whose centre is farther from every line's box
+        than the radius plus half its length (its front is at most that far from its centre, plus a
+        margin far above the rounding) is at none, without working out its front."""
+        if not self._stop_lines:
+            return [None] * len(objects)
+        x_lo, y_lo, x_hi, y_hi = self._bounds
+        far = self.register_radius_m + 1e-6 + 1e-6
+        out: list[int | None] = []
+        for obj in objects:
+            x, y, reach = obj.pose.x_m, obj.pose.y_m, far + 0.5 * abs(obj.length_m)
+            if x < x_lo - reach or x > x_hi + reach or y < y_lo - reach or y > y_hi + reach:
+                out.append(None)
+            else:
+                out.append(self.stop_line_of(obj))
+        return out
 
     def stop_line_of(self, obj: TrackedObject) -> int | None:
         """The stop node of this intersection ``obj`` waits at (front near the line, facing in)."""

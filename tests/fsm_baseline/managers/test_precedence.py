@@ -38,6 +38,7 @@ def test_the_stop_line_is_that_of_the_plain_search(graph: RoadGraph) -> None:
     registry = PrecedenceRegistry(graph, info, info.stop_entries[0], 4.0)
     rng = np.random.default_rng(8)
     found = 0
+    objects = []
     for k in range(4000):
         node = graph.nodes[info.stop_entries[k % len(info.stop_entries)]]
         length = float(rng.uniform(3.5, 6.0))
@@ -51,6 +52,10 @@ def test_the_stop_line_is_that_of_the_plain_search(graph: RoadGraph) -> None:
         got = registry.stop_line_of(obj)
         assert got == plain_stop_line_of(registry, obj)
         found += got is not None
+        objects.append(obj)
     assert found > 500
+    # the batch form's box pre-test on the centres rules out only vehicles at no line
+    assert registry.stop_lines_of(objects) == [registry.stop_line_of(o) for o in objects]
     none = PrecedenceRegistry(graph, dataclasses.replace(info, stop_entries=()), 0, 4.0)
     assert none.stop_line_of(TrackedObject(1, Pose2D(0.0, 0.0, 0.0), 0.0)) is None
+    assert none.stop_lines_of([TrackedObject(1, Pose2D(0.0, 0.0, 0.0), 0.0)]) == [None]
