@@ -15,8 +15,8 @@ from annieway_gym.routing import MissionPlanner, Route
 from annieway_gym.types import EgoState, Gear, Mission, Pose2D, Trajectory, TurnSignal, WorldSnapshot
 from annieway_gym.world.road_graph import RoadGraph
 from fsm_baseline.managers.blockade import BlockadeManager
-from fsm_baseline.motion.paths import PathGeometry, path_curvature, path_geometry, trajectory_along
-from fsm_baseline.motion.profile import ProfileLimits, SpeedPlan, curve_speed_limits, integrate_profile
+from fsm_baseline.motion.paths import PathGeometry, path_curvature, path_geometry, profile_along
+from fsm_baseline.motion.profile import ProfileLimits, SpeedPlan, curve_speed_limits
 from fsm_baseline.params import PlannerParams
 from fsm_baseline.scene.objects import ObjectOnRoute
 from fsm_baseline.scene.route_tracker import EventKind, RouteTracker
@@ -54,6 +54,7 @@ class PlannerContext:
     extras: dict[str, object] = field(default_factory=dict)
     _curve_cache: dict[tuple[int, int, float, bool], tuple[np.ndarray, Route | None, np.ndarray]] = field(
         default_factory=dict, init=False, repr=False, compare=False)
+    _limits: tuple[PlannerParams, ProfileLimits] | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         p = self.params
@@ -110,9 +111,13 @@ class PlannerContext:
 
     @property
     def limits(self) -> ProfileLimits:
+        """The speed-profile limits of ``params``, kept while ``params`` is the same (frozen) object."""
         p = self.params
-        return ProfileLimits(p.max_accel_mps2, p.comfort_decel_mps2, p.max_decel_mps2, p.standstill_gap_m,
-                             p.time_gap_s, p.curve_lateral_accel_mps2)
+        kept = self._limits
+        if kept is None or kept[0] is not p:
+            kept = self._limits = (p, ProfileLimits(p.max_accel_mps2, p.comfort_decel_mps2, p.max_decel_mps2,
+                                                    p.standstill_gap_m, p.time_gap_s, p.curve_lateral_accel_mps2))
+        return kept[1]
 
     # -- motion ------------------------------------------------------------------------------
     def drive(self, speed_cap_mps: float | None = None, stop_at_m: float | None = None, follow_lead: bool = True,
@@ -149,14 +154,13 @@ class PlannerContext:
                 stop = max(min(ahead) - p.standstill_gap_m, 0.0)
                 stop_at_m = stop if stop_at_m is None else min(stop_at_m, stop)
         geometry = path_geometry(line) if len(line) > 1 else None
-        stations = geometry.stations if geometry is not None else np.zeros(1)
-        path_end = float(stations[-1] - start - 0.5 * self.ego.length_m)
+        line_end = float(geometry.stations[-1]) if geometry is not None else 0.0
+        path_end = float(line_end - start - 0.5 * self.ego.length_m)
         curve_v = self._curve_speeds(scene, line, geometry, target, path is None)
         plan = SpeedPlan(target, stop_at_m, lead_gap, lead_speed or 0.0,
                          path_end_m=path_end if path_end < p.lead_search_distance_m else None)
-        profile = integrate_profile(abs(self.ego.speed_mps), plan, self.limits, p.trajectory_horizon_s,
-                                    p.trajectory_dt_s, stations - start, curve_v)
-        return trajectory_along(line, start, profile, self.time_s, Gear.DRIVE, turn_signal, geometry)
+        return profile_along(line, start, abs(self.ego.speed_mps), plan, self.limits, p.trajectory_horizon_s,
+                             p.trajectory_dt_s, curve_v, self.time_s, Gear.DRIVE, turn_signal, geometry)
 
     def _curve_speeds(self, scene: Scene, line: np.ndarray, geometry: PathGeometry | None, target: float,
                       route_ahead: bool) -> np.ndarray:

@@ -15,7 +15,8 @@ import numpy as np
 from annieway_gym.types import Gear, Trajectory, TurnSignal
 from annieway_gym.world.geometry import FloatArray, cumulative_length, resample_polyline
 from fsm_baseline.array_cache import ReadOnlyArrayCache
-from fsm_baseline.motion.profile import Profile
+from fsm_baseline.motion.kernels import SQUARE, path_samples, trajectory_samples
+from fsm_baseline.motion.profile import Profile, ProfileLimits, SpeedPlan, profile_kernel_args
 from fsm_baseline.scene.objects import project_points
 from fsm_baseline.scene.route_tracker import RouteAhead
 
@@ -119,24 +120,58 @@ def trajectory_along(points: FloatArray, start_station_m: float, profile: Profil
                      geometry: PathGeometry | None = None) -> Trajectory:
     """Sample ``profile`` (stations relative to ``start_station_m``) along a path.
 
-    ``geometry`` is ``points``' :class:`PathGeometry` when the caller has it already.
+    ``geometry`` is ``points``' :class:`PathGeometry` when the caller has it already. The
+    stations are clamped to the path; position, segment heading and curvature are interpolated
+    there, the yaw wrapped to [-pi, pi), the speed clamped at zero. One compiled call
+    (:func:`fsm_baseline.motion.kernels.path_samples`, the same floats as the numpy form in
+    ``tests/fsm_baseline/motion/profile_reference.py``); the trajectory's arrays are rows of
+    one block.
     """
     g = geometry if geometry is not None and geometry.points is points else path_geometry(points)
-    stations = g.stations
-    s = start_station_m + profile.s_m
-    s_q = np.minimum(np.maximum(s, 0.0), stations[-1])  # np.clip, less overhead
-    x, y = np.interp(s_q, stations, g.x_m), np.interp(s_q, stations, g.y_m)
-    if g.seg_heading is None or g.mids is None:
-        yaw = np.zeros_like(x)
-    else:
-        yaw = np.interp(s_q, g.mids, g.seg_heading) if len(g.mids) > 1 else np.full_like(s_q, g.seg_heading[0])
-    k = np.interp(s_q, stations, g.curvature)
-    if gear is Gear.REVERSE:
-        yaw = yaw + math.pi  # the car faces against its direction of travel
-        k = -k
-    return Trajectory(t_s=profile.t_s.copy(), x_m=x, y_m=y, yaw_rad=np.remainder(yaw + math.pi, math.tau) - math.pi,
-                      v_mps=np.maximum(profile.v_mps, 0.0), a_mps2=profile.a_mps2.copy(), curvature_1pm=k,
-                      gear=gear, turn_signal=turn_signal, start_time_s=start_time_s)
+    if not len(g.stations):
+        raise IndexError("trajectory_along: a path of no points")
+    mids, heading, has_heading = _segments(g)
+    t, s, v, a = (np.ascontiguousarray(r, dtype=np.float64)  # as the kernel takes them (integrate_profile's are)
+                  for r in (profile.t_s, profile.s_m, profile.v_mps, profile.a_mps2))
+    out = path_samples(t, s, v, a, start_station_m, g.stations, g.x_m, g.y_m, g.curvature, mids, heading,
+                       has_heading, gear is Gear.REVERSE)
+    return Trajectory(t_s=out[0], x_m=out[1], y_m=out[2], yaw_rad=out[3], v_mps=out[4], a_mps2=out[5],
+                      curvature_1pm=out[6], gear=gear, turn_signal=turn_signal, start_time_s=start_time_s)
+
+
+_NO_SEGMENTS = np.empty(0)
+_NO_SEGMENTS.flags.writeable = False
+
+
+def _segments(g: PathGeometry) -> tuple[FloatArray, FloatArray, bool]:
+    """The segment middles and headings as the kernels take them: empty, and False, for a point."""
+    if g.mids is None or g.seg_heading is None:
+        return _NO_SEGMENTS, _NO_SEGMENTS, False
+    return g.mids, g.seg_heading, True
+
+
+def profile_along(points: FloatArray, start_station_m: float, v0_mps: float, plan: SpeedPlan, limits: ProfileLimits,
+                  horizon_s: float, dt_s: float, curve_speeds_mps: FloatArray, start_time_s: float,
+                  gear: Gear = Gear.DRIVE, turn_signal: TurnSignal = TurnSignal.NONE,
+                  geometry: PathGeometry | None = None) -> Trajectory:
+    """``trajectory_along(points, start, integrate_profile(v0, plan, limits, horizon, dt, stations - start,
+    curve_speeds), ...)`` in one compiled call (:func:`fsm_baseline.motion.kernels.trajectory_samples`):
+    the same floats, without the calls' overhead twice (``drive`` once a cycle and more).
+
+    ``curve_speeds_mps`` are the curve limits at ``points``' vertices; ``geometry`` is ``points``'
+    :class:`PathGeometry` when the caller has it already.
+    """
+    g = geometry if geometry is not None and geometry.points is points else path_geometry(points)
+    if not len(g.stations):
+        raise IndexError("profile_along: a path of no points")
+    cv = np.ascontiguousarray(curve_speeds_mps, dtype=np.float64)
+    if len(cv) != len(g.stations):
+        raise ValueError("profile_along: curve speeds not one per vertex")
+    mids, heading, has_heading = _segments(g)
+    out = trajectory_samples(*profile_kernel_args(v0_mps, plan, limits, horizon_s, dt_s), start_station_m, g.stations,
+                             g.x_m, g.y_m, g.curvature, mids, heading, has_heading, cv, gear is Gear.REVERSE, SQUARE)
+    return Trajectory(t_s=out[0], x_m=out[1], y_m=out[2], yaw_rad=out[3], v_mps=out[4], a_mps2=out[5],
+                      curvature_1pm=out[6], gear=gear, turn_signal=turn_signal, start_time_s=start_time_s)
 
 
 def smoothstep(x: FloatArray) -> FloatArray:
