@@ -159,6 +159,29 @@ class LaneTables:
         return x, y
 
 
+def object_states(objects: Sequence[TrackedObject], lanes: Mapping[int, LanePath | FloatArray] | None = None,
+                  stations_m: Mapping[int, float] | None = None) -> tuple[FloatArray, list[LanePath]]:
+    """The objects' state table (rows ``safety_kernels.ST_*``) and the lane paths its lane rows index.
+
+    A lane given as an array becomes a :class:`LanePath` (none under two vertices); an object's
+    station on it is ``stations_m``'s, else located.
+    """
+    rows: list[float] = []
+    paths: list[LanePath] = []
+    for o in objects:
+        lane = None if lanes is None else lanes.get(o.object_id)
+        if lane is not None and not isinstance(lane, LanePath):
+            lane = LanePath.of(lane) if len(lane) >= 2 else None
+        k, s0 = -1.0, 0.0
+        if lane is not None:
+            k = float(len(paths))
+            paths.append(lane)
+            known = None if stations_m is None else stations_m.get(o.object_id)
+            s0 = lane.locate(o.pose.x_m, o.pose.y_m) if known is None else known
+        rows += (o.speed_mps, o.pose.x_m, o.pose.y_m, o.pose.yaw_rad, o.accel_mps2, k, s0, o.length_m, o.width_m)
+    return np.array(rows, dtype=np.float64).reshape(-1, kernels.N_STATE).T.copy(), paths
+
+
 class ObjectPrediction:
     """The predicted centres (``x``, ``y``, both (T, M)) of objects at every time, headings on demand.
 
@@ -166,8 +189,8 @@ class ObjectPrediction:
     distance travelled is ``v t`` (``max(0, v t + a t^2 / 2)`` when braking), along the lane from
     the object's projection on it, clamped to the lane's ends, heading towards the lane point
     half a metre further on; without a lane straight along the heading. Equal to it up to
-    rounding (linear interpolation by arc length instead of the geometry library's). All objects
-    in one array pass, with per element the arithmetic of a per-object ``np.interp`` loop.
+    rounding (linear interpolation by arc length instead of the geometry library's), with per
+    element the arithmetic of a per-object ``np.interp`` loop (:func:`fsm_baseline.safety_kernels.predict`).
     ``stations_m`` may give an object's station on its lane (:meth:`LanePath.locate`) when known.
     """
 
@@ -175,64 +198,50 @@ class ObjectPrediction:
                  lanes: Mapping[int, LanePath | FloatArray] | None = None,
                  stations_m: Mapping[int, float] | None = None, tables: LaneTables | None = None) -> None:
         """``tables``: the :class:`LaneTables` of an earlier prediction, used again if its lanes are these."""
-        t = np.asarray(times_s, dtype=np.float64)
-        cols, paths, starts = [], [], []
-        for m, o in enumerate(objects):
-            lane = None if lanes is None else lanes.get(o.object_id)
-            if lane is not None and not isinstance(lane, LanePath):
-                lane = LanePath.of(lane) if len(lane) >= 2 else None
-            if lane is None:
-                continue
-            s0 = None if stations_m is None else stations_m.get(o.object_id)
-            cols.append(m)
-            paths.append(lane)
-            starts.append(lane.locate(o.pose.x_m, o.pose.y_m) if s0 is None else s0)
+        self.state, paths = object_states(objects, lanes, stations_m)
         self.tables = tables
-        if cols and (tables is None or not tables.same_lanes(paths)):
+        if paths and (tables is None or not tables.same_lanes(paths)):
             self.tables = LaneTables(paths)
-        state = np.array([(o.speed_mps, o.pose.x_m, o.pose.y_m, o.pose.yaw_rad, math.cos(o.pose.yaw_rad),
-                           math.sin(o.pose.yaw_rad), o.accel_mps2) for o in objects], dtype=np.float64).reshape(-1, 7)
-        self.yaw0 = state[:, 3]
-        self._yaw: FloatArray | None
-        if not cols or self._tables().exact:
-            lane_of = np.full(len(objects), -1, dtype=np.int64)
-            lane_of[cols] = np.arange(len(cols))
-            start = np.zeros(len(objects))
-            start[cols] = starts
-            tab = self.tables
-            table, lo, hi = (tab.table, tab.lo, tab.hi) if cols and tab is not None else (_NO_TABLE, _NO_ROWS, _NO_ROWS)
-            self.x, self.y, self._yaw = kernels.predict(t, state.T.copy(), lane_of, start, table, lo, hi)
-            return
-        # a lane coordinate of -0.0 (see :class:`LaneTables`): the array form, with np.interp per lane
-        t = t[:, None]
-        speed = state[:, 0]
-        dist = speed * t
-        if (state[:, 6] < 0).any():
-            a = state[:, 6]
-            dist = np.where(a < 0, np.maximum(0.0, speed * t + 0.5 * a * t * t), dist)
-        self.x = state[:, 1] + state[:, 4] * dist
-        self.y = state[:, 2] + state[:, 5] * dist
-        self._cols = cols
-        self._yaw = None
-        self._lane = np.arange(len(cols))
-        self._length = np.array([lane.length_m for lane in paths])
-        self._station = np.minimum(np.maximum(np.array(starts) + dist[:, cols], 0.0), self._length)
-        self.x[:, cols], self.y[:, cols] = self._tables().at(self._lane, self._station)
+        self.exact = not paths or self._tables().exact
+        t = np.asarray(times_s, dtype=np.float64)
+        table, lo, hi = (self._tables().table, self._tables().lo, self._tables().hi) if paths else \
+            (_NO_TABLE, _NO_ROWS, _NO_ROWS)
+        self.block = kernels.predict(t, self.state, table, lo, hi)
+        self._yaw: FloatArray | None = None
+        if not self.exact:
+            # a lane coordinate of -0.0 (see :class:`LaneTables`): np.interp keeps its sign, the tables not
+            state = self.state
+            cols = np.flatnonzero(state[kernels.ST_LANE] >= 0)
+            length = np.array([lane.length_m for lane in paths])
+            dist = state[kernels.ST_SPEED, cols] * t[:, None]
+            accel = state[kernels.ST_ACCEL, cols]
+            if (accel < 0).any():
+                dist = np.where(accel < 0, np.maximum(0.0, state[kernels.ST_SPEED, cols] * t[:, None]
+                                                      + 0.5 * accel * t[:, None] * t[:, None]), dist)
+            station = np.minimum(np.maximum(state[kernels.ST_START, cols] + dist, 0.0), length)
+            lane = np.arange(len(cols))
+            x, y = self._tables().at(lane, station)
+            xa, ya = self._tables().at(lane, np.minimum(station + 0.5, length))
+            self.block[kernels.P_X][:, cols], self.block[kernels.P_Y][:, cols] = x, y
+            self.block[kernels.P_DX][:, cols], self.block[kernels.P_DY][:, cols] = xa - x, ya - y
 
     def _tables(self) -> LaneTables:
         assert self.tables is not None
         return self.tables
 
     @property
+    def x(self) -> FloatArray:
+        return self.block[kernels.P_X]
+
+    @property
+    def y(self) -> FloatArray:
+        return self.block[kernels.P_Y]
+
+    @property
     def yaw(self) -> FloatArray:
-        """Headings (T, M) (computed with the centres, or in the array form when first needed)."""
+        """Headings (T, M), computed when first needed (:func:`fsm_baseline.safety_kernels.headings`)."""
         if self._yaw is None:
-            yaw = np.broadcast_to(self.yaw0, self.x.shape).copy()
-            cols = self._cols
-            xa, ya = self._tables().at(self._lane, np.minimum(self._station + 0.5, self._length))
-            dx, dy = xa - self.x[:, cols], ya - self.y[:, cols]
-            yaw[:, cols] = np.where(np.hypot(dx, dy) > 1e-6, np.arctan2(dy, dx), self.yaw0[cols])
-            self._yaw = yaw
+            self._yaw = kernels.headings(self.block, self.state)
         return self._yaw
 
 
@@ -255,28 +264,6 @@ def _standing(traj: Trajectory, pose: Pose2D) -> Trajectory:
                       yaw_rad=np.full(n, pose.yaw_rad), v_mps=np.zeros(n), a_mps2=np.zeros(n),
                       curvature_1pm=np.zeros(n), gear=traj.gear, turn_signal=traj.turn_signal,
                       start_time_s=traj.start_time_s)
-
-
-@dataclass(slots=True)
-class _Prediction:
-    """The objects' predicted footprints over the check's horizon: centres and headings (T, M), half
-    extents (M,), and each footprint's circumradius (M,)."""
-
-    x: FloatArray
-    y: FloatArray
-    yaw: FloatArray
-    half_length_m: FloatArray
-    half_width_m: FloatArray
-    radius_m: FloatArray
-    _reach: tuple[float, float, FloatArray] | None = None
-
-    def reach(self, ego_half_length_m: float, ego_half_width_m: float) -> FloatArray:
-        """Per object, how far apart the centres of its footprint and the ego's may be for the two to
-        touch, plus ``BOUND_EPS_M``: the circle bound of :class:`TrajectoryOverlaps`."""
-        if self._reach is None or self._reach[:2] != (ego_half_length_m, ego_half_width_m):
-            bound = np.hypot(ego_half_length_m, ego_half_width_m) + self.radius_m + BOUND_EPS_M
-            self._reach = (ego_half_length_m, ego_half_width_m, bound)
-        return self._reach[2]
 
 
 _NO_SHIFTS = np.zeros(0)
@@ -305,7 +292,7 @@ class CollisionCheckStage:
         self._cut_at_stop: set[int] = set()  # object ids whose path ends at a stop line
         self._tables: LaneTables | None = None  # the last prediction's lanes, end to end
         self._last_prediction: tuple[tuple[tuple[TrackedObject, ...], tuple[LanePath, ...], tuple[float, ...]],
-                                     _Prediction] | None = None
+                                     ObjectPrediction] | None = None
         self._stops_graph: object | None = None
         self._times = np.arange(0.0, self.params.horizon_s + 1e-9, self.params.time_step_s)
         self._shifts = np.array(self.params.lateral_shifts_m, dtype=np.float64).reshape(-1)
@@ -405,8 +392,7 @@ class CollisionCheckStage:
         if not plain:  # a heading step of pi or more: np.unwrap's corrections
             yaw = np.interp(times, traj.t_s, np.unwrap(traj.yaw_rad))
         shifts = self.params.lateral_shifts_m if allow_shift else ()
-        k, m, free = kernels.decide(x, y, yaw, params.rear_axle_to_centre_m, e_hl, e_hw, pred.x, pred.y, pred.yaw,
-                                    pred.half_length_m, pred.half_width_m, pred.reach(e_hl, e_hw),
+        k, m, free = kernels.decide(x, y, yaw, params.rear_axle_to_centre_m, e_hl, e_hw, pred.block, pred.state,
                                     self._shifts if allow_shift else _NO_SHIFTS, BOUND_EPS_M)
         if k < 0:
             return "keep", traj, (None, None)
@@ -416,7 +402,7 @@ class CollisionCheckStage:
         return "stop", checker.stop_profile(traj, conflict[0]), conflict
 
     def _prediction(self, objects: list[TrackedObject], lanes: Mapping[int, LanePath], stations: Mapping[int, float]
-                    ) -> _Prediction:
+                    ) -> ObjectPrediction:
         """The objects' footprints over the horizon, once per cycle (the stop-only states check up to
         three trajectories against them)."""
         key = (tuple(objects), tuple(lanes.values()), tuple(stations.values()))
@@ -427,11 +413,8 @@ class CollisionCheckStage:
             return last[1]
         pred = ObjectPrediction(objects, self._times, lanes, stations, self._tables)
         self._tables = pred.tables
-        hl = np.array([0.5 * o.length_m for o in objects])
-        hw = np.array([0.5 * o.width_m for o in objects])
-        out = _Prediction(pred.x, pred.y, pred.yaw, hl, hw, np.hypot(hl, hw))
-        self._last_prediction = (key, out)
-        return out
+        self._last_prediction = (key, pred)
+        return pred
 
     def _lane_of(self, ctx: PlannerContext, obj: TrackedObject, reach_m: float, stops: FloatArray,
                  projected: tuple[LanePath, tuple[float, float, float]] | None = None) -> tuple[LanePath, float] | None:

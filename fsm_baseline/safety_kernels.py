@@ -69,39 +69,47 @@ def project_lanes(seg: np.ndarray, lo: np.ndarray, hi: np.ndarray, x_m: np.ndarr
     return out
 
 
-@njit(cache=True)
-def _row_at(table: np.ndarray, lo: int, hi: int, station_m: float) -> int:
-    """The last row of ``lo:hi`` whose station is at or before ``station_m`` (``lo`` before the first):
-    ``np.interp``'s interval, as ``searchsorted(..., side="right") - 1`` finds it."""
-    a, b = lo, hi
-    while a < b:
-        mid = (a + b) // 2
-        if station_m < table[TAB_S, mid]:
-            b = mid
-        else:
-            a = mid + 1
-    return a - 1 if a > lo else lo
+# rows of an objects' state table (``safety.object_states``); a lane of -1 is none
+ST_SPEED, ST_X, ST_Y, ST_YAW, ST_ACCEL, ST_LANE, ST_START, ST_LENGTH, ST_WIDTH = range(9)
+N_STATE = 9
+# planes of a prediction block (``predict``): centres, and the vector to the lane point half a metre on
+P_X, P_Y, P_DX, P_DY = range(4)
 
 
 @njit(cache=True)
-def predict(times_s: np.ndarray, state: np.ndarray, lane: np.ndarray, start_m: np.ndarray,
-            table: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Predicted centres x, y and headings (T, M) of :class:`fsm_baseline.safety.ObjectPrediction`.
+def _row_at(table: np.ndarray, lo: int, hi: int, j: int, station_m: float) -> int:
+    """The last row of ``lo:hi`` whose station is at or before ``station_m`` (``lo`` before the first),
+    walked to from row ``j``: ``np.interp``'s interval, as ``searchsorted(..., side="right") - 1`` finds
+    it (the stations of successive times are close, so the walk is a step or two)."""
+    while j + 1 < hi and table[TAB_S, j + 1] <= station_m:
+        j += 1
+    while j > lo and table[TAB_S, j] > station_m:
+        j -= 1
+    return j
 
-    ``state`` rows: speed, x, y, yaw, cos yaw, sin yaw, acceleration. ``lane[m]`` is the object's lane
-    (rows ``lo:hi`` of ``table``) or -1 for none, ``start_m[m]`` its station there. The distance is
-    ``v t`` (``max(0, v t + a t^2 / 2)`` when braking); on a lane the station ``min(max(s0 + d, 0),
-    length)`` interpolated, the heading towards the point half a metre further on (the object's own
-    heading where that is within 1e-6 m); off a lane straight along the heading.
+
+@njit(cache=True)
+def predict(times_s: np.ndarray, state: np.ndarray, table: np.ndarray, lo: np.ndarray, hi: np.ndarray
+            ) -> np.ndarray:
+    """The objects' predicted centres at every time, and on a lane the vector to the lane point half
+    a metre further on (headings: :func:`heading`), planes ``P_*`` of a (4, T, M) block: the motion
+    model of :class:`fsm_baseline.safety.ObjectPrediction`.
+
+    ``state`` rows ``ST_*``; lane ``n`` is rows ``lo[n]:hi[n]`` of ``table``. The distance is ``v t``
+    (``max(0, v t + a t^2 / 2)`` when braking); on a lane the station ``min(max(s0 + d, 0), length)``
+    interpolated; off a lane straight along the heading (and a zero vector).
     """
     n_t, n_obj = len(times_s), state.shape[1]
-    x = np.empty((n_t, n_obj))
-    y = np.empty((n_t, n_obj))
-    yaw = np.empty((n_t, n_obj))
+    out = np.empty((4, n_t, n_obj))
     for m in range(n_obj):
-        speed, x0, y0, yaw0, c0, s0 = state[0, m], state[1, m], state[2, m], state[3, m], state[4, m], state[5, m]
-        accel = state[6, m]
-        k_lane = lane[m]
+        speed, x0, y0, yaw0, accel = state[ST_SPEED, m], state[ST_X, m], state[ST_Y, m], state[ST_YAW, m], \
+            state[ST_ACCEL, m]
+        c0, s0 = math.cos(yaw0), math.sin(yaw0)
+        k_lane = int(state[ST_LANE, m])
+        a = lo[k_lane] if k_lane >= 0 else 0
+        b = hi[k_lane] if k_lane >= 0 else 0
+        length = table[TAB_S, b - 1] if k_lane >= 0 else 0.0
+        j = ja = a
         for k in range(n_t):
             t = times_s[k]
             dist = speed * t
@@ -109,27 +117,42 @@ def predict(times_s: np.ndarray, state: np.ndarray, lane: np.ndarray, start_m: n
                 braked = speed * t + 0.5 * accel * t * t
                 dist = braked if braked > 0.0 else 0.0  # np.maximum(0.0, braked): +0.0 at a tie
             if k_lane < 0:
-                x[k, m] = x0 + c0 * dist
-                y[k, m] = y0 + s0 * dist
-                yaw[k, m] = yaw0
+                out[P_X, k, m] = x0 + c0 * dist
+                out[P_Y, k, m] = y0 + s0 * dist
+                out[P_DX, k, m] = out[P_DY, k, m] = 0.0
                 continue
-            a, b = lo[k_lane], hi[k_lane]
-            length = table[TAB_S, b - 1]
-            st = start_m[m] + dist
+            st = state[ST_START, m] + dist
             st = st if st >= 0.0 else 0.0  # np.maximum(st, 0.0)
             st = st if st <= length else length  # np.minimum(st, length)
-            j = _row_at(table, a, b, st)
+            j = _row_at(table, a, b, j, st)
             xk = table[TAB_SLOPE_X, j] * (st - table[TAB_S, j]) + table[TAB_X, j]
             yk = table[TAB_SLOPE_Y, j] * (st - table[TAB_S, j]) + table[TAB_Y, j]
-            x[k, m] = xk
-            y[k, m] = yk
+            out[P_X, k, m] = xk
+            out[P_Y, k, m] = yk
             ahead = st + 0.5
             ahead = ahead if ahead <= length else length
-            j = _row_at(table, a, b, ahead)
-            dx = table[TAB_SLOPE_X, j] * (ahead - table[TAB_S, j]) + table[TAB_X, j] - xk
-            dy = table[TAB_SLOPE_Y, j] * (ahead - table[TAB_S, j]) + table[TAB_Y, j] - yk
-            yaw[k, m] = math.atan2(dy, dx) if math.hypot(dx, dy) > 1e-6 else yaw0
-    return x, y, yaw
+            ja = _row_at(table, a, b, ja if ja > j else j, ahead)
+            out[P_DX, k, m] = table[TAB_SLOPE_X, ja] * (ahead - table[TAB_S, ja]) + table[TAB_X, ja] - xk
+            out[P_DY, k, m] = table[TAB_SLOPE_Y, ja] * (ahead - table[TAB_S, ja]) + table[TAB_Y, ja] - yk
+    return out
+
+
+@njit(cache=True)
+def heading(block: np.ndarray, state: np.ndarray, k: int, m: int) -> float:
+    """Object ``m``'s predicted heading at time ``k``: towards the lane point half a metre on, its own
+    heading off a lane or where that point is within 1e-6 m."""
+    dx, dy = block[P_DX, k, m], block[P_DY, k, m]
+    return math.atan2(dy, dx) if math.hypot(dx, dy) > 1e-6 else state[ST_YAW, m]
+
+
+@njit(cache=True)
+def headings(block: np.ndarray, state: np.ndarray) -> np.ndarray:
+    """:func:`heading` at every time and of every object, (T, M)."""
+    out = np.empty(block.shape[1:])
+    for k in range(block.shape[1]):
+        for m in range(block.shape[2]):
+            out[k, m] = heading(block, state, k, m)
+    return out
 
 
 @njit(cache=True)
@@ -195,28 +218,30 @@ def _survives(ex: float, ey: float, c: float, s: float, ox: float, oy: float, co
 
 @njit(cache=True)
 def _first_hit(ex: np.ndarray, ey: np.ndarray, cos_e: np.ndarray, sin_e: np.ndarray, off_m: float,
-               shift_m: float, e_hl: float, e_hw: float, px: np.ndarray, py: np.ndarray, pyaw: np.ndarray,
-               cos_o: np.ndarray, sin_o: np.ndarray, hl: np.ndarray, hw: np.ndarray, reach_m: np.ndarray,
-               start: int, ego: np.ndarray, obj: np.ndarray) -> int:
+               shift_m: float, e_hl: float, e_hw: float, block: np.ndarray, state: np.ndarray, cos_o: np.ndarray,
+               sin_o: np.ndarray, hl: np.ndarray, hw: np.ndarray, reach_m: np.ndarray, start: int,
+               ego: np.ndarray, obj: np.ndarray) -> int:
     """The first overlapping pair, row-major from flat index ``start`` (time * M + object), or -1.
 
     The ego's centre is ``TrajectoryOverlaps.centres``' (shifted left by ``shift_m``, then ``off_m``
     forward); only pairs whose centres are within ``reach_m`` (the circumcircles' bound) are box-tested.
     ``cos_o``/``sin_o`` cache the objects' heading cosines and sines (NaN: not yet computed).
     """
-    n_t, n_obj = px.shape
-    for flat in range(start, n_t * n_obj):
+    n_obj = block.shape[2]
+    for flat in range(start, block.shape[1] * n_obj):
         k, m = flat // n_obj, flat % n_obj
         c, s = cos_e[k], sin_e[k]
         cx = ex[k] - s * shift_m + c * off_m
         cy = ey[k] + c * shift_m + s * off_m
-        if math.hypot(px[k, m] - cx, py[k, m] - cy) > reach_m[m]:
+        px, py = block[P_X, k, m], block[P_Y, k, m]
+        if math.hypot(px - cx, py - cy) > reach_m[m]:
             continue
         if math.isnan(cos_o[k, m]):  # the object's heading, for the pairs within the bound only
-            cos_o[k, m] = math.cos(pyaw[k, m])
-            sin_o[k, m] = math.sin(pyaw[k, m])
+            h = heading(block, state, k, m)
+            cos_o[k, m] = math.cos(h)
+            sin_o[k, m] = math.sin(h)
         _corners(cx, cy, c, s, e_hl, e_hw, ego)
-        _corners(px[k, m], py[k, m], cos_o[k, m], sin_o[k, m], hl[m], hw[m], obj)
+        _corners(px, py, cos_o[k, m], sin_o[k, m], hl[m], hw[m], obj)
         if _overlap(ego, obj):
             return flat
     return -1
@@ -224,23 +249,29 @@ def _first_hit(ex: np.ndarray, ey: np.ndarray, cos_e: np.ndarray, sin_e: np.ndar
 
 @njit(cache=True)
 def decide(ex: np.ndarray, ey: np.ndarray, eyaw: np.ndarray, off_m: float, e_hl: float, e_hw: float,
-           px: np.ndarray, py: np.ndarray, pyaw: np.ndarray, hl: np.ndarray, hw: np.ndarray, reach_m: np.ndarray,
-           shifts_m: np.ndarray, eps_m: float) -> tuple[int, int, int]:
-    """The collision check's decision for one trajectory: ``(time index, object index, shift)`` of
-    ``CollisionCheckStage._decide``.
+           block: np.ndarray, state: np.ndarray, shifts_m: np.ndarray, eps_m: float) -> tuple[int, int, int]:
+    """The collision check's decision for one trajectory against a prediction (:func:`predict`):
+    ``(time index, object index, shift)`` of ``CollisionCheckStage._decide``.
 
     ``(-1, -1, -1)``: no overlap (keep). Else the first overlap in row-major order and the index of
     the first lateral shift of ``shifts_m`` with no overlap at all, -1 when none is tried or free (a
     stop): shifts are not tried when one overlapping pair survives every shift up to the largest
-    (``overlap_survives_shifts`` with ``eps_m``).
+    (``overlap_survives_shifts`` with ``eps_m``). The objects' half extents are half their length and
+    width, the circle bound ``hypot(e_hl, e_hw) + hypot(hl, hw) + eps_m`` (``TrajectoryOverlaps``').
     """
-    n_obj = px.shape[1]
+    n_obj = block.shape[2]
+    hl = 0.5 * state[ST_LENGTH]
+    hw = 0.5 * state[ST_WIDTH]
+    ego_radius = math.hypot(e_hl, e_hw)
+    reach = np.empty(n_obj)
+    for m in range(n_obj):
+        reach[m] = ego_radius + math.hypot(hl[m], hw[m]) + eps_m
     cos_e, sin_e = np.cos(eyaw), np.sin(eyaw)
-    cos_o = np.full(px.shape, np.nan)
-    sin_o = np.full(px.shape, np.nan)
+    cos_o = np.full(block.shape[1:], np.nan)
+    sin_o = np.full(block.shape[1:], np.nan)
     ego = np.empty((2, 4))
     obj = np.empty((2, 4))
-    first = _first_hit(ex, ey, cos_e, sin_e, off_m, 0.0, e_hl, e_hw, px, py, pyaw, cos_o, sin_o, hl, hw, reach_m,
+    first = _first_hit(ex, ey, cos_e, sin_e, off_m, 0.0, e_hl, e_hw, block, state, cos_o, sin_o, hl, hw, reach,
                        0, ego, obj)
     if first < 0:
         return -1, -1, -1
@@ -254,15 +285,15 @@ def decide(ex: np.ndarray, ey: np.ndarray, eyaw: np.ndarray, off_m: float, e_hl:
     while hit >= 0:  # every overlap of the trajectory: one that no shift can clear decides the stop
         k, m = hit // n_obj, hit % n_obj
         c, s = cos_e[k], sin_e[k]
-        if _survives(ex[k] - s * 0.0 + c * off_m, ey[k] + c * 0.0 + s * off_m, c, s, px[k, m], py[k, m],
-                     cos_o[k, m], sin_o[k, m], e_hl - 2.0 * eps_m, e_hw - 2.0 * eps_m, hl[m] - eps_m,
-                     hw[m] - eps_m, widest):
+        if _survives(ex[k] - s * 0.0 + c * off_m, ey[k] + c * 0.0 + s * off_m, c, s, block[P_X, k, m],
+                     block[P_Y, k, m], cos_o[k, m], sin_o[k, m], e_hl - 2.0 * eps_m, e_hw - 2.0 * eps_m,
+                     hl[m] - eps_m, hw[m] - eps_m, widest):
             return k0, m0, -1
-        hit = _first_hit(ex, ey, cos_e, sin_e, off_m, 0.0, e_hl, e_hw, px, py, pyaw, cos_o, sin_o, hl, hw, reach_m,
+        hit = _first_hit(ex, ey, cos_e, sin_e, off_m, 0.0, e_hl, e_hw, block, state, cos_o, sin_o, hl, hw, reach,
                          hit + 1, ego, obj)
     for i in range(len(shifts_m)):
-        if _first_hit(ex, ey, cos_e, sin_e, off_m, shifts_m[i], e_hl, e_hw, px, py, pyaw, cos_o, sin_o, hl, hw,
-                      reach_m, 0, ego, obj) < 0:
+        if _first_hit(ex, ey, cos_e, sin_e, off_m, shifts_m[i], e_hl, e_hw, block, state, cos_o, sin_o, hl, hw,
+                      reach, 0, ego, obj) < 0:
             return k0, m0, i
     return k0, m0, -1
 
@@ -400,12 +431,13 @@ def warm_up() -> None:
     project_lane(seg, 0, 1, 0.0, 0.0)
     project_lanes(seg, one, one + 1, np.zeros(1), np.zeros(1))
     table = np.array([[0.0, 1.0], [0.0, 1.0], [0.0, 0.0], [1.0, -1.0], [0.0, -1.0]])
-    state = np.array([[1.0, 1.0], [0.0, 0.0], [0.0, 3.0], [0.0, 0.0], [1.0, 1.0], [0.0, 0.0], [0.0, -1.0]])
+    state = np.zeros((N_STATE, 2))
+    state[ST_SPEED], state[ST_Y], state[ST_ACCEL], state[ST_LANE] = 1.0, (0.0, 3.0), (0.0, -1.0), (0.0, -1.0)
+    state[ST_LENGTH], state[ST_WIDTH] = 2.0, 2.0
     times = np.array([0.0, 0.5])
-    x, y, yaw = predict(times, state, np.array([0, -1], dtype=np.int64), np.zeros(2), table, one,
-                        one + 2)
+    block = predict(times, state, table, one, one + 2)
+    headings(block, state)
     ego_samples(times, times, times, times, times)
     beyond_reach(times, times, 1.0, np.ones((4, 2)))
-    half = np.ones(2)
-    decide(x[:, 0].copy(), y[:, 0].copy(), yaw[:, 0].copy(), 0.0, 1.0, 1.0, x, y, yaw, half, half, half * 4.0,
+    decide(block[P_X, :, 0].copy(), block[P_Y, :, 0].copy(), np.zeros(2), 0.0, 1.0, 1.0, block, state,
            np.array([0.5, -0.5]), 1e-6)

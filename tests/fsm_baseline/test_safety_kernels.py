@@ -69,9 +69,8 @@ def test_decision_is_the_array_form_decision(offset_m: float, shifts: bool) -> N
         x, y, yaw, plain = safety_kernels.ego_samples(TIMES, traj.t_s, traj.x_m, traj.y_m, traj.yaw_rad)
         if not plain:
             yaw = np.interp(TIMES, traj.t_s, np.unwrap(traj.yaw_rad))
-        reach = np.hypot(e_hl, e_hw) + np.hypot(hl, hw) + BOUND_EPS_M
-        got = safety_kernels.decide(x, y, yaw, vehicle.rear_axle_to_centre_m, e_hl, e_hw, pred.x, pred.y, pred.yaw,
-                                    hl, hw, reach, np.array(shifts_m, dtype=np.float64), BOUND_EPS_M)
+        got = safety_kernels.decide(x, y, yaw, vehicle.rear_axle_to_centre_m, e_hl, e_hw, pred.block, pred.state,
+                                    np.array(shifts_m, dtype=np.float64), BOUND_EPS_M)
         assert got == expected
         seen.add("keep" if got[0] < 0 else "shift" if got[2] >= 0 else "stop")
     assert seen == ({"keep", "shift", "stop"} if shifts else {"keep", "stop"})

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import replace
+from typing import cast
 
 import numpy as np
 import pytest
@@ -103,11 +104,11 @@ def test_covering_discs_contain_every_point_of_their_rectangle() -> None:
     assert bool(np.all(d.min(axis=2) <= radii[:, None] + 1e-9))
 
 
-class _Given(ObjectPrediction):
-    """Predicted footprints given directly (centres and headings (T, M))."""
+class _Given:
+    """Predicted footprints given directly (centres and headings (T, M)), in place of an ObjectPrediction."""
 
     def __init__(self, x: FloatArray, y: FloatArray, yaw: FloatArray) -> None:
-        self.x, self.y, self._yaw = x, y, yaw
+        self.x, self.y, self.yaw = x, y, yaw
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -125,7 +126,8 @@ def test_first_overlap_is_the_full_box_tests_first(seed: int) -> None:
     ego_c = _boxes(ex, ey, eyaw, 2.7, 1.2)
     obj_c = _boxes(ox, oy, oyaw, hl[None, :], hw[None, :])
     full = boxes_overlap(ego_c[:, None], obj_c)
-    k, j = TrajectoryOverlaps(traj, TIMES, _Given(ox, oy, oyaw), hl, hw, vehicle, 0.3).pairs((0.0,))[0]
+    given = cast(ObjectPrediction, _Given(ox, oy, oyaw))
+    k, j = TrajectoryOverlaps(traj, TIMES, given, hl, hw, vehicle, 0.3).pairs((0.0,))[0]
     assert np.array_equal(np.argwhere(full), np.column_stack([k, j]))
 
 
