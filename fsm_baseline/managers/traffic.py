@@ -28,6 +28,7 @@ from scipy.spatial import cKDTree
 from annieway_gym.types import Pose2D, TrackedObject
 from annieway_gym.world.geometry import FloatArray, cumulative_length, resample_polyline, wrap_angle
 from annieway_gym.world.road_graph import MATCHABLE_KINDS, EdgeKind, RoadGraph
+from fsm_baseline.managers import traffic_kernels as kernels
 
 
 @dataclass(frozen=True, slots=True)
@@ -90,6 +91,27 @@ class _LaneIndex:
         self.tree = cKDTree(pts)
         self.tree_seg = seg_of
         self.heading = np.array([math.atan2(dy, dx) for dx, dy in self.seg.tolist()])
+        # the same per segment, one table for the compiled lane match (rows: traffic_kernels.AX ...)
+        self.seg_f = np.ascontiguousarray(np.vstack([self.a.T, self.seg.T, self.seg_len2, self.heading, self.cum0]))
+        self.owner = np.ascontiguousarray(self.owner, dtype=np.int64)
+        # per GRID_CELL_M square the segments that may lie within GRID_REACH_M of it (the compiled match's candidates)
+        b = self.a + self.seg
+        lo_xy = np.minimum(self.a, b) - GRID_REACH_M  # each segment's box, grown
+        hi_xy = np.maximum(self.a, b) + GRID_REACH_M
+        origin = lo_xy.min(axis=0)
+        cells = np.floor((np.hstack([lo_xy, hi_xy]) - np.tile(origin, 2)) / GRID_CELL_M).astype(np.int64)
+        nx, ny = (cells[:, 2:].max(axis=0) + 1).tolist()
+        self.grid_f = np.array([origin[0], origin[1], GRID_CELL_M, nx, ny], dtype=float)
+        self.grid_start, self.grid_segs = kernels.grid_cells(np.ascontiguousarray(cells[:, [0, 2, 1, 3]]), nx, ny)
+        # every edge's polyline end to end, edge e's from poly_off[e] (the compiled conflict search's lanes)
+        polys = [np.asarray(e.polyline, dtype=float).reshape(-1, 2) for e in graph.edges]
+        self.poly_xy = np.ascontiguousarray(np.concatenate(polys) if polys else np.zeros((0, 2)))
+        self.poly_off = np.array([0, *itertools.accumulate(len(line) for line in polys)], dtype=np.int64)
+        # every edge's vertex stations end to end, edge e's from station_off[e] (first_vertex_at's)
+        edge_st = [self.stations[e.index] if e.index in self.stations else cumulative_length(e.polyline)
+                   for e in graph.edges]
+        self.station_flat = np.ascontiguousarray(np.concatenate(edge_st) if edge_st else np.zeros(0), dtype=float)
+        self.station_off = np.array([0, *itertools.accumulate(len(st) for st in edge_st)], dtype=np.int64)
         self.n_edges = len(graph.edges)
         # per edge its samples (contiguous: segments are stored edge by edge) and their bounding box
         self.samples = pts
@@ -116,6 +138,7 @@ class _LaneIndex:
         self._near_memo: tuple[tuple[tuple[int, ...], bytes, float], set[int]] | None = None
         self._preds: list[list[int]] | None = None
         self._lane_reach: tuple[set[int] | None, list[float]] = (None, [])
+        self._reach_arr: tuple[list[float] | None, FloatArray] = (None, np.zeros(0))
         # how far a matched station may lie past its edge's length (its own length left below zero)
         self.station_excess_m = max([float(st[-1]) - self.edge_length[e] for e, st in self.stations.items()] + [0.0])
 
@@ -157,9 +180,23 @@ class _LaneIndex:
         if self.single:  # one-point edges: leave the odd map to the graph's own search
             matches = self.graph.nearest_edges(pose, max_distance_m, heading_weight_m_per_rad)
             return (matches[0].edge, matches[0].station_m, matches[0].heading_error_rad) if matches else None
+        if self._on_grid(pose, max_distance_m):
+            edge, station, err = kernels.grid_match(pose.x_m, pose.y_m, pose.yaw_rad, self.seg_f, self.owner,
+                                                    self.grid_f, self.grid_start, self.grid_segs, max_distance_m,
+                                                    heading_weight_m_per_rad)
+            return None if edge < 0 else (edge, station, err)
         segs = self.cell_segments(pose.x_m, pose.y_m, max_distance_m)
         if not len(segs):
             return None
+        if math.isfinite(pose.x_m) and math.isfinite(pose.y_m) and math.isfinite(pose.yaw_rad):
+            edge, station, err = kernels.best_match(pose.x_m, pose.y_m, pose.yaw_rad, self.seg_f, self.owner, segs,
+                                                    max_distance_m, heading_weight_m_per_rad)
+            return None if edge < 0 else (edge, station, err)
+        return self._best_match_numpy(pose, segs, max_distance_m, heading_weight_m_per_rad)
+
+    def _best_match_numpy(self, pose: Pose2D, segs: np.ndarray, max_distance_m: float,
+                          heading_weight_m_per_rad: float) -> tuple[int, float, float] | None:
+        """The lane match among ``segs`` in numpy, for a pose that is not finite (its NaN rules)."""
         p = np.array([pose.x_m, pose.y_m])
         a, seg, seg_len2 = self.a[segs], self.seg[segs], self.seg_len2[segs]
         t = np.minimum(np.maximum(np.einsum("ij,ij->i", p - a, seg) / seg_len2, 0.0), 1.0)  # np.clip's values
@@ -194,9 +231,26 @@ class _LaneIndex:
                 matches = self.graph.nearest_edges(pose, max_distance_m, heading_weight_m_per_rad)
                 out[n] = (matches[0].edge, matches[0].station_m, matches[0].heading_error_rad) if matches else None
             return out
+        if all(self._on_grid(pose, max_distance_m) for pose in poses):
+            rows = kernels.grid_matches(np.array([(pose.x_m, pose.y_m, pose.yaw_rad) for pose in poses]), self.seg_f,
+                                        self.owner, self.grid_f, self.grid_start, self.grid_segs, max_distance_m,
+                                        heading_weight_m_per_rad)
+            for n, (e, st, er) in enumerate(rows.tolist()):
+                if e >= 0.0:
+                    out[n] = (int(e), st, er)
+            return out
         found = [self.cell_segments(pose.x_m, pose.y_m, max_distance_m) for pose in poses]
         counts = [len(hits) for hits in found]
         if not sum(counts):
+            return out
+        xyyaw = [(pose.x_m, pose.y_m, pose.yaw_rad) for pose in poses]
+        if all(map(math.isfinite, itertools.chain.from_iterable(xyyaw))):
+            bounds = np.array([0, *itertools.accumulate(counts)], dtype=np.int64)
+            rows = kernels.best_matches(np.array(xyyaw), self.seg_f, self.owner, np.concatenate(found), bounds,
+                                        max_distance_m, heading_weight_m_per_rad)
+            for n, (e, st, er) in enumerate(rows.tolist()):
+                if e >= 0.0:
+                    out[n] = (int(e), st, er)
             return out
         xy = np.array([[pose.x_m, pose.y_m] for pose in poses])
         who, segs = np.repeat(np.arange(len(poses)), counts), np.concatenate(found)
@@ -223,6 +277,13 @@ class _LaneIndex:
         for n, e, st, er in zip(who[k].tolist(), owner[k].tolist(), station.tolist(), err[pick].tolist(), strict=True):
             out[n] = (e, st, er)
         return out
+
+    @staticmethod
+    def _on_grid(pose: Pose2D, max_distance_m: float) -> bool:
+        """Can the compiled match over the grid's candidates answer for this pose (finite, and the
+        distance within the grid's reach)?"""
+        return (max_distance_m <= GRID_MAX_DISTANCE_M and math.isfinite(pose.x_m) and math.isfinite(pose.y_m)
+                and math.isfinite(pose.yaw_rad))
 
     def cell_segments(self, x_m: float, y_m: float, max_distance_m: float) -> np.ndarray:
         """The segments that may lie within ``max_distance_m`` of a point at (x, y), ascending.
@@ -380,31 +441,40 @@ class _LaneIndex:
         self._lane_reach = (near, need)
         return need
 
-    def stays_far(self, obj: TrackedObject, match: tuple[int, float, float] | None, horizon_m: float, box: _Box,
-                  far_m: float, near: set[int]) -> bool:
-        """Is it sure, from its lane match alone, that ``conflicts_with`` measures no path of ``obj``?
+    def screen(self, objects: Sequence[TrackedObject], matches: Sequence[tuple[int, float, float] | None],
+               horizons_m: Sequence[float], ego_path: FloatArray, box: _Box, reach_m: float, near: set[int]
+               ) -> list[tuple[bool, bool | None]]:
+        """Per object: is it sure, from its lane match alone, that ``conflicts_with`` measures no path
+        of it (far), and does the first segment of its lane paths come within ``reach_m`` of an ego
+        vertex (None: no lane paths, or no first segment on its edge)?
 
-        Yes when the object is on its lane (``_lane_chains`` gives chains), the lane search from its
+        Far when the object is on its lane (``_lane_chains`` gives chains), the lane search from its
         edge stops before a step that may come near (:meth:`lane_reach`, with a margin far above the
         rounding of the length sums: no chain passes :meth:`may_come_near`), and the first segment
         of its lane paths, from it to its edge's vertex, lies outside the ego path's ``box`` grown by
-        ``far_m`` (``_heads_near``'s own test, which then says "not near"). Then no path of it is
-        measured, and the lane search itself can be left out.
+        ``reach_m + NEAR_SLACK_M`` (then it is not near either). Then no path of it is measured, and
+        the lane search itself can be left out. The first segment's distance is the plain segment
+        distance's (none measured for a segment outside the grown box). All objects in one compiled pass
+        (:func:`traffic_kernels.screen`).
         """
-        if match is None or match[2] > MATCH_HEADING_RAD:
-            return False
-        edge, station, _ = match
-        if not self.lane_reach(near)[edge] >= horizon_m + self.station_excess_m + REACH_SLACK_M:
-            return False
-        line = self.graph.edges[edge].polyline
-        k = self.first_vertex_at(edge, station)
-        if k >= len(line):  # (no first segment on its edge: ``_heads_near`` measures every path)
-            return False
-        x0, y0 = obj.pose.x_m, obj.pose.y_m
-        x1, y1 = line[k].tolist()
+        if not objects:
+            return []
+        rows = [(obj.pose.x_m, obj.pose.y_m, -1.0 if m is None else float(m[0]), 0.0 if m is None else m[1],
+                 0.0 if m is None else m[2], h) for obj, m, h in zip(objects, matches, horizons_m, strict=True)]
         x_lo, y_lo, x_hi, y_hi = box
-        return (max(x0, x1) < x_lo - far_m or min(x0, x1) > x_hi + far_m or max(y0, y1) < y_lo - far_m
-                or min(y0, y1) > y_hi + far_m)
+        out = kernels.screen(np.array(rows), self._reach_array(near), self.station_excess_m, REACH_SLACK_M,
+                             MATCH_HEADING_RAD, self.station_flat, self.station_off, self.poly_xy, self.poly_off,
+                             np.ascontiguousarray(ego_path, dtype=float), x_lo, y_lo, x_hi, y_hi,
+                             reach_m + NEAR_SLACK_M, reach_m)
+        return [(bool(far), None if head == kernels.HEAD_ABSENT else head == kernels.HEAD_NEAR)
+                for far, head, _ in out.tolist()]
+
+    def _reach_array(self, near: set[int]) -> FloatArray:
+        """:meth:`lane_reach` as an array, made once per answer."""
+        need = self.lane_reach(near)
+        if self._reach_arr[0] is not need:
+            self._reach_arr = (need, np.array(need, dtype=float))
+        return self._reach_arr[1]
 
     def _seamless(self, prev: int, nxt: int) -> bool:
         key = (prev, nxt)
@@ -415,9 +485,11 @@ class _LaneIndex:
         return same
 
 
-_NO_LENGTH = np.zeros(1)  # (before a line's first vertex)
 CELL_M = 4.0  # the squares whose points share their lane-match candidates
 CELL_REACH_M = 0.5 * math.sqrt(2.0) * CELL_M + 1e-6  # a point of a square is this close to its centre, at most
+GRID_CELL_M = 4.0  # the squares of the compiled match's candidate grid
+GRID_REACH_M = 4.5  # a square holds every segment whose box grown by this meets it
+GRID_MAX_DISTANCE_M = 4.0  # (the grid answers matches up to this far; the reach leaves 0.5 m for rounding)
 MAX_CELLS = 20_000  # squares remembered per graph (then forgotten all at once)
 MAX_CHAINS = 2_000  # chains of edges remembered per graph (likewise)
 MAX_RECENT_MATCHES = 512  # lane matches remembered per graph (likewise)
@@ -479,12 +551,13 @@ class _Branch:
         if self.raw is not None:
             return self.raw
         chain = _lane_index(graph).chain(self.edges)
-        points = np.concatenate((np.array([self.xy_m]), chain.xy[self.first_vertex:]))
-        if len(points) < 2:
-            return points.copy()
-        d = points[1] - points[0]
-        s = np.concatenate(((0.0, np.hypot(d[0], d[1])), chain.h[self.first_vertex:])).cumsum()
-        return _resample_at(points, s, step_m)
+        if self.first_vertex >= len(chain.xy):  # (the object's position alone)
+            return np.array([self.xy_m])
+        line = kernels.lane_line(self.xy_m[0], self.xy_m[1], chain.xy, self.first_vertex, step_m)
+        if not len(line):  # (a vanishing step: resample_polyline's own arithmetic)
+            points = np.concatenate((np.array([self.xy_m]), chain.xy[self.first_vertex:]))
+            return resample_polyline(points, step_m)
+        return line
 
 
 @dataclass(frozen=True, slots=True)
@@ -594,15 +667,6 @@ def predicted_path(graph: RoadGraph, obj: TrackedObject, horizon_m: float, step_
     return _predicted_lines(graph, obj, horizon_m, step_m, 1, first_only=True)[0]
 
 
-def _segment_distances(a: FloatArray, b: FloatArray, points: FloatArray) -> FloatArray:
-    """Distance of each of ``points`` (M, 2) to each segment ``a[n]``-``b[n]`` (N, 2): (N, M)."""
-    ab = b - a
-    len2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
-    rel = points[None, :, :] - a[:, None, :]
-    t = np.clip(np.einsum("nmj,nj->nm", rel, ab) / len2[:, None], 0.0, 1.0)
-    return np.hypot(rel[..., 0] - t * ab[:, None, 0], rel[..., 1] - t * ab[:, None, 1])
-
-
 NEAR_SLACK_M = 1e-6  # what the prefilter adds to every radius (resampled points lie on the lines to 1e-12 m)
 
 
@@ -632,11 +696,11 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
     box, ego_s = index.path_facts(ego_path)
     matches = index.best_matches([obj.pose for obj in todo], 4.0, 4.0)
     horizons_m = [max(max(obj.speed_mps, 0.0) * horizon_s, 2.0 * conflict_radius_m) for obj in todo]
-    live = [n for n, obj in enumerate(todo)
-            if not index.stays_far(obj, matches[n], horizons_m[n], box, reach_m + NEAR_SLACK_M, near_edges)]
+    screened = index.screen(todo, matches, horizons_m, ego_path, box, reach_m, near_edges)
+    live = [n for n, (far, _) in enumerate(screened) if not far]
     todo, matches, horizons_m = [todo[n] for n in live], [matches[n] for n in live], [horizons_m[n] for n in live]
+    heads = [screened[n][1] for n in live]
     chains = [_lane_chains(graph, index, match, h, 8, False) for match, h in zip(matches, horizons_m, strict=True)]
-    head_near = _heads_near(graph, ego_path, box, todo, chains, reach_m)
     jobs: list[_Job] = []
     for n, obj in enumerate(todo):
         radius_m = conflict_radius_m + 0.5 * obj.width_m
@@ -645,7 +709,7 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
             jobs.append(_Job(obj, _off_map(obj, horizons_m[n], 2.0), radius_m))
             continue
         k, edge_chains = lane
-        head = head_near.get(n, True)
+        head = heads[n] is not False  # (no first segment on its edge: every path measured)
         for edges in edge_chains:
             if head or index.may_come_near(edges, near_edges):
                 jobs.append(_Job(obj, _Branch((obj.pose.x_m, obj.pose.y_m), edges, k), radius_m))
@@ -660,39 +724,6 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
         dist = max(other_s - 0.5 * obj.length_m, 0.0)
         arrival = dist / speed if speed > 0.1 else (0.0 if dist <= conflict_radius_m else math.inf)
         out.append(Conflict(obj.object_id, float(ego_s[i]), dist, arrival, float(ego_clear_time[i])))
-    return out
-
-
-def _heads_near(graph: RoadGraph, ego_path: FloatArray, box: _Box, objects: list[TrackedObject],
-                chains: list[tuple[int, list[tuple[int, ...]]] | None], reach_m: float) -> dict[int, bool]:
-    """Per object (its index in ``objects``): does the first segment of its lane paths, from it to
-    its lane (shared by all of them), come within ``reach_m`` of an ego vertex? Absent: no such segment.
-
-    A segment farther than ``reach_m`` from the ego path's bounding box along x or y is not near
-    (no distance measured); the others are measured exactly.
-    """
-    x_lo, y_lo, x_hi, y_hi = box
-    far_m = reach_m + NEAR_SLACK_M  # (a margin far above the rounding of the box sums)
-    out: dict[int, bool] = {}
-    heads, starts, ends = [], [], []
-    for n, lane in enumerate(chains):
-        if lane is None:
-            continue
-        k, edge_chains = lane
-        line = graph.edges[edge_chains[0][0]].polyline
-        if k < len(line):
-            x0, y0 = objects[n].pose.x_m, objects[n].pose.y_m
-            x1, y1 = line[k].tolist()
-            if (max(x0, x1) < x_lo - far_m or min(x0, x1) > x_hi + far_m or max(y0, y1) < y_lo - far_m
-                    or min(y0, y1) > y_hi + far_m):
-                out[n] = False
-                continue
-            heads.append(n)
-            starts.append((x0, y0))
-            ends.append((x1, y1))
-    if heads:
-        gap = _segment_distances(np.array(starts), np.array(ends), ego_path).min(axis=1)
-        out.update(zip(heads, (gap < reach_m).tolist(), strict=True))
     return out
 
 
@@ -743,115 +774,41 @@ def _together(index: _LaneIndex, job: _Job) -> bool:
 
 def _first_conflicts(graph: RoadGraph, ego_path: FloatArray, box: _Box, jobs: list[_Job], reach_m: float,
                      stops: FloatArray) -> list[tuple[int, float] | None]:
-    """:func:`_first_conflict_of` of each job's resampled path, the paths measured in one pass.
-
-    The paths' points are those of ``_Branch.line``, made for all paths at once
-    (:class:`_Resampled`). Only the points within ``reach_m`` of the ego path's bounding box can be
-    that close to an ego vertex: only those are measured. Measured alone, a path cost a dozen numpy
-    calls on a few dozen points (numpy's per-call overhead, measured in bench_planner); here the
-    calls serve all paths.
+    """:func:`_first_conflict_of` of each job's resampled path, the lane paths measured in one
+    compiled pass (:func:`traffic_kernels.first_conflicts`: the points of ``_Branch.line``, only those
+    within ``reach_m`` of the ego path's bounding box measured). Measured alone in numpy, a path cost
+    a dozen numpy calls on a few dozen points (numpy's per-call overhead, measured in bench_planner).
     """
     out: list[tuple[int, float] | None] = [None] * len(jobs)
     index = _lane_index(graph)
-    fast = []
+    fast: list[int] = []
+    edges_flat: list[int] = []
+    job_i: list[tuple[int, int, int]] = []
+    job_f: list[tuple[float, float, float]] = []
     for k, job in enumerate(jobs):
         if _together(index, job):
+            b = job.branch
             fast.append(k)
+            job_i.append((len(edges_flat), len(edges_flat) + len(b.edges), b.first_vertex))
+            edges_flat += b.edges
+            job_f.append((b.xy_m[0], b.xy_m[1], job.radius_m))
         else:
             out[k] = _first_conflict_of(ego_path, job.branch.line(graph, 2.0), job, stops)
     if not fast:
         return out
-    chains = [index.chain(jobs[k].branch.edges) for k in fast]
-    firsts_v = [jobs[k].branch.first_vertex for k in fast]
-    starts = np.array([jobs[k].branch.xy_m for k in fast])
-    d = np.concatenate([c.xy[v:v + 1] for c, v in zip(chains, firsts_v, strict=True)]) - starts
-    head_m = np.hypot(d[:, 0], d[:, 1])  # each path's first segment, from the object to its lane
-    parts: list[FloatArray] = []
-    lengths: list[FloatArray] = []
-    sizes = []
-    for r, (c, v) in enumerate(zip(chains, firsts_v, strict=True)):
-        parts += (starts[r:r + 1], c.xy[v:])
-        lengths += (_NO_LENGTH, head_m[r:r + 1], c.h[v:])
-        sizes.append(len(c.xy) - v + 1)
-    lines = _Resampled(np.concatenate(parts), np.concatenate(lengths), sizes, 2.0)
-    pts = lines.points
     x_lo, y_lo, x_hi, y_hi = box
-    px, py = pts[:, 0], pts[:, 1]
-    cand = np.flatnonzero((px >= x_lo - reach_m) & (px <= x_hi + reach_m) & (py >= y_lo - reach_m)
-                          & (py <= y_hi + reach_m))
-    firsts: dict[int, tuple[int, int]] = {}  # line -> (ego vertex, path point) of its first conflict
-    if len(cand):
-        radius = np.array([jobs[k].radius_m for k in fast])
-        d = np.hypot(ego_path[None, :, 0] - px[cand, None], ego_path[None, :, 1] - py[cand, None])
-        rows, cols = np.nonzero(d < radius[lines.row[cand]][:, None])
-        if len(rows):
-            who, m = lines.row[cand[rows]], lines.m[cand[rows]]
-            order = np.lexsort((m, cols, who))  # per line the least (ego vertex, point)
-            w = who[order]
-            first = order[np.concatenate(([True], w[1:] != w[:-1]))]
-            firsts = {r: (i, j) for r, i, j in zip(who[first].tolist(), cols[first].tolist(), m[first].tolist(),
-                                                   strict=True)}
-    if firsts:
-        d = pts[1:] - pts[:-1]
-        h = np.hypot(d[:, 0], d[:, 1]).tolist()  # (between two lines: unused)
-        near_stop = np.hypot(px[:, None] - stops[None, :, 0], py[:, None] - stops[None, :, 1]).min(axis=1).tolist() \
-            if len(stops) else []
-        for r, (i, j) in firsts.items():
-            if lines.bad[r]:
-                continue
-            a = lines.start[r]
-            path_s = [0.0, *itertools.accumulate(h[a:a + j])]  # cumulative_length's, up to the conflict
-            if not (len(stops) and _stops_first_by(path_s, near_stop[a:a + j + 1], jobs[fast[r]].obj)):
-                out[fast[r]] = (i, path_s[-1])
-    for r, k in enumerate(fast):
-        if lines.bad[r]:
+    hits = kernels.first_conflicts(np.ascontiguousarray(ego_path, dtype=float), x_lo, y_lo, x_hi, y_hi, reach_m,
+                                   np.ascontiguousarray(stops, dtype=float), index.poly_xy, index.poly_off,
+                                   np.array(edges_flat, dtype=np.int64), np.array(job_i, dtype=np.int64),
+                                   np.array(job_f), 2.0)
+    for k, (kind, i, other_m, stop_m) in zip(fast, hits.tolist(), strict=True):
+        if kind == kernels.HIT:
+            obj = jobs[k].obj
+            if stop_m != stop_m or not _would_stop(stop_m - 0.5 * obj.length_m, obj):  # (NaN: no stop line)
+                out[k] = (int(i), other_m)
+        elif kind == kernels.NO_LENGTH:
             out[k] = _first_conflict_of(ego_path, jobs[k].branch.line(graph, 2.0), jobs[k], stops)
     return out
-
-
-class _Resampled:
-    """The resampled points (:func:`resample`'s) of unresampled lines laid end to end.
-
-    Line ``r`` has ``sizes[r]`` vertices from ``offset[r]`` in ``xy``. Its arc lengths ``s`` are
-    ``cumulative_length``'s (the sequential sums of ``np.hypot`` of the vertex differences, one
-    cumsum per line). Its resampled points are at the stations
-    ``m * (length / n)``, the last one the length (``linspace``'s), from ``start[r]`` in ``points``;
-    point ``p`` is number ``m[p]`` of line ``row[p]``. The coordinates are np.interp's:
-    ``slope * (x - s[j]) + f[j]`` with ``j`` the last vertex at or before the station, or ``f[j]``
-    at a vertex and at the line's end. ``bad[r]``: the line has no length (resample keeps its
-    vertices; not made here).
-    """
-
-    def __init__(self, xy: FloatArray, h: FloatArray, sizes: list[int], step_m: float) -> None:
-        """``h[v]``: the length of the segment that ends at vertex ``v`` (``np.hypot`` of the
-        difference), 0 at each line's first vertex."""
-        n_lines = len(sizes)
-        offset = [0, *itertools.accumulate(sizes)][:-1]
-        lines_s = [h[o:o + k].cumsum() for o, k in zip(offset, sizes, strict=True)]  # (sequential sums)
-        s = np.concatenate(lines_s)
-        last = np.array(offset) + np.array(sizes) - 1
-        length = s[last]
-        n = np.maximum(np.ceil(length / step_m), 1.0).astype(np.intp)
-        step = length / n
-        self.bad = (~(step > 0.0)).tolist()
-        counts = (n + 1).tolist()
-        self.start = [0, *itertools.accumulate(counts)][:-1]
-        row = self.row = np.repeat(np.arange(n_lines), counts)
-        m = self.m = np.arange(len(row)) - np.repeat(self.start, counts)
-        x = m * step[row]
-        ends = np.array(self.start) + n
-        x[ends] = length
-        # np.interp's search, per line: the last vertex at or before each station
-        j = np.concatenate([line_s.searchsorted(x[a:a + c], "right") + (o - 1) for line_s, o, a, c in
-                            zip(lines_s, offset, self.start, counts, strict=True)])
-        j[ends] = last  # (the end: np.interp's last vertex, duplicates or not)
-        at_vertex = s[j] == x
-        at_vertex[ends] = True
-        j0 = np.minimum(j, last[row] - 1)
-        ds = np.where(at_vertex, 1.0, s[j0 + 1] - s[j0])  # (at a vertex the slope is not used)
-        f0 = xy[j0]
-        slope = (xy[j0 + 1] - f0) / ds[:, None]
-        self.points = np.where(at_vertex[:, None], xy[j], slope * (x - s[j0])[:, None] + f0)
 
 
 def ego_clear_times(path_stations_m: FloatArray, v0_mps: float, accel_mps2: float, cruise_mps: float,
@@ -896,16 +853,6 @@ def _stops_first(path: FloatArray, conflict_index: int, stops: FloatArray, obj: 
     closest = int(k[np.argmin(near[k])])  # where the path crosses the line
     ahead_m = float((cumulative_length(path) if path_s is None else path_s)[closest]) - 0.5 * obj.length_m
     return _would_stop(ahead_m, obj)
-
-
-def _stops_first_by(path_s_m: list[float], near_stop_m: list[float], obj: TrackedObject) -> bool:
-    """:func:`_stops_first` from the path's arc lengths and each point's distance to the nearest
-    stop line, for the points up to the conflict."""
-    k = [t for t, d in enumerate(near_stop_m) if d < STOP_LINE_RADIUS_M]
-    if not k:
-        return False
-    closest = min(k, key=near_stop_m.__getitem__)  # the first of equals, as np.argmin
-    return _would_stop(path_s_m[closest] - 0.5 * obj.length_m, obj)
 
 
 def _would_stop(ahead_m: float, obj: TrackedObject) -> bool:

@@ -18,7 +18,6 @@ from fsm_baseline.managers.traffic import (
     _lane_index,
     _LaneIndex,
     _least_per_run,
-    _Resampled,
     _sorted_unique,
     conflicts_with,
     ego_clear_time,
@@ -28,6 +27,7 @@ from fsm_baseline.managers.traffic import (
     resample,
 )
 from tests.fsm_baseline.managers.conflict_reference import path_conflict
+from tests.fsm_baseline.managers.traffic_reference import Resampled
 
 
 @pytest.fixture(scope="module", params=["priority", "all_way_stop"])
@@ -76,7 +76,7 @@ def test_lines_resampled_together_are_each_resampled_alone() -> None:
         for line in lines:
             d = np.diff(line, axis=0)
             h += [np.zeros(1), np.hypot(d[:, 0], d[:, 1])]
-        together = _Resampled(np.concatenate(lines), np.concatenate(h), [len(line) for line in lines], 2.0)
+        together = Resampled(np.concatenate(lines), np.concatenate(h), [len(line) for line in lines], 2.0)
         for r, line in enumerate(lines):
             if together.bad[r]:
                 assert cumulative_length(line)[-1] <= 0.0

@@ -32,8 +32,8 @@ def graph(request: pytest.FixtureRequest) -> RoadGraph:
 
 
 def unbounded(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The check without the shortcut: every object searched."""
-    monkeypatch.setattr(_LaneIndex, "stays_far", lambda self, *args: False)
+    """The check without the shortcut: every object searched (a lane-reach bound that never holds)."""
+    monkeypatch.setattr(_LaneIndex, "_reach_array", lambda self, near: np.full(self.n_edges, -1.0))
 
 
 def brute_reach(index: _LaneIndex, near: set[int], edge: int, limit_m: float) -> float:
@@ -157,13 +157,14 @@ def test_conflicts_are_those_of_searching_every_object(graph: RoadGraph, with_st
 def test_the_shortcut_leaves_out_objects(graph: RoadGraph, monkeypatch: pytest.MonkeyPatch) -> None:
     rng = np.random.default_rng(25)
     calls: list[bool] = []
-    original = _LaneIndex.stays_far
+    original = _LaneIndex.screen
 
-    def counted(self: _LaneIndex, *args: object) -> bool:
-        calls.append(original(self, *args))  # type: ignore[arg-type]
-        return calls[-1]
+    def counted(self: _LaneIndex, *args: object) -> list[tuple[bool, bool | None]]:
+        answer = original(self, *args)  # type: ignore[arg-type]
+        calls.extend(far for far, _ in answer)
+        return answer
 
-    monkeypatch.setattr(_LaneIndex, "stays_far", counted)
+    monkeypatch.setattr(_LaneIndex, "screen", counted)
     for path in ego_paths(graph, rng, 10):
         clear = ego_clear_times(cumulative_length(path), 0.0, 1.05, 4.5, 5.0)
         conflicts_with(path, clear, graph, lane_objects(graph, rng, 20), 15.0, 4.0)
