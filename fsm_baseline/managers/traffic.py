@@ -14,7 +14,6 @@ gap of 10 s plus the crossing time: in dense traffic DARPA's excess-delay rule t
 from __future__ import annotations
 
 import bisect
-import heapq
 import itertools
 import math
 import weakref
@@ -134,11 +133,12 @@ class _LaneIndex:
         self._chains: dict[tuple[int, ...], _Chain] = {}
         self._come_near: tuple[set[int] | None, dict[tuple[int, ...], bool]] = (None, {})
         self._recent: dict[tuple[float, float, float, float, float], tuple[int, float, float] | None] = {}
+        self._searches: dict[tuple[tuple[int, float, float], float, int, bool], tuple[int, list[tuple[int, ...]]]] = {}
         self._facts_memo: tuple[tuple[tuple[int, ...], str, bytes], _Box, FloatArray] | None = None
         self._near_memo: tuple[tuple[tuple[int, ...], bytes, float], set[int]] | None = None
-        self._preds: list[list[int]] | None = None
         self._lane_reach: tuple[set[int] | None, list[float]] = (None, [])
         self._reach_arr: tuple[list[float] | None, FloatArray] = (None, np.zeros(0))
+        self._steps = self._step_tables()  # (the lane reach's tables: once per graph, not in a cycle)
         # how far a matched station may lie past its edge's length (its own length left below zero)
         self.station_excess_m = max([float(st[-1]) - self.edge_length[e] for e, st in self.stations.items()] + [0.0])
 
@@ -410,34 +410,15 @@ class _LaneIndex:
         """
         if self._lane_reach[0] is near:
             return self._lane_reach[1]
-        edge_length, edge_dst = self.edge_length, self.edge_dst
-        if self._preds is None:
-            preds: list[list[int]] = [[] for _ in range(self.n_edges)]
-            for p in range(self.n_edges):
-                for e in self.successors(edge_dst[p]):
-                    preds[e].append(p)
-            self._preds = preds
-        need = [math.inf] * self.n_edges
-        if min(edge_length, default=0.0) < 0.0:  # (no bound from negative lengths)
+        if min(self.edge_length, default=0.0) < 0.0:  # (no bound from negative lengths)
             need = [-1.0] * self.n_edges
+            self._reach_arr = (need, np.array(need))
         else:
-            heap: list[tuple[float, int]] = []
-            for p in range(self.n_edges):
-                if p in near:
-                    need[p] = -1.0
-                elif any(e in near or not self._seamless(p, e) for e in self.successors(edge_dst[p])):
-                    need[p] = 0.0
-                    heap.append((0.0, p))
-            heapq.heapify(heap)
-            while heap:
-                d, e = heapq.heappop(heap)
-                if d > need[e]:
-                    continue
-                for p in self._preds[e]:
-                    via = edge_length[e] + d
-                    if via < need[p]:
-                        need[p] = via
-                        heapq.heappush(heap, (via, p))
+            mask = np.zeros(self.n_edges, dtype=np.bool_)
+            mask[list(near)] = True
+            arr = kernels.lane_reach(mask, np.array(self.edge_length, dtype=float), *self._steps)
+            need = arr.tolist()
+            self._reach_arr = (need, arr)
         self._lane_reach = (near, need)
         return need
 
@@ -468,6 +449,22 @@ class _LaneIndex:
                              reach_m + NEAR_SLACK_M, reach_m)
         return [(bool(far), None if head == kernels.HEAD_ABSENT else head == kernels.HEAD_NEAR)
                 for far, head, _ in out.tolist()]
+
+    def _step_tables(self) -> tuple[np.ndarray, ...]:
+        """Per edge its steps to the successors of its end node (the successor, and whether the join is
+        no edge's own segment) and its predecessors, as flat tables (:func:`traffic_kernels.lane_reach`)."""
+        steps = [self.successors(self.edge_dst[p]) for p in range(self.n_edges)]
+        step_off = np.array([0, *itertools.accumulate(len(s) for s in steps)], dtype=np.int64)
+        step_lo, step_hi = step_off[:-1].copy(), step_off[1:].copy()
+        step_edge = np.array([e for s in steps for e in s], dtype=np.int64)
+        step_open = np.array([not self._seamless(p, e) for p, s in enumerate(steps) for e in s], dtype=np.bool_)
+        preds: list[list[int]] = [[] for _ in range(self.n_edges)]
+        for p, s in enumerate(steps):
+            for e in s:
+                preds[e].append(p)
+        pred_off = np.array([0, *itertools.accumulate(len(q) for q in preds)], dtype=np.int64)
+        return (step_lo, step_hi, step_edge, step_open, pred_off,
+                np.array([p for q in preds for p in q], dtype=np.int64))
 
     def _reach_array(self, near: set[int]) -> FloatArray:
         """:meth:`lane_reach` as an array, made once per answer."""
@@ -623,9 +620,26 @@ def _off_map(obj: TrackedObject, horizon_m: float, step_m: float) -> _Branch:
 
 def _lane_chains(graph: RoadGraph, index: _LaneIndex, match: tuple[int, float, float] | None, horizon_m: float,
                  max_branches: int, first_only: bool) -> tuple[int, list[tuple[int, ...]]] | None:
-    """The first vertex and the edge chains of :func:`_branches`'s lane paths, or None off the map."""
+    """The first vertex and the edge chains of :func:`_branches`'s lane paths, or None off the map.
+
+    The same search asked for again (a vehicle standing still: the same match and horizon) gets the
+    chains found before (do not change them).
+    """
     if match is None or match[2] > MATCH_HEADING_RAD:
         return None
+    key = (match, horizon_m, max_branches, first_only)
+    known = index._searches.get(key)
+    if known is None:
+        known = _search_lanes(graph, index, match, horizon_m, max_branches, first_only)
+        if len(index._searches) >= MAX_RECENT_MATCHES:
+            index._searches.clear()
+        index._searches[key] = known
+    return known
+
+
+def _search_lanes(graph: RoadGraph, index: _LaneIndex, match: tuple[int, float, float], horizon_m: float,
+                  max_branches: int, first_only: bool) -> tuple[int, list[tuple[int, ...]]]:
+    """:func:`_lane_chains`'s depth-first search from the matched edge."""
     edge_id, station, _ = match
     k = index.first_vertex_at(edge_id, station)
     edge_length, edge_dst, successors_of = index.edge_length, index.edge_dst, index.successors

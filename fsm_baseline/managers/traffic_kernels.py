@@ -22,6 +22,7 @@ compiles or loads them all, for a runtime to call before it engages.
 
 from __future__ import annotations
 
+import heapq
 import math
 
 import numpy as np
@@ -430,6 +431,44 @@ def screen(obj_f: np.ndarray, reach_need_m: np.ndarray, excess_m: float, slack_m
     return out
 
 
+@njit(cache=True)
+def lane_reach(near: np.ndarray, edge_len_m: np.ndarray, step_lo: np.ndarray, step_hi: np.ndarray,
+               step_edge: np.ndarray, step_open: np.ndarray, pred_off: np.ndarray, preds: np.ndarray) -> np.ndarray:
+    """``_LaneIndex.lane_reach``'s reverse Dijkstra (non-negative lengths): per edge the least summed
+    length before a step near the ego path, -1.0 for a ``near`` edge, inf where there is none.
+
+    Edge ``p``'s steps are ``step_lo[p]:step_hi[p]`` (the successor ``step_edge``, ``step_open`` where
+    the join is no edge's own segment); its predecessors ``preds[pred_off[p]:pred_off[p + 1]]``. The
+    sums are ``length + d`` as the Python search added them, and the least of them does not depend on
+    the order of equal pops (float addition is monotone), so the answer is the same floats.
+    """
+    n = len(edge_len_m)
+    need = np.full(n, np.inf)
+    heap = [(0.0, 0)]
+    heap.pop()
+    for p in range(n):
+        if near[p]:
+            need[p] = -1.0
+            continue
+        for q in range(step_lo[p], step_hi[p]):
+            if near[step_edge[q]] or step_open[q]:
+                need[p] = 0.0
+                heap.append((0.0, p))
+                break
+    heapq.heapify(heap)
+    while len(heap):
+        d, e = heapq.heappop(heap)
+        if d > need[e]:
+            continue
+        for k in range(pred_off[e], pred_off[e + 1]):
+            p = preds[k]
+            via = edge_len_m[e] + d
+            if via < need[p]:
+                need[p] = via
+                heapq.heappush(heap, (via, p))
+    return need
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel of this module on tiny valid inputs."""
     seg_f = np.array([[0.0], [0.0], [1.0], [0.0], [1.0], [0.0], [0.0]])
@@ -444,6 +483,9 @@ def warm_up() -> None:
     screen(np.array([[0.5, 0.1, 0.0, 0.5, 0.0, 8.0]]), np.zeros(1), 0.0, 1e-6, 1.0, np.array([0.0, 1.0]),
            np.array([0, 2], dtype=np.int64), np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([0, 2], dtype=np.int64),
            np.array([[0.0, 5.0]]), 0.0, 5.0, 0.0, 5.0, 4.0, 4.0)
+    ints = np.array([0, 1, 1], dtype=np.int64)  # (edge 0 steps onto edge 1, which is near)
+    lane_reach(np.array([False, True]), np.ones(2), ints[:2].copy(), ints[1:].copy(), ints[1:2].copy(),
+               np.array([False]), np.array([0, 0, 1], dtype=np.int64), ints[:1].copy())
     lane_line(0.0, 0.0, np.array([[1.0, 0.0], [3.0, 0.0]]), 0, 2.0)
     first_conflicts(np.array([[2.0, 0.0]]), 2.0, 0.0, 2.0, 0.0, 4.0, np.array([[1.0, 0.0]]),
                     np.array([[1.0, 0.0], [3.0, 0.0]]), np.array([0, 2], dtype=np.int64), np.zeros(1, dtype=np.int64),

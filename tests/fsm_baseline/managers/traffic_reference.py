@@ -3,6 +3,7 @@ ran (``fsm_baseline/managers/traffic_kernels.py``'s tests check the kernels agai
 
 from __future__ import annotations
 
+import heapq
 import itertools
 import math
 from collections.abc import Sequence
@@ -312,3 +313,40 @@ def segment_distances(a: FloatArray, b: FloatArray, points: FloatArray) -> Float
     return np.hypot(rel[..., 0] - t * ab[:, None, 0], rel[..., 1] - t * ab[:, None, 1])
 
 
+def lane_reach(index: _LaneIndex, near: set[int]) -> list[float]:
+    """Per edge ``e``: the least summed length of the edges a lane path from ``e`` passes (after
+    ``e``, before the step) on its way to a step :meth:`may_come_near` counts (an edge of ``near``,
+    or a joining segment that is no edge's); -1.0 for an edge of ``near``, inf where there is none.
+
+    A lane search (:func:`_lane_chains`) adds an edge only while the lengths before it sum to less
+    than its horizon, ``e``'s own length left counted (not below ``-station_excess_m``): a search
+    from ``e`` with a horizon at most this value less that excess finds no chain that may come
+    near. One reverse Dijkstra per ``near`` set (the ego path waiting at its line keeps it).
+    """
+    edge_length, edge_dst = index.edge_length, index.edge_dst
+    preds: list[list[int]] = [[] for _ in range(index.n_edges)]
+    for p in range(index.n_edges):
+        for e in index.successors(edge_dst[p]):
+            preds[e].append(p)
+    need = [math.inf] * index.n_edges
+    if min(edge_length, default=0.0) < 0.0:  # (no bound from negative lengths)
+        need = [-1.0] * index.n_edges
+    else:
+        heap: list[tuple[float, int]] = []
+        for p in range(index.n_edges):
+            if p in near:
+                need[p] = -1.0
+            elif any(e in near or not index._seamless(p, e) for e in index.successors(edge_dst[p])):
+                need[p] = 0.0
+                heap.append((0.0, p))
+        heapq.heapify(heap)
+        while heap:
+            d, e = heapq.heappop(heap)
+            if d > need[e]:
+                continue
+            for p in preds[e]:
+                via = edge_length[e] + d
+                if via < need[p]:
+                    need[p] = via
+                    heapq.heappush(heap, (via, p))
+    return need
