@@ -106,6 +106,12 @@ class _LaneIndex:
         polys = [np.asarray(e.polyline, dtype=float).reshape(-1, 2) for e in graph.edges]
         self.poly_xy = np.ascontiguousarray(np.concatenate(polys) if polys else np.zeros((0, 2)))
         self.poly_off = np.array([0, *itertools.accumulate(len(line) for line in polys)], dtype=np.int64)
+        # the lane and connector edges out of each node (successors'), end to end, node v's from succ_off[v]
+        succ = [[e for e in out if graph.edges[e].kind in (EdgeKind.LANE, EdgeKind.VIRTUAL)] for out in graph.out_edges]
+        self.succ = np.array([e for out in succ for e in out], dtype=np.int64)
+        self.succ_off = np.array([0, *itertools.accumulate(len(out) for out in succ)], dtype=np.int64)
+        self.edge_dst_arr = np.array([e.dst for e in graph.edges], dtype=np.int64)
+        self.edge_len_arr = np.array([e.length_m for e in graph.edges], dtype=float)
         # every edge's vertex stations end to end, edge e's from station_off[e] (first_vertex_at's)
         edge_st = [self.stations[e.index] if e.index in self.stations else cumulative_length(e.polyline)
                    for e in graph.edges]
@@ -133,7 +139,6 @@ class _LaneIndex:
         self._chains: dict[tuple[int, ...], _Chain] = {}
         self._come_near: tuple[set[int] | None, dict[tuple[int, ...], bool]] = (None, {})
         self._recent: dict[tuple[float, float, float, float, float], tuple[int, float, float] | None] = {}
-        self._searches: dict[tuple[tuple[int, float, float], float, int, bool], tuple[int, list[tuple[int, ...]]]] = {}
         self._facts_memo: tuple[tuple[tuple[int, ...], str, bytes], _Box, FloatArray] | None = None
         self._near_memo: tuple[tuple[tuple[int, ...], bytes, float], set[int]] | None = None
         self._lane_reach: tuple[set[int] | None, list[float]] = (None, [])
@@ -620,26 +625,9 @@ def _off_map(obj: TrackedObject, horizon_m: float, step_m: float) -> _Branch:
 
 def _lane_chains(graph: RoadGraph, index: _LaneIndex, match: tuple[int, float, float] | None, horizon_m: float,
                  max_branches: int, first_only: bool) -> tuple[int, list[tuple[int, ...]]] | None:
-    """The first vertex and the edge chains of :func:`_branches`'s lane paths, or None off the map.
-
-    The same search asked for again (a vehicle standing still: the same match and horizon) gets the
-    chains found before (do not change them).
-    """
+    """The first vertex and the edge chains of :func:`_branches`'s lane paths, or None off the map."""
     if match is None or match[2] > MATCH_HEADING_RAD:
         return None
-    key = (match, horizon_m, max_branches, first_only)
-    known = index._searches.get(key)
-    if known is None:
-        known = _search_lanes(graph, index, match, horizon_m, max_branches, first_only)
-        if len(index._searches) >= MAX_RECENT_MATCHES:
-            index._searches.clear()
-        index._searches[key] = known
-    return known
-
-
-def _search_lanes(graph: RoadGraph, index: _LaneIndex, match: tuple[int, float, float], horizon_m: float,
-                  max_branches: int, first_only: bool) -> tuple[int, list[tuple[int, ...]]]:
-    """:func:`_lane_chains`'s depth-first search from the matched edge."""
     edge_id, station, _ = match
     k = index.first_vertex_at(edge_id, station)
     edge_length, edge_dst, successors_of = index.edge_length, index.edge_dst, index.successors
@@ -657,6 +645,27 @@ def _search_lanes(graph: RoadGraph, index: _LaneIndex, match: tuple[int, float, 
             stack.append(((*edges, e), length + edge_length[e]))
     out.extend(edges for edges, _ in stack)
     return k, out
+
+
+def _lane_searches(index: _LaneIndex, matches: Sequence[tuple[int, float, float] | None], horizons_m: Sequence[float],
+                   max_branches: int) -> list[tuple[int, list[tuple[int, ...]]] | None]:
+    """:func:`_lane_chains` (all chains) of each match and horizon, the searches of those on their lane in
+    one compiled pass (:func:`traffic_kernels.lane_searches`; in Python a search cost about as much as
+    the rest of an object's share of the moving traffic check, measured in bench_planner)."""
+    out: list[tuple[int, list[tuple[int, ...]]] | None] = [None] * len(matches)
+    on_lane = [n for n, m in enumerate(matches) if m is not None and not m[2] > MATCH_HEADING_RAD]
+    if not on_lane:
+        return out
+    rows = [(float(matches[n][0]), matches[n][1], horizons_m[n]) for n in on_lane]  # type: ignore[index]
+    per_obj, chain_end, edges = kernels.lane_searches(np.array(rows), max_branches, index.station_flat,
+                                                      index.station_off, index.succ, index.succ_off,
+                                                      index.edge_dst_arr, index.edge_len_arr)
+    ends, flat = [0, *chain_end.tolist()], edges.tolist()
+    first = 0
+    for n, (k, last) in zip(on_lane, per_obj.tolist(), strict=True):
+        out[n] = (k, [tuple(flat[ends[c]:ends[c + 1]]) for c in range(first, last)])
+        first = last
+    return out
 
 
 MATCH_HEADING_RAD = math.radians(60)  # an object more across its best lane than this is off the map
@@ -714,7 +723,7 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
     live = [n for n, (far, _) in enumerate(screened) if not far]
     todo, matches, horizons_m = [todo[n] for n in live], [matches[n] for n in live], [horizons_m[n] for n in live]
     heads = [screened[n][1] for n in live]
-    chains = [_lane_chains(graph, index, match, h, 8, False) for match, h in zip(matches, horizons_m, strict=True)]
+    chains = _lane_searches(index, matches, horizons_m, 8)
     jobs: list[_Job] = []
     for n, obj in enumerate(todo):
         radius_m = conflict_radius_m + 0.5 * obj.width_m

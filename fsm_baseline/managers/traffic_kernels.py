@@ -469,6 +469,86 @@ def lane_reach(near: np.ndarray, edge_len_m: np.ndarray, step_lo: np.ndarray, st
     return need
 
 
+@njit(cache=True)
+def _grown(a: np.ndarray, size: int) -> np.ndarray:
+    """``a`` in a twice larger array when ``size`` more entries would not fit."""
+    if size <= len(a):
+        return a
+    out = np.empty(max(2 * len(a), size), dtype=a.dtype)
+    out[:len(a)] = a
+    return out
+
+
+@njit(cache=True)
+def lane_searches(obj_f: np.ndarray, max_branches: int, stations: np.ndarray, station_off: np.ndarray,
+                  succ: np.ndarray, succ_off: np.ndarray, edge_dst: np.ndarray, edge_len_m: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``_lane_chains`` (all chains, not only the first) of each object, rows (edge, station, horizon) of
+    ``obj_f``, every one on its lane: the depth-first search from its edge.
+
+    The lane and connector edges out of node ``v`` are ``succ[succ_off[v]:succ_off[v + 1]]`` in the
+    graph's order. A chain is finished when its summed length (its first edge's length less the
+    station, then each further edge's added in turn) reaches the horizon or its last node has no
+    successor; the search pops the last-pushed chain first and stops at ``max_branches`` chains, then
+    the chains still on the stack follow, bottom first. Returns (per object its first vertex and the
+    end of its chains in ``chain_end``: rows (first vertex, chains end); per chain the end of its edges
+    in ``edges``; the edges).
+    """
+    n_obj = len(obj_f)
+    per_obj = np.empty((n_obj, 2), dtype=np.int64)
+    chain_end = np.empty(16, dtype=np.int64)
+    edges = np.empty(64, dtype=np.int64)
+    n_chains = 0
+    n_edges = 0
+    parent = np.empty(64, dtype=np.int64)  # the search tree: an entry's chain is its parent's and its edge
+    last = np.empty(64, dtype=np.int64)
+    length = np.empty(64)
+    depth = np.empty(64, dtype=np.int64)
+    stack = np.empty(64, dtype=np.int64)
+    found = np.empty(max(max_branches, 1) + 64, dtype=np.int64)
+    for n in range(n_obj):
+        edge = int(obj_f[n, 0])
+        station = obj_f[n, 1]
+        horizon = obj_f[n, 2]
+        per_obj[n, 0] = _bisect_left(stations, station_off[edge], station_off[edge + 1], station)
+        parent[0], last[0], length[0], depth[0] = -1, edge, edge_len_m[edge] - station, 1
+        size, top, n_found = 1, 1, 0
+        stack[0] = 0
+        while top and n_found < max_branches:
+            top -= 1
+            node = stack[top]
+            lo, hi = succ_off[edge_dst[last[node]]], succ_off[edge_dst[last[node]] + 1]
+            if length[node] >= horizon or lo == hi:
+                found[n_found] = node
+                n_found += 1
+                continue
+            parent, last = _grown(parent, size + hi - lo), _grown(last, size + hi - lo)
+            length, depth = _grown(length, size + hi - lo), _grown(depth, size + hi - lo)
+            stack = _grown(stack, top + hi - lo)
+            for q in range(lo, hi):
+                parent[size], last[size] = node, succ[q]
+                length[size], depth[size] = length[node] + edge_len_m[succ[q]], depth[node] + 1
+                stack[top] = size
+                size += 1
+                top += 1
+        found = _grown(found, n_found + top)
+        found[n_found:n_found + top] = stack[:top]
+        n_found += top
+        chain_end = _grown(chain_end, n_chains + n_found)
+        for f in range(n_found):
+            node = found[f]
+            edges = _grown(edges, n_edges + depth[node])
+            v = node
+            for d in range(depth[node] - 1, -1, -1):
+                edges[n_edges + d] = last[v]
+                v = parent[v]
+            n_edges += depth[node]
+            chain_end[n_chains] = n_edges
+            n_chains += 1
+        per_obj[n, 1] = n_chains
+    return per_obj, chain_end[:n_chains].copy(), edges[:n_edges].copy()
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel of this module on tiny valid inputs."""
     seg_f = np.array([[0.0], [0.0], [1.0], [0.0], [1.0], [0.0], [0.0]])
@@ -487,6 +567,8 @@ def warm_up() -> None:
     lane_reach(np.array([False, True]), np.ones(2), ints[:2].copy(), ints[1:].copy(), ints[1:2].copy(),
                np.array([False]), np.array([0, 0, 1], dtype=np.int64), ints[:1].copy())
     lane_line(0.0, 0.0, np.array([[1.0, 0.0], [3.0, 0.0]]), 0, 2.0)
+    lane_searches(np.array([[0.0, 0.5, 8.0]]), 8, np.array([0.0, 1.0]), np.array([0, 2], dtype=np.int64),
+                  ints[:1].copy(), np.array([0, 0, 1], dtype=np.int64), np.array([1], dtype=np.int64), np.ones(1))
     first_conflicts(np.array([[2.0, 0.0]]), 2.0, 0.0, 2.0, 0.0, 4.0, np.array([[1.0, 0.0]]),
                     np.array([[1.0, 0.0], [3.0, 0.0]]), np.array([0, 2], dtype=np.int64), np.zeros(1, dtype=np.int64),
                     np.zeros((1, 3), dtype=np.int64), np.array([[0.0, 0.0, 4.0]]), 2.0)

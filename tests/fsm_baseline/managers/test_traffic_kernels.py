@@ -17,16 +17,18 @@ from numba import njit
 
 from annieway_gym.types import Pose2D, TrackedObject
 from annieway_gym.world.geometry import cumulative_length
-from annieway_gym.world.road_graph import RoadGraph
+from annieway_gym.world.road_graph import MATCHABLE_KINDS, RoadGraph
 from envs.maps import graph_from_text, intersection_rndf
 from fsm_baseline.managers import traffic_kernels as kernels
 from fsm_baseline.managers.traffic import (
+    MATCH_HEADING_RAD,
     NEAR_SLACK_M,
     _Branch,
     _first_conflicts,
     _Job,
     _lane_chains,
     _lane_index,
+    _lane_searches,
     _resample_at,
 )
 from tests.fsm_baseline.managers import traffic_reference as ref
@@ -251,9 +253,31 @@ def test_the_lane_reach_is_the_python_search(graph: RoadGraph) -> None:
     assert finite > 100
 
 
+def test_the_compiled_lane_searches_are_the_python_search(graph: RoadGraph) -> None:
+    rng = np.random.default_rng(39)
+    index = _lane_index(graph)
+    lanes = [e for e in graph.edges if e.kind in MATCHABLE_KINDS and len(e.polyline) >= 2]
+    long_ones = 0
+    for _ in range(200):
+        matches: list[tuple[int, float, float] | None] = []
+        for _ in range(int(rng.integers(0, 12))):
+            lane = lanes[rng.integers(len(lanes))]
+            st = index.stations[lane.index]
+            station = float(rng.choice([st[rng.integers(len(st))], rng.uniform(-1.0, st[-1] + 1.0), st[-1]]))
+            err = float(rng.choice([0.0, MATCH_HEADING_RAD, math.nextafter(MATCH_HEADING_RAD, 4.0), 3.0]))
+            matches.append(None if rng.random() < 0.1 else (lane.index, station, err))
+        horizons = [float(rng.choice([0.0, 8.0, 30.0, 120.0, 400.0])) for _ in matches]
+        branches = int(rng.choice([0, 1, 3, 8]))
+        got = _lane_searches(index, matches, horizons, branches)
+        assert got == [_lane_chains(graph, index, m, h, branches, False)  # (the Python search, unchanged)
+                       for m, h in zip(matches, horizons, strict=True)]
+        long_ones += sum(lane is not None and len(lane[1]) == branches > 1 for lane in got)
+    assert long_ones > 20
+
+
 def test_warm_up_compiles_every_kernel() -> None:
     kernels.warm_up()
     for name in ("best_match", "best_matches", "grid_cells", "grid_matches", "grid_match", "lane_line",
-                 "first_conflicts", "screen", "lane_reach"):
+                 "first_conflicts", "screen", "lane_reach", "lane_searches"):
         assert getattr(kernels, name).signatures, name
 
