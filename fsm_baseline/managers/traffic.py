@@ -713,7 +713,7 @@ def conflicts_with(ego_path: FloatArray, ego_clear_time: FloatArray, graph: Road
     all lie farther from every ego vertex (by the lane index's samples) and whose first segment,
     from the object to its lane, does too, has no point that close. The others are measured
     together (:func:`_first_conflicts`). An object none of whose paths would be measured, by a
-    bound worked out once per ego path (:meth:`_LaneIndex.stays_far`), is not even searched.
+    bound worked out once per ego path (:meth:`_LaneIndex.screen`), is not even searched.
     """
     stops = np.zeros((0, 2)) if stop_lines_xy_m is None else np.asarray(stop_lines_xy_m, dtype=float).reshape(-1, 2)
     todo = [obj for obj in objects if not (exclude and obj.object_id in exclude)]

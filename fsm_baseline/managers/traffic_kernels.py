@@ -1,10 +1,12 @@
-"""Compiled loops of the moving traffic check and the lane search: lane matching and resampling.
+"""Compiled loops of the moving traffic check and the lane search.
 
-Every cycle matches each tracked object to its lane (tens of candidate segments each) and resamples
-its predicted paths (a few dozen vertices each). In numpy these cost a dozen calls each on small
-arrays, mostly numpy's per-call overhead (about 0.15 ms per lane search, most of a moving traffic
-check's 0.7 ms, measured in bench_planner); compiled with numba, a lane match or a resampled path
-costs a few µs, most of it the call.
+Every cycle matches each tracked object to its lane (tens of candidate segments each), screens out
+the objects whose lane search cannot reach the ego path, searches the lanes of the others and
+resamples and measures their predicted paths (a few dozen vertices each). In numpy and Python these
+cost a dozen calls or a loop each on small arrays, mostly per-call overhead (about 0.15 ms per lane
+search, most of a moving traffic check's 0.9 ms, measured in bench_planner's closed loop); compiled
+with numba, each stage is one call of a few µs for all objects, most of it the call. The lane
+reach's reverse Dijkstra (once per ego path) is compiled too.
 
 numba compiles without fast-math, so every operation is the IEEE operation of the numpy form it
 replaces, in the same order: the projection ``min(max(((p - a) . s) / |s|^2, 0), 1)``, ``hypot``
@@ -377,7 +379,8 @@ def _outside(x0: float, y0: float, x1: float, y1: float, x_lo: float, y_lo: floa
 
 @njit(cache=True)
 def _segment_gap(x0: float, y0: float, x1: float, y1: float, ego_xy: np.ndarray) -> float:
-    """The least distance of the ego vertices to the segment (``_segment_distances``'s row, its ``min``)."""
+    """The least distance of the ego vertices to the segment: the plain point-to-segment distance of
+    each vertex, their ``min`` (NaN if one is NaN, as ``np.min``)."""
     abx = x1 - x0
     aby = y1 - y0
     len2 = abx * abx + aby * aby
