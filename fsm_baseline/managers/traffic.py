@@ -165,13 +165,18 @@ class _LaneIndex:
                      ) -> list[tuple[int, float, float] | None]:
         """:meth:`best_match` of each pose, those not asked for before measured in one pass."""
         keys = [(pose.x_m, pose.y_m, pose.yaw_rad, max_distance_m, heading_weight_m_per_rad) for pose in poses]
-        out = [self._recent.get(key, _UNKNOWN) for key in keys]
+        recent = self._recent
+        out = [recent.get(key, _UNKNOWN) for key in keys]
         todo = [n for n, m in enumerate(out) if m is _UNKNOWN]
         if todo:
             found = self._best_matches_of([poses[n] for n in todo], max_distance_m, heading_weight_m_per_rad)
-            for n, match in zip(todo, found, strict=True):
-                out[n] = match
-                self._remember(keys[n], match)
+            if len(recent) + len(todo) > MAX_RECENT_MATCHES:
+                for n, match in zip(todo, found, strict=True):
+                    out[n] = match
+                    self._remember(keys[n], match)
+            else:  # (room for all: _remember's clearing not needed)
+                for n, match in zip(todo, found, strict=True):
+                    out[n] = recent[keys[n]] = match
         return out  # type: ignore[return-value]
 
     def _remember(self, key: tuple[float, float, float, float, float], match: tuple[int, float, float] | None
@@ -236,22 +241,18 @@ class _LaneIndex:
                 matches = self.graph.nearest_edges(pose, max_distance_m, heading_weight_m_per_rad)
                 out[n] = (matches[0].edge, matches[0].station_m, matches[0].heading_error_rad) if matches else None
             return out
-        if all(self._on_grid(pose, max_distance_m) for pose in poses):
-            rows = kernels.grid_matches(_table([(pose.x_m, pose.y_m, pose.yaw_rad) for pose in poses], 3), self.seg_f,
-                                        self.owner, self.grid_f, self.grid_start, self.grid_segs, max_distance_m,
-                                        heading_weight_m_per_rad)
-            for n, (e, st, er) in enumerate(rows.tolist()):
-                if e >= 0.0:
-                    out[n] = (int(e), st, er)
-            return out
+        xyyaw = _table([(pose.x_m, pose.y_m, pose.yaw_rad) for pose in poses], 3)
+        if max_distance_m <= GRID_MAX_DISTANCE_M and bool(np.isfinite(xyyaw).all()):  # (_on_grid's test, at once)
+            rows = kernels.grid_matches(xyyaw, self.seg_f, self.owner, self.grid_f, self.grid_start, self.grid_segs,
+                                        max_distance_m, heading_weight_m_per_rad)
+            return [(int(e), st, er) if e >= 0.0 else None for e, st, er in rows.tolist()]
         found = [self.cell_segments(pose.x_m, pose.y_m, max_distance_m) for pose in poses]
         counts = [len(hits) for hits in found]
         if not sum(counts):
             return out
-        xyyaw = [(pose.x_m, pose.y_m, pose.yaw_rad) for pose in poses]
-        if all(map(math.isfinite, itertools.chain.from_iterable(xyyaw))):
+        if bool(np.isfinite(xyyaw).all()):
             bounds = np.array([0, *itertools.accumulate(counts)], dtype=np.int64)
-            rows = kernels.best_matches(np.array(xyyaw), self.seg_f, self.owner, np.concatenate(found), bounds,
+            rows = kernels.best_matches(xyyaw, self.seg_f, self.owner, np.concatenate(found), bounds,
                                         max_distance_m, heading_weight_m_per_rad)
             for n, (e, st, er) in enumerate(rows.tolist()):
                 if e >= 0.0:

@@ -135,6 +135,17 @@ def test_the_grid_match_is_the_match_from_the_squares(graph: RoadGraph) -> None:
     assert index.best_match(far, 4.0, 4.0) is None and ref.best_match_of(index, far, 4.0, 4.0) is None
 
 
+def test_matches_beyond_the_grids_reach_are_the_numpy_match(graph: RoadGraph) -> None:
+    """Farther than the grid answers: the squares' candidates, measured by the compiled match."""
+    rng = np.random.default_rng(40)
+    index = _lane_index(graph)
+    poses = lane_poses(graph, rng, 300)
+    expected = ref.best_matches_of(index, poses, 6.5, 4.0)
+    assert sum(m is not None for m in expected) > 150
+    assert index._best_matches_of(poses, 6.5, 4.0) == expected
+    assert [index._best_match_of(pose, 6.5, 4.0) for pose in poses] == expected
+
+
 def test_every_square_holds_the_segments_within_reach(graph: RoadGraph) -> None:
     """The grid is conservative: each square of a point holds every segment within 4 m of it."""
     rng = np.random.default_rng(33)
