@@ -12,6 +12,7 @@ from __future__ import annotations
 import importlib
 
 KERNEL_MODULES = (
+    "fsm_baseline.managers.traffic_kernels",
     "fsm_baseline.motion.kernels",
     "fsm_baseline.safety_kernels",
     "fsm_baseline.scene.projection_kernels",

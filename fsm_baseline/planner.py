@@ -21,6 +21,7 @@ from fsm_baseline.context import PlannerContext, controlled_stop
 from fsm_baseline.hsm.engine import Chart, Machine, TransitionRecord
 from fsm_baseline.hsm.events import EvError, EvMissionLoaded, EvPause, EvProcess, EvRun
 from fsm_baseline.kernels import warm_up
+from fsm_baseline.managers.traffic import prepare_map
 from fsm_baseline.params import PlannerParams
 from fsm_baseline.scene.scene import build_scene
 
@@ -83,6 +84,7 @@ class AnnieWayPlanner:
             if init.road_graph is None:
                 raise RouteError("no road graph in the episode")
             init.road_graph.apply_speed_limits(init.mission)
+            prepare_map(init.road_graph)  # the lane index, before the first cycle rather than in it
             ctx.mission_planner = MissionPlanner(init.road_graph)
             ctx.set_route(ctx.mission_planner.plan(init.mission, init.start_pose))
         except (RouteError, ValueError, AttributeError) as exc:

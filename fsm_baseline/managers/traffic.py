@@ -530,6 +530,12 @@ def _sorted_unique(values: np.ndarray) -> np.ndarray:
 _INDEX: dict[int, tuple[weakref.ref[RoadGraph], _LaneIndex]] = {}
 
 
+def prepare_map(graph: RoadGraph) -> None:
+    """Build the map's lane index now (about 0.1 s on the NQE map), so that the first cycle with
+    traffic does not: the planner calls it when it loads a mission."""
+    _lane_index(graph)
+
+
 def _lane_index(graph: RoadGraph) -> _LaneIndex:
     """The graph's lane index, built once per graph (held only as long as the graph lives)."""
     entry = _INDEX.get(id(graph))
