@@ -421,6 +421,65 @@ def stop_line_cut(path: np.ndarray, stations_m: np.ndarray, stops: np.ndarray, r
     return len(path)
 
 
+@njit(cache=True)
+def stop_profile(t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, v_mps: np.ndarray, conflict_time_s: float,
+                 stop_distance_m: float, max_decel_mps2: float, emergency_decel_mps2: float
+                 ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """``LowLevelCollisionCheck.stop_profile``'s arithmetic: how many samples the stop keeps, and their
+    times, speeds and accelerations.
+
+    The stop ``stop_distance_m`` before where the car would be at the conflict (arc length by
+    ``hypot`` sums, ``np.interp`` at the conflict time), braking at ``max_decel_mps2`` or harder, up to
+    ``emergency_decel_mps2``, when that is too late; the speeds capped by ``sqrt(2 d (s_stop - s))``;
+    samples up to the first standing one, the last set to stand; the time run from the mean speeds
+    (a standing step takes its length over 0.05 m/s, at least 1 ms).
+    """
+    n = len(t_s)
+    ds = np.empty(max(n - 1, 0))
+    s = np.empty(n)
+    s[0] = 0.0
+    for i in range(n - 1):
+        ds[i] = math.hypot(x_m[i + 1] - x_m[i], y_m[i + 1] - y_m[i])
+        s[i + 1] = s[i] + ds[i]
+    s_conflict = _interp(conflict_time_s, t_s, s) if n > 1 else s[0]
+    s_stop = s_conflict - stop_distance_m
+    s_stop = s_stop if s_stop > 0.0 else 0.0  # Python's max(0.0, ...)
+    v0 = v_mps[0]
+    if s_stop <= 0 or v0 * v0 / (2 * s_stop) <= max_decel_mps2:
+        decel = max_decel_mps2
+    else:
+        q = v0 * v0 / (2 * (1e-3 if 1e-3 > s_stop else s_stop))
+        decel = q if q < emergency_decel_mps2 else emergency_decel_mps2  # Python's min(emergency, q)
+    v = np.empty(n)
+    last = 0
+    for i in range(n):
+        r = s_stop - s[i]
+        cap = math.sqrt(2 * decel * (0.0 if 0.0 >= r else r))  # np.maximum(0.0, r)
+        vi = v_mps[i] if v_mps[i] <= cap else cap  # np.minimum
+        vi = vi if vi >= 0.0 else 0.0  # np.maximum(v, 0.0)
+        v[i] = vi
+        if vi > 1e-3:
+            last = i + 1
+    last = last if last < n - 1 else n - 1
+    m = last + 1
+    vv = v[:m].copy()
+    vv[m - 1] = 0.0
+    t = np.empty(m)
+    t[0] = 0.0
+    for i in range(1, m):
+        avg = 0.5 * (vv[i - 1] + vv[i])
+        if avg > 1e-3:
+            t[i] = t[i - 1] + ds[i - 1] / avg
+        else:
+            q = ds[i - 1] / 0.05
+            t[i] = t[i - 1] + (1e-3 if 1e-3 > q else q)  # Python's max(q, 1e-3)
+    a = np.zeros(m)
+    for i in range(m - 1):
+        dt = t[i + 1] - t[i]
+        a[i] = (vv[i + 1] - vv[i]) / (dt if dt >= 1e-6 else 1e-6)  # np.maximum(dt, 1e-6)
+    return m, t, vv, a
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel of this module on a tiny case."""
     seg = np.array([[0.0], [0.0], [1.0], [0.0], [1.0], [0.0]])
@@ -438,6 +497,7 @@ def warm_up() -> None:
     block = predict(times, state, table, one, one + 2)
     headings(block, state)
     ego_samples(times, times, times, times, times)
+    stop_profile(times, times, times, times, 0.2, 2.0, 3.0, 6.0)
     beyond_reach(times, times, 1.0, np.ones((4, 2)))
     decide(block[P_X, :, 0].copy(), block[P_Y, :, 0].copy(), np.zeros(2), 0.0, 1.0, 1.0, block, state,
            np.array([0.5, -0.5]), 1e-6)

@@ -20,6 +20,7 @@ from shapely.geometry import LineString
 from shapely.geometry.base import BaseGeometry
 
 from annieway_gym.types import FloatArray, TrackedObject, Trajectory
+from fsm_baseline import safety_kernels
 from fsm_baseline.planning.params import LowLevelCheckParams, VehicleParams
 
 
@@ -190,36 +191,23 @@ class LowLevelCollisionCheck:
 
     def stop_profile(self, traj: Trajectory, conflict_time_s: float) -> Trajectory:
         """The same path, braking to stand ``stop_distance_m`` before where the car would be at the
-        conflict (harder, up to the emergency deceleration, when the comfortable one is too late)."""
+        conflict (harder, up to the emergency deceleration, when the comfortable one is too late).
+
+        One compiled call (:func:`fsm_baseline.safety_kernels.stop_profile`, the arithmetic of the numpy
+        and Python form kept in ``tests/fsm_baseline/safety_reference.py``): a stop is the check's
+        answer in the slowest cycles, where that form cost a tenth of a millisecond.
+        """
         p = self.params
-        ds = np.hypot(np.diff(traj.x_m), np.diff(traj.y_m))
-        s = np.concatenate([[0.0], np.cumsum(ds)])
-        s_conflict = float(np.interp(conflict_time_s, traj.t_s, s))
-        s_stop = max(0.0, s_conflict - p.stop_distance_m)
-        v0 = float(traj.v_mps[0])
-        decel = p.max_decel_mps2 if s_stop <= 0 or v0 * v0 / (2 * s_stop) <= p.max_decel_mps2 else \
-            min(p.emergency_decel_mps2, v0 * v0 / (2 * max(s_stop, 1e-3)))
-        v = np.minimum(traj.v_mps, np.sqrt(2 * decel * np.maximum(0.0, s_stop - s)))
-        v = np.maximum(v, 0.0)
-        keep = np.flatnonzero(v > 1e-3)
-        last = int(keep[-1]) + 1 if keep.size else 0
-        last = min(last, len(traj) - 1)
-        idx = np.arange(last + 1)
-        vv = v[idx].copy()
-        vv[-1] = 0.0
-        # the running time in Python floats: the same double arithmetic as on numpy scalars, without
-        # their per-element overhead (measured in bench_planner)
-        speeds, steps, elapsed = vv.tolist(), ds.tolist(), [0.0]
-        for i in range(1, idx.size):
-            avg = 0.5 * (speeds[i - 1] + speeds[i])
-            elapsed.append(elapsed[-1] + (steps[i - 1] / avg if avg > 1e-3 else max(steps[i - 1] / 0.05, 1e-3)))
-        t = np.array(elapsed)
-        a = np.zeros(idx.size)
-        if idx.size > 1:
-            a[:-1] = np.diff(vv) / np.maximum(np.diff(t), 1e-6)
-        return Trajectory(t, traj.x_m[idx].copy(), traj.y_m[idx].copy(), traj.yaw_rad[idx].copy(), vv, a,
-                          traj.curvature_1pm[idx].copy(), gear=traj.gear, turn_signal=traj.turn_signal,
+        n, t, v, a = safety_kernels.stop_profile(_f64(traj.t_s), _f64(traj.x_m), _f64(traj.y_m), _f64(traj.v_mps),
+                                                 float(conflict_time_s), p.stop_distance_m, p.max_decel_mps2,
+                                                 p.emergency_decel_mps2)
+        return Trajectory(t, traj.x_m[:n].copy(), traj.y_m[:n].copy(), traj.yaw_rad[:n].copy(), v, a,
+                          traj.curvature_1pm[:n].copy(), gear=traj.gear, turn_signal=traj.turn_signal,
                           start_time_s=traj.start_time_s)
+
+
+def _f64(a: FloatArray) -> FloatArray:
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def shifted(traj: Trajectory, shift_m: float) -> Trajectory:
