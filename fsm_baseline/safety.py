@@ -443,16 +443,16 @@ class CollisionCheckStage:
             enough = left_m >= reach_m or (obj.object_id in self._cut_at_stop and left_m > CUT_PATH_RENEW_M)
             if dist <= LANE_REUSE_M and aligned and enough:
                 return cached, station
-        path = predicted_path(ctx.graph, obj, reach_m + LANE_REUSE_AHEAD_M)
-        stations_m = cumulative_length(path)
-        path = _until_stop_line(path, stops, stations_m)
+        path = np.ascontiguousarray(predicted_path(ctx.graph, obj, reach_m + LANE_REUSE_AHEAD_M), dtype=np.float64)
+        keep, stations_m, table, seg_table, signed_zero = kernels.fresh_lane(path, stops, STOP_LINE_RADIUS_M)
         self._cut_at_stop.discard(obj.object_id)
-        if len(path) < 2:
+        if keep < 2:
             self._lanes.pop(obj.object_id, None)
             return None
-        if len(path) < len(stations_m):
+        if keep < len(path):
             self._cut_at_stop.add(obj.object_id)
-        lane = self._lanes[obj.object_id] = LanePath.of(path, stations_m[:len(path)])
+        lane = self._lanes[obj.object_id] = LanePath(path[:keep] if keep < len(path) else path, stations_m, table,
+                                                     seg_table, keep - 1, float(stations_m[-1]), signed_zero)
         if len(self._lanes) > 4 * MAX_TRACKED_LANES:
             self._lanes.clear()
             self._cut_at_stop.clear()

@@ -480,6 +480,23 @@ def stop_profile(t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, v_mps: np.nd
     return m, t, vv, a
 
 
+@njit(cache=True)
+def fresh_lane(path: np.ndarray, stops: np.ndarray, radius_m: float
+               ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, bool]:
+    """A freshly searched lane path made ready for the check: how many vertices it keeps
+    (:func:`stop_line_cut` on its ``cumulative_length`` stations), those stations, and its
+    :func:`lane_tables` (empty for fewer than two vertices kept)."""
+    n = len(path)
+    stations = np.zeros(n)
+    for i in range(n - 1):  # cumulative_length: the hypot sums, in order
+        stations[i + 1] = stations[i] + math.hypot(path[i + 1, 0] - path[i, 0], path[i + 1, 1] - path[i, 1])
+    keep = stop_line_cut(path, stations, stops, radius_m) if len(stops) and n >= 2 else n
+    if keep < 2:
+        return keep, stations[:keep].copy(), np.empty((5, 0)), np.empty((6, 0)), False
+    table, seg, signed_zero = lane_tables(path[:keep], stations[:keep])
+    return keep, stations[:keep].copy(), table, seg, signed_zero
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel of this module on a tiny case."""
     seg = np.array([[0.0], [0.0], [1.0], [0.0], [1.0], [0.0]])
@@ -487,6 +504,8 @@ def warm_up() -> None:
     path = np.array([[0.0, 0.0], [3.0, 0.0]])
     lane_tables(path, np.array([0.0, 3.0]))
     stop_line_cut(path, np.array([0.0, 3.0]), np.array([[3.0, 0.5]]), 2.5)
+    fresh_lane(path, np.array([[3.0, 0.5]]), 2.5)
+    fresh_lane(path, np.zeros((0, 2)), 2.5)
     project_lane(seg, 0, 1, 0.0, 0.0)
     project_lanes(seg, one, one + 1, np.zeros(1), np.zeros(1))
     table = np.array([[0.0, 1.0], [0.0, 1.0], [0.0, 0.0], [1.0, -1.0], [0.0, -1.0]])

@@ -13,11 +13,11 @@ import math
 import numpy as np
 import pytest
 
-from annieway_gym.world.geometry import FloatArray
+from annieway_gym.world.geometry import FloatArray, cumulative_length
 from fsm_baseline import kernels, safety_kernels
 from fsm_baseline.geometry_kernels import surely_farther
 from fsm_baseline.planning.params import LowLevelCheckParams, VehicleParams
-from fsm_baseline.safety import BOUND_EPS_M, LanePath
+from fsm_baseline.safety import BOUND_EPS_M, STOP_LINE_RADIUS_M, LanePath, _until_stop_line
 from tests.fsm_baseline.safety_array_forms import decision, unwrapped
 from tests.fsm_baseline.safety_reference import random_path
 from tests.fsm_baseline.test_safety_fast_forms import TIMES, _overlap_scene, _traj
@@ -165,3 +165,24 @@ def test_lane_tables_are_the_array_form() -> None:
         assert lane.n_seg == len(path) - 1 and lane.length_m == float(stations[-1])
         zeros += lane.signed_zero
     assert zeros > 20
+
+
+def test_fresh_lane_is_the_stations_the_stop_cut_and_the_tables() -> None:
+    """``fresh_lane`` against ``cumulative_length``, the stop-line cut and ``LanePath.of`` in turn."""
+    rng = np.random.default_rng(37)
+    cut = 0
+    for _ in range(300):
+        path = random_path(rng, int(rng.integers(1, 30)))
+        stops = path[rng.integers(0, len(path), int(rng.integers(0, 4)))] + rng.normal(0.0, 2.0, (1, 2))
+        stops = np.ascontiguousarray(stops.reshape(-1, 2))
+        keep, stations, table, seg_table, signed_zero = safety_kernels.fresh_lane(path, stops, STOP_LINE_RADIUS_M)
+        full = cumulative_length(path)
+        kept = _until_stop_line(path, stops, full)
+        assert keep == len(kept) and np.array_equal(_bits(stations), _bits(full[:keep]))
+        if keep >= 2:
+            lane = LanePath.of(kept, full[:keep])
+            assert np.array_equal(_bits(table), _bits(lane.table))
+            assert np.array_equal(_bits(seg_table), _bits(lane.seg_table))
+            assert signed_zero == lane.signed_zero
+        cut += keep < len(path)
+    assert cut > 30
