@@ -55,7 +55,7 @@ def _until_stop_line(path: FloatArray, stops: FloatArray, stations_m: FloatArray
     if not len(stops) or len(path) < 2:
         return path
     station = cumulative_length(path) if stations_m is None else stations_m
-    keep = kernels.stop_line_cut(np.ascontiguousarray(path, dtype=np.float64), station, stops, STOP_LINE_RADIUS_M)
+    keep = kernels.stop_line_cut(_f64(path), _f64(station), _f64(stops), STOP_LINE_RADIUS_M)
     return path[:keep] if keep < len(path) else path
 
 
@@ -203,7 +203,7 @@ class ObjectPrediction:
         if paths and (tables is None or not tables.same_lanes(paths)):
             self.tables = LaneTables(paths)
         self.exact = not paths or self._tables().exact
-        t = np.asarray(times_s, dtype=np.float64)
+        t = np.ascontiguousarray(times_s, dtype=np.float64)
         table, lo, hi = (self._tables().table, self._tables().lo, self._tables().hi) if paths else \
             (_NO_TABLE, _NO_ROWS, _NO_ROWS)
         self.block = kernels.predict(t, self.state, table, lo, hi)
@@ -270,7 +270,8 @@ _NO_SHIFTS = np.zeros(0)
 
 
 def _f64(a: FloatArray) -> FloatArray:
-    return np.asarray(a, dtype=np.float64)
+    """As the kernels take arrays: float64, C-contiguous (no copy when it is already)."""
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 class CollisionCheckStage:
@@ -477,8 +478,7 @@ class CollisionCheckStage:
         ego_base = self._ego_base[1]
         reach = np.array([(o.pose.x_m, o.pose.y_m, math.hypot(0.5 * o.length_m, 0.5 * o.width_m),
                            abs(o.speed_mps) * p.horizon_s) for o in near]).T  # x, y, radius, travel
-        far = kernels.beyond_reach(np.asarray(traj.x_m, dtype=np.float64), np.asarray(traj.y_m, dtype=np.float64),
-                                   ego_base, reach.copy()).tolist()
+        far = kernels.beyond_reach(_f64(traj.x_m), _f64(traj.y_m), ego_base, reach.copy()).tolist()
         lanes: dict[int, LanePath] = {}
         stations: dict[int, float] = {}
         stops = self._stop_points(ctx)

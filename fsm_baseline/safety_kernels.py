@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 from fsm_baseline.geometry_kernels import surely_farther
 
@@ -30,9 +30,18 @@ SEG_AX, SEG_AY, SEG_SX, SEG_SY, SEG_LEN2, SEG_STATION = range(6)
 # rows of a lane interpolation table (``LanePath.table``): station, x, y, slope of x, slope of y
 TAB_S, TAB_X, TAB_Y, TAB_SLOPE_X, TAB_SLOPE_Y = range(5)
 
+# The entry kernels have one signature each, compiled at import (or loaded from the cache): float64
+# (and int64) C-contiguous arrays, read-only in the signature, so read-only arrays (a trajectory's,
+# a route's) and writeable ones both pass without a compile of their own in a cycle; any other
+# array is refused rather than compiled for. The helpers they share are compiled within them.
+_F8, _I8, _B1 = types.float64, types.int64, types.boolean
+_R1, _R2, _R3 = (types.Array(_F8, n, "C", readonly=True) for n in (1, 2, 3))
+_RI1 = types.Array(_I8, 1, "C", readonly=True)
+_A1, _A2, _A3 = (types.Array(_F8, n, "C") for n in (1, 2, 3))
+
 
 @njit(cache=True)
-def project_lane(seg: np.ndarray, lo: int, hi: int, x_m: float, y_m: float) -> tuple[float, float, float]:
+def _project_lane(seg: np.ndarray, lo: int, hi: int, x_m: float, y_m: float) -> tuple[float, float, float]:
     """(distance, station, heading) of the point's projection onto segments ``lo:hi`` of ``seg``, as
     :meth:`fsm_baseline.safety.LanePath.project` computed it in numpy.
 
@@ -58,14 +67,20 @@ def project_lane(seg: np.ndarray, lo: int, hi: int, x_m: float, y_m: float) -> t
                                                                                      seg[SEG_SX, bi])
 
 
-@njit(cache=True)
+@njit(types.UniTuple(_F8, 3)(_R2, _I8, _I8, _F8, _F8), cache=True)
+def project_lane(seg: np.ndarray, lo: int, hi: int, x_m: float, y_m: float) -> tuple[float, float, float]:
+    """:func:`_project_lane`, the entry point."""
+    return _project_lane(seg, lo, hi, x_m, y_m)
+
+
+@njit(_A2(_R2, _RI1, _RI1, _R1, _R1), cache=True)
 def project_lanes(seg: np.ndarray, lo: np.ndarray, hi: np.ndarray, x_m: np.ndarray, y_m: np.ndarray
                   ) -> np.ndarray:
     """:func:`project_lane` of point ``n`` onto lane ``n`` (segments ``lo[n]:hi[n]``) for every ``n``:
     rows (distance, station, heading)."""
     out = np.empty((3, len(lo)))
     for n in range(len(lo)):
-        out[0, n], out[1, n], out[2, n] = project_lane(seg, lo[n], hi[n], x_m[n], y_m[n])
+        out[0, n], out[1, n], out[2, n] = _project_lane(seg, lo[n], hi[n], x_m[n], y_m[n])
     return out
 
 
@@ -88,7 +103,7 @@ def _row_at(table: np.ndarray, lo: int, hi: int, j: int, station_m: float) -> in
     return j
 
 
-@njit(cache=True)
+@njit(_A3(_R1, _R2, _R2, _RI1, _RI1), cache=True)
 def predict(times_s: np.ndarray, state: np.ndarray, table: np.ndarray, lo: np.ndarray, hi: np.ndarray
             ) -> np.ndarray:
     """The objects' predicted centres at every time, and on a lane the vector to the lane point half
@@ -145,7 +160,7 @@ def heading(block: np.ndarray, state: np.ndarray, k: int, m: int) -> float:
     return math.atan2(dy, dx) if math.hypot(dx, dy) > 1e-6 else state[ST_YAW, m]
 
 
-@njit(cache=True)
+@njit(_A2(_R3, _R2), cache=True)
 def headings(block: np.ndarray, state: np.ndarray) -> np.ndarray:
     """:func:`heading` at every time and of every object, (T, M)."""
     out = np.empty(block.shape[1:])
@@ -247,7 +262,7 @@ def _first_hit(ex: np.ndarray, ey: np.ndarray, cos_e: np.ndarray, sin_e: np.ndar
     return -1
 
 
-@njit(cache=True)
+@njit(types.UniTuple(_I8, 3)(_R1, _R1, _R1, _F8, _F8, _F8, _R3, _R2, _R1, _F8), cache=True)
 def decide(ex: np.ndarray, ey: np.ndarray, eyaw: np.ndarray, off_m: float, e_hl: float, e_hw: float,
            block: np.ndarray, state: np.ndarray, shifts_m: np.ndarray, eps_m: float) -> tuple[int, int, int]:
     """The collision check's decision for one trajectory against a prediction (:func:`predict`):
@@ -329,7 +344,7 @@ def _interp(x: float, xp: np.ndarray, fp: np.ndarray) -> float:
     return out
 
 
-@njit(cache=True)
+@njit(types.Tuple((_A1, _A1, _A1, _B1))(_R1, _R1, _R1, _R1, _R1), cache=True)
 def ego_samples(times_s: np.ndarray, t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, yaw_rad: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """The trajectory's x, y and unwrapped heading at ``times_s`` (``np.interp`` of each, the heading
@@ -353,7 +368,7 @@ def ego_samples(times_s: np.ndarray, t_s: np.ndarray, x_m: np.ndarray, y_m: np.n
     return x, y, yaw, plain
 
 
-@njit(cache=True)
+@njit(types.Array(_B1, 1, "C")(_R1, _R1, _F8, _R2), cache=True)
 def beyond_reach(x_m: np.ndarray, y_m: np.ndarray, ego_base_m: float, obj: np.ndarray) -> np.ndarray:
     """Per object (columns of ``obj``: x, y, circumradius, distance it can travel), whether it is farther
     from every trajectory vertex than it can reach: ``ego_base_m`` plus half the longest trajectory
@@ -375,7 +390,7 @@ def beyond_reach(x_m: np.ndarray, y_m: np.ndarray, ego_base_m: float, obj: np.nd
 
 
 @njit(cache=True)
-def lane_tables(path: np.ndarray, stations_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+def _lane_tables(path: np.ndarray, stations_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
     """A lane path's interpolation table (rows ``TAB_*``), segment table (rows ``SEG_*``) and whether
     one of its coordinates is -0.0 (see ``LaneTables``).
 
@@ -406,7 +421,7 @@ def lane_tables(path: np.ndarray, stations_m: np.ndarray) -> tuple[np.ndarray, n
 
 
 @njit(cache=True)
-def stop_line_cut(path: np.ndarray, stations_m: np.ndarray, stops: np.ndarray, radius_m: float) -> int:
+def _stop_line_cut(path: np.ndarray, stations_m: np.ndarray, stops: np.ndarray, radius_m: float) -> int:
     """How many vertices of a predicted path to keep: up to the first one more than a metre along it
     within ``radius_m`` (``hypot``) of a stop point, that one included; all when there is none."""
     for i in range(len(path)):
@@ -421,7 +436,7 @@ def stop_line_cut(path: np.ndarray, stations_m: np.ndarray, stops: np.ndarray, r
     return len(path)
 
 
-@njit(cache=True)
+@njit(types.Tuple((_I8, _A1, _A1, _A1))(_R1, _R1, _R1, _R1, _F8, _F8, _F8, _F8), cache=True)
 def stop_profile(t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, v_mps: np.ndarray, conflict_time_s: float,
                  stop_distance_m: float, max_decel_mps2: float, emergency_decel_mps2: float
                  ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
@@ -480,7 +495,7 @@ def stop_profile(t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, v_mps: np.nd
     return m, t, vv, a
 
 
-@njit(cache=True)
+@njit(types.Tuple((_I8, _A1, _A2, _A2, _B1))(_R2, _R2, _F8), cache=True)
 def fresh_lane(path: np.ndarray, stops: np.ndarray, radius_m: float
                ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, bool]:
     """A freshly searched lane path made ready for the check: how many vertices it keeps
@@ -490,11 +505,23 @@ def fresh_lane(path: np.ndarray, stops: np.ndarray, radius_m: float
     stations = np.zeros(n)
     for i in range(n - 1):  # cumulative_length: the hypot sums, in order
         stations[i + 1] = stations[i] + math.hypot(path[i + 1, 0] - path[i, 0], path[i + 1, 1] - path[i, 1])
-    keep = stop_line_cut(path, stations, stops, radius_m) if len(stops) and n >= 2 else n
+    keep = _stop_line_cut(path, stations, stops, radius_m) if len(stops) and n >= 2 else n
     if keep < 2:
         return keep, stations[:keep].copy(), np.empty((5, 0)), np.empty((6, 0)), False
-    table, seg, signed_zero = lane_tables(path[:keep], stations[:keep])
+    table, seg, signed_zero = _lane_tables(path[:keep], stations[:keep])
     return keep, stations[:keep].copy(), table, seg, signed_zero
+
+
+@njit(types.Tuple((_A2, _A2, _B1))(_R2, _R1), cache=True)
+def lane_tables(path: np.ndarray, stations_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+    """:func:`_lane_tables`, the entry point."""
+    return _lane_tables(path, stations_m)
+
+
+@njit(_I8(_R2, _R1, _R2, _F8), cache=True)
+def stop_line_cut(path: np.ndarray, stations_m: np.ndarray, stops: np.ndarray, radius_m: float) -> int:
+    """:func:`_stop_line_cut`, the entry point."""
+    return _stop_line_cut(path, stations_m, stops, radius_m)
 
 
 def warm_up() -> None:

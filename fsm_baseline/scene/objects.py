@@ -87,8 +87,8 @@ def _project(g: _Segments, stations: FloatArray, points: FloatArray) -> tuple[li
     """:func:`project_points` on a polyline's segments, as lists: the nearest segment of each point
     (the first of equally near ones, as ``argmin`` picks it), in one compiled scan
     (:func:`fsm_baseline.scene.projection_kernels.project_points`)."""
-    out = K.project_points(g.table, np.asarray(stations, dtype=np.float64), np.ascontiguousarray(points[:, 0]),
-                           np.ascontiguousarray(points[:, 1])).tolist()
+    xy = np.ascontiguousarray(points.T, dtype=np.float64)
+    out = K.project_points(g.table, np.ascontiguousarray(stations, dtype=np.float64), xy[0], xy[1]).tolist()
     return out[0], out[1], out[2]
 
 

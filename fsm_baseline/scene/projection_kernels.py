@@ -15,15 +15,22 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 from fsm_baseline.geometry_kernels import surely_farther
+
+# One signature per kernel, compiled at import (or loaded from the cache): read-only C-contiguous
+# arrays in the signature, so read-only and writeable arrays both pass without a compile in a cycle.
+_F8, _I8 = types.float64, types.int64
+_R1, _R2 = (types.Array(_F8, n, "C", readonly=True) for n in (1, 2))
+_RI1 = types.Array(_I8, 1, "C", readonly=True)
+_A2 = types.Array(_F8, 2, "C")
 
 # rows of a segment table (``objects._Segments.table``)
 AX, AY, SX, SY, LEN2, LENGTH, HEADING = range(7)
 
 
-@njit(cache=True)
+@njit(_A2(_R2, _R1, _R1, _R1), cache=True)
 def project_points(seg: np.ndarray, stations_m: np.ndarray, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
     """Rows (station, signed offset, segment heading) of each point's projection on the polyline
     (segments ``seg``, vertex stations ``stations_m``).
@@ -62,7 +69,7 @@ def project_points(seg: np.ndarray, stations_m: np.ndarray, x_m: np.ndarray, y_m
 ROUTE_STATION = 5  # the segment's start station on its edge
 
 
-@njit(cache=True)
+@njit(_A2(_R2, _RI1, _I8, _I8, _F8, _F8), cache=True)
 def project_on_edges(seg: np.ndarray, offsets: np.ndarray, lo: int, hi: int, x_m: float, y_m: float
                      ) -> np.ndarray:
     """Rows (distance, station, heading) of the point's projection on each route edge ``lo..hi-1``
