@@ -203,21 +203,27 @@ class Trajectory:
 
     def __post_init__(self) -> None:
         # Every planner cycle builds several, so the checks are batched: one finiteness pass over
-        # the arrays laid end to end, and no copies (nor conversions) of arrays that already are
-        # float64. Only a failing trajectory takes the field-by-field path, which names the first
-        # bad field.
-        given = [getattr(self, n) for n in _TRAJECTORY_FIELDS]
+        # the arrays (over the 7-row block they are views of, when they are, as the planner's compiled
+        # profile makes them; else laid end to end), and no copies (nor conversions) of arrays that
+        # already are float64. Only a failing trajectory takes the field-by-field path, which names
+        # the first bad field.
+        given = [self.t_s, self.x_m, self.y_m, self.yaw_rad, self.v_mps, self.a_mps2, self.curvature_1pm]
         arrays = [a if type(a) is np.ndarray and a.dtype == _FLOAT64 else np.asarray(a, dtype=np.float64)
                   for a in given]
-        n = arrays[0].shape
-        if len(n) != 1 or n[0] == 0 or any(a.shape != n for a in arrays) \
-                or not np.isfinite(np.concatenate(arrays)).all():
+        t = arrays[0]
+        n = t.shape
+        shaped = len(n) == 1 and n[0] > 0 and all(a.shape == n for a in arrays)
+        block = t.base
+        # views of one block lie in its memory: a finite block has finite views (else measure them)
+        finite = shaped and ((type(block) is np.ndarray and block.shape == (7, n[0])
+                              and all(a.base is block for a in arrays) and bool(np.isfinite(block).all()))
+                             or bool(np.isfinite(np.concatenate(arrays)).all()))
+        if not finite:
             self._reject(arrays)
         for name, arr, was in zip(_TRAJECTORY_FIELDS, arrays, given, strict=True):
             arr.setflags(write=False)
             if arr is not was:
                 object.__setattr__(self, name, arr)
-        t = arrays[0]
         if t.size > 1 and not (t[1:] > t[:-1]).all():  # for finite values the same as diff > 0
             raise ContractError("trajectory t_s must be strictly increasing")
         if arrays[4].min() < 0:

@@ -30,6 +30,8 @@ import math
 import numpy as np
 from numba import njit
 
+from fsm_baseline.geometry_kernels import surely_farther
+
 # rows of the per-segment float table ``seg_f`` (:class:`~fsm_baseline.managers.traffic._LaneIndex`)
 AX, AY, SX, SY, LEN2, HEADING, CUM0 = range(7)
 
@@ -48,10 +50,11 @@ def _match_one(x_m: float, y_m: float, yaw_rad: float, seg_f: np.ndarray, owner:
     best_edge = -1
     best_station = 0.0
     best_err = 0.0
+    within_sq = max_distance_m * max_distance_m
     k = lo
     while k < hi:
         edge = owner[segs[k]]
-        run_d = np.inf
+        run_d = run_sq = np.inf
         run_seg = -1
         run_t = 0.0
         while k < hi and owner[segs[k]] == edge:
@@ -61,10 +64,16 @@ def _match_one(x_m: float, y_m: float, yaw_rad: float, seg_f: np.ndarray, owner:
             t = ((x_m - seg_f[AX, j]) * sx + (y_m - seg_f[AY, j]) * sy) / seg_f[LEN2, j]
             t = t if not t < 0.0 else 0.0  # np.maximum(t, 0.0), NaN kept
             t = t if not t > 1.0 else 1.0  # np.minimum(t, 1.0)
-            d = math.hypot(x_m - (seg_f[AX, j] + sx * t), y_m - (seg_f[AY, j] + sy * t))
-            if d < run_d:
-                run_d, run_seg, run_t = d, j, t
+            ex, ey = x_m - (seg_f[AX, j] + sx * t), y_m - (seg_f[AY, j] + sy * t)
             k += 1
+            # a segment surely beyond the distance, or surely farther than the run's nearest so far, is
+            # neither the nearest of an edge within the distance nor tied with it: its hypot is not needed
+            sq = ex * ex + ey * ey
+            if surely_farther(sq, run_sq if run_sq < within_sq else within_sq):
+                continue
+            d = math.hypot(ex, ey)
+            if d < run_d:
+                run_d, run_sq, run_seg, run_t = d, sq, j, t
         if run_seg < 0 or not run_d <= max_distance_m:
             continue
         err = abs((yaw_rad - seg_f[HEADING, run_seg] + math.pi) % (2.0 * math.pi) - math.pi)
