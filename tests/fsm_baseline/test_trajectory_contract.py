@@ -77,3 +77,19 @@ def test_shapes_and_order_are_checked() -> None:
         Trajectory(**given)
     with pytest.raises(ContractError, match="start_time_s must be finite"):
         Trajectory(**_arrays(), start_time_s=float("nan"))
+
+
+def test_rows_of_one_block_are_checked_through_the_block() -> None:
+    """The arrays as views of one 7-row block (as the compiled profile makes them): a NaN in a row
+    is named by its field; a NaN in block memory no field shows does not reject the trajectory."""
+    block = np.vstack([_arrays()[f] for f in FIELDS])
+    assert len(Trajectory(*block)) == 5
+    for k, f in enumerate(FIELDS):
+        bad = block.copy()
+        bad[k, 2] = np.nan
+        with pytest.raises(ContractError, match=f"field {f} "):
+            Trajectory(*bad)
+    hidden = block.copy()
+    hidden[6, 1] = np.inf  # curvature's row, while the curvature given is the acceleration's row
+    traj = Trajectory(*hidden[:6], curvature_1pm=hidden[5])
+    assert np.array_equal(traj.curvature_1pm, block[5])
