@@ -79,7 +79,10 @@ def predict_objects(objects: Sequence[TrackedObject], times_s: FloatArray,
             ahead = np.minimum(stations + 0.5, length)
             x, y = np.interp(stations, st, line[:, 0]), np.interp(stations, st, line[:, 1])
             dx, dy = np.interp(ahead, st, line[:, 0]) - x, np.interp(ahead, st, line[:, 1]) - y
-            yaw = np.where(np.hypot(dx, dy) > 1e-6, np.arctan2(dy, dx), o.pose.yaw_rad)
+            # the C library's atan2 (math.atan2), as the planner's kernels use it: numpy may take its own
+            # vectorised arctan2 on some CPUs (AVX-512), which can differ in the last bits
+            heading = np.array([math.atan2(b, a) for a, b in zip(dx.tolist(), dy.tolist(), strict=True)])
+            yaw = np.where(np.hypot(dx, dy) > 1e-6, heading, o.pose.yaw_rad)
             out[:, m, 0], out[:, m, 1], out[:, m, 2] = x, y, yaw
         else:
             c, s = math.cos(o.pose.yaw_rad), math.sin(o.pose.yaw_rad)
