@@ -379,6 +379,73 @@ def brake_back(limit_mps: np.ndarray, stations_m: np.ndarray, decel_mps2: float,
         limit_mps[i] = nxt
 
 
+_POINTS = types.Array(_F8, 2, "C", readonly=True)
+# rows of :func:`path_geometry`'s vertex block, and of its segment block
+GEO_STATION, GEO_CURVATURE, GEO_X, GEO_Y = range(4)
+GEO_HEADING, GEO_MID = range(2)
+
+
+@njit(types.Tuple((_BLOCK, _BLOCK))(_POINTS), cache=True)
+def path_geometry(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``paths.PathGeometry.of`` of a polyline of three or more vertices, the same floats: per vertex
+    (rows ``GEO_*``) its station (``cumulative_length``), curvature (``paths._curvature``) and x, y;
+    per segment its unwrapped heading (``paths.unwrap_rad`` of the segments' ``atan2``) and the
+    station of its middle.
+
+    Written out with numpy's operations in their order: ``np.mod``'s float modulo (Python's, as
+    numba's ``%``), the unwrap corrections' running sum, and the smoothing's ``np.convolve`` with five
+    fifths as the running sum of the five products (as numpy's dot of five terms sums them).
+    """
+    n = len(points)
+    vert = np.empty((4, n))
+    seg = np.empty((2, n - 1))
+    vert[GEO_STATION, 0] = 0.0
+    ds = np.empty(n - 1)
+    raw = np.empty(n - 1)
+    for i in range(n - 1):
+        dx, dy = points[i + 1, 0] - points[i, 0], points[i + 1, 1] - points[i, 1]
+        h = math.hypot(dx, dy)
+        vert[GEO_STATION, i + 1] = vert[GEO_STATION, i] + h
+        ds[i] = h if h >= 1e-6 else 1e-6  # np.maximum(hypot, 1e-6)
+        raw[i] = math.atan2(dy, dx)
+    for i in range(n):
+        vert[GEO_X, i], vert[GEO_Y, i] = points[i, 0], points[i, 1]
+    # unwrap_rad: the corrections' running sum added after the first heading
+    seg[GEO_HEADING, 0] = raw[0]
+    run = 0.0
+    for i in range(n - 2):
+        dd = raw[i + 1] - raw[i]
+        ddmod = (dd + math.pi) % math.tau - math.pi
+        if ddmod == -math.pi and dd > 0:
+            ddmod = math.pi
+        correct = ddmod - dd
+        if abs(dd) < math.pi:
+            correct = 0.0
+        run = correct if i == 0 else run + correct
+        seg[GEO_HEADING, i + 1] = raw[i + 1] + run
+    for i in range(n - 1):
+        seg[GEO_MID, i] = 0.5 * (vert[GEO_STATION, i + 1] + vert[GEO_STATION, i])
+    # _curvature: the heading change per metre at the inner vertices, the ends repeated, then smoothed
+    k = np.empty(n)
+    for i in range(n - 2):
+        k[i + 1] = (seg[GEO_HEADING, i + 1] - seg[GEO_HEADING, i]) / (0.5 * (ds[i + 1] + ds[i]))
+    k[0], k[n - 1] = k[1], k[n - 2]
+    if n >= 5:
+        padded = np.empty(n + 4)
+        padded[0] = padded[1] = k[0]
+        padded[2:n + 2] = k
+        padded[n + 2] = padded[n + 3] = k[n - 1]
+        fifth = 1.0 / 5.0
+        for i in range(n):
+            total = 0.0
+            for j in range(5):
+                total += padded[i + j] * fifth
+            vert[GEO_CURVATURE, i] = total
+    else:
+        vert[GEO_CURVATURE] = k
+    return vert, seg
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel of this module: call once before the first cycle."""
     xp = np.array([0.0, 1.0, 2.0])
@@ -388,6 +455,7 @@ def warm_up() -> None:
     path_samples(prof[0], prof[1], prof[2], prof[3], 0.5, xp, fp, fp, fp, xp[1:], fp[1:], True, True)
     trajectory_samples(*plan, 0.5, xp, fp, fp, fp, xp[1:], fp[1:], True, fp, True, SQUARE)
     brake_back(fp.copy(), xp, 2.0, SQUARE)
+    path_geometry(np.array([[0.0, 0.0], [1.0, 0.1], [2.0, 0.3], [3.0, 0.6], [4.0, 1.0]]))
     _interp(0.5, xp, fp)
     _curve_cell(xp, fp, 3, 0.5)
     _may_bind(fp, 3, 2.0)

@@ -15,6 +15,7 @@ import numpy as np
 from annieway_gym.types import Gear, Trajectory, TurnSignal
 from annieway_gym.world.geometry import FloatArray, cumulative_length, resample_polyline
 from fsm_baseline.array_cache import ReadOnlyArrayCache
+from fsm_baseline.motion import kernels
 from fsm_baseline.motion.kernels import SQUARE, path_samples, trajectory_samples
 from fsm_baseline.motion.profile import Profile, ProfileLimits, SpeedPlan, profile_kernel_args
 from fsm_baseline.scene.objects import project_points
@@ -97,13 +98,14 @@ class PathGeometry:
 
     @classmethod
     def of(cls, points: FloatArray) -> PathGeometry:
-        stations = cumulative_length(points)
-        x, y = points[:, 0].copy(), points[:, 1].copy()
         if len(points) < 3:
+            stations = cumulative_length(points)
+            x, y = points[:, 0].copy(), points[:, 1].copy()
             return cls(points, stations, path_curvature(points), *_headings(points, stations), x, y)
-        d = np.diff(points, axis=0)
-        heading = unwrap_rad(np.arctan2(d[:, 1], d[:, 0]))  # as path_curvature and _headings compute it
-        return cls(points, stations, _curvature(d, heading), heading, 0.5 * (stations[1:] + stations[:-1]), x, y)
+        # one compiled call: the arithmetic of path_curvature's and _headings' numpy forms, the same floats
+        vert, seg = kernels.path_geometry(np.ascontiguousarray(points, dtype=np.float64))
+        return cls(points, vert[kernels.GEO_STATION], vert[kernels.GEO_CURVATURE], seg[kernels.GEO_HEADING],
+                   seg[kernels.GEO_MID], vert[kernels.GEO_X], vert[kernels.GEO_Y])
 
 
 _GEOMETRY: ReadOnlyArrayCache[PathGeometry] = ReadOnlyArrayCache(PathGeometry.of, size=32)
