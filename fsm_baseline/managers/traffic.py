@@ -163,21 +163,13 @@ class _LaneIndex:
 
     def best_matches(self, poses: Sequence[Pose2D], max_distance_m: float, heading_weight_m_per_rad: float
                      ) -> list[tuple[int, float, float] | None]:
-        """:meth:`best_match` of each pose, those not asked for before measured in one pass."""
-        keys = [(pose.x_m, pose.y_m, pose.yaw_rad, max_distance_m, heading_weight_m_per_rad) for pose in poses]
-        recent = self._recent
-        out = [recent.get(key, _UNKNOWN) for key in keys]
-        todo = [n for n, m in enumerate(out) if m is _UNKNOWN]
-        if todo:
-            found = self._best_matches_of([poses[n] for n in todo], max_distance_m, heading_weight_m_per_rad)
-            if len(recent) + len(todo) > MAX_RECENT_MATCHES:
-                for n, match in zip(todo, found, strict=True):
-                    out[n] = match
-                    self._remember(keys[n], match)
-            else:  # (room for all: _remember's clearing not needed)
-                for n, match in zip(todo, found, strict=True):
-                    out[n] = recent[keys[n]] = match
-        return out  # type: ignore[return-value]
+        """:meth:`best_match` of each pose, all measured in one compiled pass.
+
+        Not looked up among the remembered matches: the compiled pass costs about a microsecond a pose,
+        less than the remembering (keys, look-ups and the clearing of a full memory, measured in
+        bench_planner).
+        """
+        return self._best_matches_of(poses, max_distance_m, heading_weight_m_per_rad)
 
     def _remember(self, key: tuple[float, float, float, float, float], match: tuple[int, float, float] | None
                   ) -> None:
