@@ -23,10 +23,10 @@ import math
 import numpy as np
 from numba import njit, types
 
-from fsm_baseline.geometry_kernels import surely_farther
+from fsm_baseline.geometry_kernels import SEG_AX, SEG_AY, SEG_LEN2, SEG_SX, SEG_SY, nearest_segment
 
 # rows of a lane segment table (``LanePath.seg_table``, lanes end to end)
-SEG_AX, SEG_AY, SEG_SX, SEG_SY, SEG_LEN2, SEG_STATION = range(6)
+SEG_STATION = 5  # rows 0-4: geometry_kernels.SEG_* (starts, vectors, squared lengths)
 # rows of a lane interpolation table (``LanePath.table``): station, x, y, slope of x, slope of y
 TAB_S, TAB_X, TAB_Y, TAB_SLOPE_X, TAB_SLOPE_Y = range(5)
 
@@ -48,21 +48,7 @@ def _project_lane(seg: np.ndarray, lo: int, hi: int, x_m: float, y_m: float) -> 
     ``t = min(max((p - a) . s / |s|^2, 0), 1)``, the foot ``a + s t``, the distance ``hypot(p - foot)``;
     the first of equally near segments (``argmin``); the station ``station_i + t sqrt(|s|^2)``.
     """
-    best = best_sq = np.inf
-    bi = lo
-    bt = 0.0
-    for i in range(lo, hi):
-        ax, ay, sx, sy = seg[SEG_AX, i], seg[SEG_AY, i], seg[SEG_SX, i], seg[SEG_SY, i]
-        t = ((x_m - ax) * sx + (y_m - ay) * sy) / seg[SEG_LEN2, i]
-        t = t if t >= 0.0 else 0.0  # np.maximum(t, 0.0)
-        t = t if t <= 1.0 else 1.0  # np.minimum(t, 1.0)
-        ex, ey = x_m - (ax + sx * t), y_m - (ay + sy * t)
-        sq = ex * ex + ey * ey
-        if surely_farther(sq, best_sq):
-            continue
-        d = math.hypot(ex, ey)
-        if d < best:
-            best, best_sq, bi, bt = d, sq, i, t
+    best, bi, bt, _, _ = nearest_segment(seg, lo, hi, x_m, y_m)
     return best, seg[SEG_STATION, bi] + bt * math.sqrt(seg[SEG_LEN2, bi]), math.atan2(seg[SEG_SY, bi],
                                                                                      seg[SEG_SX, bi])
 

@@ -17,7 +17,7 @@ import math
 import numpy as np
 from numba import njit, types
 
-from fsm_baseline.geometry_kernels import surely_farther
+from fsm_baseline.geometry_kernels import SEG_AX, SEG_AY, SEG_LEN2, SEG_SX, SEG_SY, nearest_segment
 
 # One signature per kernel, compiled at import (or loaded from the cache): read-only C-contiguous
 # arrays in the signature, so read-only and writeable arrays both pass without a compile in a cycle.
@@ -27,7 +27,8 @@ _RI1 = types.Array(_I8, 1, "C", readonly=True)
 _A2 = types.Array(_F8, 2, "C")
 
 # rows of a segment table (``objects._Segments.table``)
-AX, AY, SX, SY, LEN2, LENGTH, HEADING = range(7)
+AX, AY, SX, SY, LEN2 = SEG_AX, SEG_AY, SEG_SX, SEG_SY, SEG_LEN2
+LENGTH, HEADING = 5, 6
 
 
 @njit(_A2(_R2, _R1, _R1, _R1), cache=True)
@@ -42,23 +43,7 @@ def project_points(seg: np.ndarray, stations_m: np.ndarray, x_m: np.ndarray, y_m
     n_seg = seg.shape[1]
     out = np.empty((3, len(x_m)))
     for n in range(len(x_m)):
-        px, py = x_m[n], y_m[n]
-        best = best_sq = np.inf
-        bi = 0
-        bt = bex = bey = 0.0
-        for i in range(n_seg):
-            ax, ay, sx, sy = seg[AX, i], seg[AY, i], seg[SX, i], seg[SY, i]
-            t = ((px - ax) * sx + (py - ay) * sy) / seg[LEN2, i]
-            t = t if t >= 0.0 else 0.0  # np.maximum(t, 0.0)
-            t = t if t <= 1.0 else 1.0  # np.minimum(t, 1.0)
-            ex = px - (ax + t * sx)
-            ey = py - (ay + t * sy)
-            sq = ex * ex + ey * ey
-            if surely_farther(sq, best_sq):
-                continue
-            d = math.hypot(ex, ey)
-            if d < best:
-                best, best_sq, bi, bt, bex, bey = d, sq, i, t, ex, ey
+        best, bi, bt, bex, bey = nearest_segment(seg, 0, n_seg, x_m[n], y_m[n])
         out[0, n] = stations_m[bi] + bt * seg[LENGTH, bi]
         out[1, n] = math.copysign(best, seg[SX, bi] * bey - seg[SY, bi] * bex)
         out[2, n] = seg[HEADING, bi]
@@ -77,21 +62,7 @@ def project_on_edges(seg: np.ndarray, offsets: np.ndarray, lo: int, hi: int, x_m
     nearest segment, the arithmetic of ``project_on_polyline``."""
     out = np.empty((3, hi - lo))
     for e in range(lo, hi):
-        best = best_sq = np.inf
-        bi = offsets[e]
-        bt = 0.0
-        for i in range(offsets[e], offsets[e + 1]):
-            ax, ay, sx, sy = seg[AX, i], seg[AY, i], seg[SX, i], seg[SY, i]
-            t = ((x_m - ax) * sx + (y_m - ay) * sy) / seg[LEN2, i]
-            t = t if t >= 0.0 else 0.0  # np.maximum(t, 0.0)
-            t = t if t <= 1.0 else 1.0  # np.minimum(t, 1.0)
-            ex, ey = x_m - (ax + sx * t), y_m - (ay + sy * t)
-            sq = ex * ex + ey * ey
-            if surely_farther(sq, best_sq):
-                continue
-            d = math.hypot(ex, ey)
-            if d < best:
-                best, best_sq, bi, bt = d, sq, i, t
+        best, bi, bt, _, _ = nearest_segment(seg, offsets[e], offsets[e + 1], x_m, y_m)
         out[0, e - lo] = best
         out[1, e - lo] = seg[ROUTE_STATION, bi] + bt * math.sqrt(seg[LEN2, bi])
         out[2, e - lo] = math.atan2(seg[SY, bi], seg[SX, bi])
