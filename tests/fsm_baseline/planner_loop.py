@@ -23,7 +23,7 @@ from annieway_gym.types import (
     WorldSnapshot,
 )
 from annieway_gym.vehicle_model import KinematicBicycle
-from annieway_gym.world.road_graph import RoadGraph
+from annieway_gym.world.road_graph import EdgeKind, RoadGraph
 from fsm_baseline.planner import AnnieWayPlanner
 
 World = Callable[[float], tuple[Sequence[TrackedObject], Sequence[StaticObstacle], OperatorSignal | None]]
@@ -78,6 +78,29 @@ def pose_on_lane(graph: RoadGraph, lane: tuple[int, int], station_m: float) -> P
     x2 = float(np.interp(station_m + 0.5, s, line[:, 0]))
     y2 = float(np.interp(station_m + 0.5, s, line[:, 1]))
     return Pose2D(x, y, math.atan2(y2 - y, x2 - x))
+
+
+def lane_traffic(graph: RoadGraph, start: Pose2D, seed: int, count: int, radius_m: float) -> World:
+    """Up to ``count`` vehicles at 1-7 m/s, each going round one lane or connector longer than 10 m
+    within ``radius_m`` of ``start`` (chosen from ``seed``), heading along it."""
+    rng = np.random.default_rng(seed)
+    lanes = [m.edge for m in graph.nearest_edges(start, max_distance_m=radius_m, heading_weight_m_per_rad=0.0)
+             if graph.edges[m.edge].kind in (EdgeKind.LANE, EdgeKind.VIRTUAL) and graph.edges[m.edge].length_m > 10]
+    picks = [(int(e), float(rng.uniform(0, graph.edges[e].length_m)), float(rng.uniform(1, 7)))
+             for e in rng.choice(lanes, size=min(count, len(lanes)), replace=False)]
+
+    def world(t: float) -> tuple[list[TrackedObject], list[StaticObstacle], None]:
+        out = []
+        for k, (edge, s0, v) in enumerate(picks):
+            line = graph.edges[edge].polyline
+            st = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
+            s = (s0 + v * t) % float(st[-1])
+            x, y = float(np.interp(s, st, line[:, 0])), float(np.interp(s, st, line[:, 1]))
+            x2, y2 = float(np.interp(s + 0.5, st, line[:, 0])), float(np.interp(s + 0.5, st, line[:, 1]))
+            out.append(TrackedObject(k + 1, Pose2D(x, y, math.atan2(y2 - y, x2 - x)), v))
+        return out, [], None
+
+    return world
 
 
 def lane_length(graph: RoadGraph, lane: tuple[int, int]) -> float:

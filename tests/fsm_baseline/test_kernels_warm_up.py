@@ -6,18 +6,16 @@ searches, the collision check's stops and shifts, new route edges)."""
 from __future__ import annotations
 
 import importlib
-import math
 
-import numpy as np
 from numba.core.registry import CPUDispatcher
 
-from annieway_gym.types import Pose2D, TrackedObject
+from annieway_gym.types import Pose2D
 from annieway_gym.world.mdf import read_mdf
-from annieway_gym.world.road_graph import EdgeKind, RoadGraph
+from annieway_gym.world.road_graph import RoadGraph
 from fsm_baseline import kernels
 from fsm_baseline.planner import AnnieWayPlanner
 from tests.conftest import NQE_MDFS, NQE_RNDF
-from tests.fsm_baseline.planner_loop import run
+from tests.fsm_baseline.planner_loop import lane_traffic, run
 
 
 def _signatures() -> dict[str, list[object]]:
@@ -34,23 +32,7 @@ def test_no_cycle_compiles_after_the_warm_up() -> None:
     mission = read_mdf(NQE_MDFS["c"], graph.rndf).to_mission()
     cp0 = graph.nodes[graph.checkpoint_node[mission.checkpoints[0]]]
     start = Pose2D(cp0.x_m, cp0.y_m, cp0.heading_rad)
-    rng = np.random.default_rng(9)
-    lanes = [m.edge for m in graph.nearest_edges(start, max_distance_m=150.0, heading_weight_m_per_rad=0.0)
-             if graph.edges[m.edge].kind in (EdgeKind.LANE, EdgeKind.VIRTUAL) and graph.edges[m.edge].length_m > 10]
-    picks = [(int(e), float(rng.uniform(0, graph.edges[e].length_m)), float(rng.uniform(1, 7)))
-             for e in rng.choice(lanes, size=min(20, len(lanes)), replace=False)]
-
-    def world(t: float) -> tuple[list[TrackedObject], list[object], None]:
-        out = []
-        for k, (edge, s0, v) in enumerate(picks):
-            line = graph.edges[edge].polyline
-            st = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
-            s = (s0 + v * t) % float(st[-1])
-            x, y = float(np.interp(s, st, line[:, 0])), float(np.interp(s, st, line[:, 1]))
-            x2, y2 = float(np.interp(s + 0.5, st, line[:, 0])), float(np.interp(s + 0.5, st, line[:, 1]))
-            out.append(TrackedObject(k + 1, Pose2D(x, y, math.atan2(y2 - y, x2 - x)), v))
-        return out, [], None
-
+    world = lane_traffic(graph, start, seed=9, count=20, radius_m=150.0)
     planner = AnnieWayPlanner()  # warms the kernels up
     before = _signatures()
     # the entry kernels are compiled (or loaded) already; helpers called only from kernels have none of

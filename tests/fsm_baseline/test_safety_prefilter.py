@@ -19,7 +19,7 @@ import pytest
 from annieway_gym.types import EgoState, Pose2D, TrackedObject, Trajectory, WorldSnapshot
 from annieway_gym.world.geometry import FloatArray, project_on_polyline
 from annieway_gym.world.mdf import read_mdf
-from annieway_gym.world.road_graph import EdgeKind, RoadGraph
+from annieway_gym.world.road_graph import RoadGraph
 from fsm_baseline.context import PlannerContext
 from fsm_baseline.planner import AnnieWayPlanner
 from fsm_baseline.planning.collision_check import LowLevelCollisionCheck, _boxes, boxes_overlap
@@ -33,7 +33,7 @@ from fsm_baseline.safety import (
     project_many,
 )
 from tests.conftest import NQE_MDFS, NQE_RNDF
-from tests.fsm_baseline.planner_loop import run
+from tests.fsm_baseline.planner_loop import lane_traffic, run
 from tests.fsm_baseline.safety_array_forms import (
     Boxes,
     TrajectoryOverlaps,
@@ -201,22 +201,7 @@ def test_stage_in_closed_loop_agrees_with_the_full_check() -> None:
     mission = read_mdf(NQE_MDFS["c"], graph.rndf).to_mission()
     cp0 = graph.nodes[graph.checkpoint_node[mission.checkpoints[0]]]
     start = Pose2D(cp0.x_m, cp0.y_m, cp0.heading_rad)
-    rng = np.random.default_rng(5)
-    lanes = [m.edge for m in graph.nearest_edges(start, max_distance_m=120.0, heading_weight_m_per_rad=0.0)
-             if graph.edges[m.edge].kind in (EdgeKind.LANE, EdgeKind.VIRTUAL) and graph.edges[m.edge].length_m > 10]
-    picks = [(int(e), float(rng.uniform(0, graph.edges[e].length_m)), float(rng.uniform(1, 7)))
-             for e in rng.choice(lanes, size=min(16, len(lanes)), replace=False)]
-
-    def world(t: float) -> tuple[list[TrackedObject], list[object], None]:
-        out = []
-        for k, (edge, s0, v) in enumerate(picks):
-            line = graph.edges[edge].polyline
-            st = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
-            s = (s0 + v * t) % float(st[-1])
-            x, y = float(np.interp(s, st, line[:, 0])), float(np.interp(s, st, line[:, 1]))
-            x2, y2 = float(np.interp(s + 0.5, st, line[:, 0])), float(np.interp(s + 0.5, st, line[:, 1]))
-            out.append(TrackedObject(k + 1, Pose2D(x, y, math.atan2(y2 - y, x2 - x)), v))
-        return out, [], None
+    world = lane_traffic(graph, start, seed=5, count=16, radius_m=120.0)
 
     fast, full = CollisionCheckStage(), _FullCheckStage()
     actions: list[str] = []
